@@ -1,0 +1,10 @@
+//! ferncap-core: every algorithm of ferncap, with no GStreamer.
+//!
+//! Units are millimetres, seconds and radians. Head (rig) space is right-handed, +Y up, the
+//! face looking toward +Z. Camera space is OpenCV's (x right, y down, z forward).
+
+pub mod error;
+pub mod camera;
+pub mod rig;
+
+pub use error::{Error, Result};
