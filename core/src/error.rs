@@ -33,22 +33,40 @@ pub enum Error {
 
 impl Error {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::Io {
+            path: path.into(),
+            source,
+        }
     }
     pub fn rig(what: impl Into<String>, msg: impl Into<String>) -> Self {
-        Error::Rig { what: what.into(), msg: msg.into() }
+        Error::Rig {
+            what: what.into(),
+            msg: msg.into(),
+        }
     }
     pub fn camera(what: impl Into<String>, msg: impl Into<String>) -> Self {
-        Error::Camera { what: what.into(), msg: msg.into() }
+        Error::Camera {
+            what: what.into(),
+            msg: msg.into(),
+        }
     }
     pub fn image(what: impl Into<String>, msg: impl Into<String>) -> Self {
-        Error::Image { what: what.into(), msg: msg.into() }
+        Error::Image {
+            what: what.into(),
+            msg: msg.into(),
+        }
     }
     pub fn model(what: impl Into<String>, msg: impl Into<String>) -> Self {
-        Error::Model { what: what.into(), msg: msg.into() }
+        Error::Model {
+            what: what.into(),
+            msg: msg.into(),
+        }
     }
     pub fn invalid(what: impl Into<String>, msg: impl Into<String>) -> Self {
-        Error::Invalid { what: what.into(), msg: msg.into() }
+        Error::Invalid {
+            what: what.into(),
+            msg: msg.into(),
+        }
     }
 }
 

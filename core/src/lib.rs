@@ -3,8 +3,9 @@
 //! Units are millimetres, seconds and radians. Head (rig) space is right-handed, +Y up, the
 //! face looking toward +Z. Camera space is OpenCV's (x right, y down, z forward).
 
-pub mod error;
+pub mod assets;
 pub mod camera;
+pub mod error;
 pub mod rig;
 
 pub use error::{Error, Result};

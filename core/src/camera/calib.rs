@@ -35,19 +35,28 @@ fn opencv_yaml_to_value(text: &str, what: &str) -> Result<Value> {
     let cleaned: String = text
         .lines()
         .filter(|l| !l.trim_start().starts_with("%YAML"))
-        .map(|l| l.replace("!!opencv-matrix", "").replace("!!opencv-nd-matrix", ""))
+        .map(|l| {
+            l.replace("!!opencv-matrix", "")
+                .replace("!!opencv-nd-matrix", "")
+        })
         .collect::<Vec<_>>()
         .join("\n");
     let docs = yaml_rust2::YamlLoader::load_from_str(&cleaned)
         .map_err(|e| Error::camera(what, format!("is not valid OpenCV YAML: {e}")))?;
-    let doc = docs.into_iter().next().ok_or_else(|| Error::camera(what, "is empty"))?;
+    let doc = docs
+        .into_iter()
+        .next()
+        .ok_or_else(|| Error::camera(what, "is empty"))?;
     Ok(yaml_to_json(doc))
 }
 
 fn yaml_to_json(y: yaml_rust2::Yaml) -> Value {
     use yaml_rust2::Yaml;
     match y {
-        Yaml::Real(s) => s.parse::<f64>().map(Value::from).unwrap_or(Value::String(s)),
+        Yaml::Real(s) => s
+            .parse::<f64>()
+            .map(Value::from)
+            .unwrap_or(Value::String(s)),
         Yaml::Integer(i) => Value::from(i),
         Yaml::String(s) => Value::String(s),
         Yaml::Boolean(b) => Value::Bool(b),
@@ -72,16 +81,33 @@ fn yaml_to_json(y: yaml_rust2::Yaml) -> Value {
 fn matrix(v: &Value, key: &str, what: &str) -> Result<(usize, usize, Vec<f64>)> {
     let err = |m: String| Error::camera(what, format!("{key}: {m}"));
     let nums = |a: &Vec<Value>| -> Result<Vec<f64>> {
-        a.iter().map(|x| x.as_f64().ok_or_else(|| err(format!("{x} is not a number")))).collect()
+        a.iter()
+            .map(|x| {
+                x.as_f64()
+                    .ok_or_else(|| err(format!("{x} is not a number")))
+            })
+            .collect()
     };
     match v {
         Value::Object(o) => {
-            let rows = o.get("rows").and_then(Value::as_u64).ok_or_else(|| err("missing rows".into()))? as usize;
-            let cols = o.get("cols").and_then(Value::as_u64).ok_or_else(|| err("missing cols".into()))? as usize;
-            let data = o.get("data").and_then(Value::as_array).ok_or_else(|| err("missing data".into()))?;
+            let rows = o
+                .get("rows")
+                .and_then(Value::as_u64)
+                .ok_or_else(|| err("missing rows".into()))? as usize;
+            let cols = o
+                .get("cols")
+                .and_then(Value::as_u64)
+                .ok_or_else(|| err("missing cols".into()))? as usize;
+            let data = o
+                .get("data")
+                .and_then(Value::as_array)
+                .ok_or_else(|| err("missing data".into()))?;
             let data = nums(data)?;
             if data.len() != rows * cols {
-                return Err(err(format!("has {} values for a {rows}×{cols} matrix", data.len())));
+                return Err(err(format!(
+                    "has {} values for a {rows}×{cols} matrix",
+                    data.len()
+                )));
             }
             Ok((rows, cols, data))
         }
@@ -96,7 +122,10 @@ fn matrix(v: &Value, key: &str, what: &str) -> Result<(usize, usize, Vec<f64>)> 
 fn mat3(v: &Value, key: &str, what: &str) -> Result<Mat3> {
     let (r, c, d) = matrix(v, key, what)?;
     if (r, c) != (3, 3) {
-        return Err(Error::camera(what, format!("{key} must be 3×3, it is {r}×{c}")));
+        return Err(Error::camera(
+            what,
+            format!("{key} must be 3×3, it is {r}×{c}"),
+        ));
     }
     let d: Vec<f32> = d.iter().map(|&x| x as f32).collect();
     Ok(Mat3::from_cols_slice(&d).transpose()) // OpenCV data is row-major
@@ -105,31 +134,52 @@ fn mat3(v: &Value, key: &str, what: &str) -> Result<Mat3> {
 fn vec3(v: &Value, key: &str, what: &str) -> Result<Vec3> {
     let (_, _, d) = matrix(v, key, what)?;
     if d.len() != 3 {
-        return Err(Error::camera(what, format!("{key} must have 3 values, it has {}", d.len())));
+        return Err(Error::camera(
+            what,
+            format!("{key} must have 3 values, it has {}", d.len()),
+        ));
     }
     Ok(Vec3::new(d[0] as f32, d[1] as f32, d[2] as f32))
 }
 
-fn first<'a>(o: &'a serde_json::Map<String, Value>, keys: &[&'static str]) -> Option<(&'static str, &'a Value)> {
+fn first<'a>(
+    o: &'a serde_json::Map<String, Value>,
+    keys: &[&'static str],
+) -> Option<(&'static str, &'a Value)> {
     keys.iter().find_map(|k| o.get(*k).map(|v| (*k, v)))
 }
 
 /// Parses an OpenCV FileStorage calibration (YAML, or JSON when the text starts with `{`).
 pub fn parse_opencv(text: &str, what: &str) -> Result<OpenCvCamera> {
     let value = if text.trim_start().starts_with('{') {
-        serde_json::from_str(text).map_err(|e| Error::camera(what, format!("is not valid OpenCV JSON: {e}")))?
+        serde_json::from_str(text)
+            .map_err(|e| Error::camera(what, format!("is not valid OpenCV JSON: {e}")))?
     } else {
         opencv_yaml_to_value(text, what)?
     };
-    let o = value.as_object().ok_or_else(|| Error::camera(what, "is not a FileStorage map"))?;
-    let k = mat3(o.get("camera_matrix").ok_or_else(|| Error::camera(what, "has no camera_matrix"))?, "camera_matrix", what)?;
+    let o = value
+        .as_object()
+        .ok_or_else(|| Error::camera(what, "is not a FileStorage map"))?;
+    let k = mat3(
+        o.get("camera_matrix")
+            .ok_or_else(|| Error::camera(what, "has no camera_matrix"))?,
+        "camera_matrix",
+        what,
+    )?;
     let (_, _, dist) = matrix(
-        o.get("distortion_coefficients").ok_or_else(|| Error::camera(what, "has no distortion_coefficients"))?,
+        o.get("distortion_coefficients")
+            .ok_or_else(|| Error::camera(what, "has no distortion_coefficients"))?,
         "distortion_coefficients",
         what,
     )?;
     if ![4, 5, 8, 12, 14].contains(&dist.len()) {
-        return Err(Error::camera(what, format!("distortion_coefficients has {} values; OpenCV uses 4, 5, 8, 12 or 14", dist.len())));
+        return Err(Error::camera(
+            what,
+            format!(
+                "distortion_coefficients has {} values; OpenCV uses 4, 5, 8, 12 or 14",
+                dist.len()
+            ),
+        ));
     }
     if dist.iter().skip(5).any(|&d| d != 0.0) {
         return Err(Error::camera(
@@ -147,8 +197,16 @@ pub fn parse_opencv(text: &str, what: &str) -> Result<OpenCvCamera> {
     for (i, v) in dist.iter().take(5).enumerate() {
         d5[i] = *v as f32;
     }
-    if k.y_axis.x != 0.0 || k.x_axis.y != 0.0 || k.z_axis.z != 1.0 || k.x_axis.z != 0.0 || k.y_axis.z != 0.0 {
-        return Err(Error::camera(what, "camera_matrix must be [fx 0 cx; 0 fy cy; 0 0 1] (no skew)"));
+    if k.y_axis.x != 0.0
+        || k.x_axis.y != 0.0
+        || k.z_axis.z != 1.0
+        || k.x_axis.z != 0.0
+        || k.y_axis.z != 0.0
+    {
+        return Err(Error::camera(
+            what,
+            "camera_matrix must be [fx 0 cx; 0 fy cy; 0 0 1] (no skew)",
+        ));
     }
     let intrinsics = Intrinsics {
         width: size("image_width")?,
@@ -160,9 +218,14 @@ pub fn parse_opencv(text: &str, what: &str) -> Result<OpenCvCamera> {
         distortion: d5,
     };
     intrinsics.validate(what)?;
-    let rot = match (first(o, &["R", "rotation_matrix"]), first(o, &["rvec", "rotation_vector"])) {
+    let rot = match (
+        first(o, &["R", "rotation_matrix"]),
+        first(o, &["rvec", "rotation_vector"]),
+    ) {
         (Some((key, v)), _) => Some(mat3(v, key, what)?),
-        (None, Some((key, v))) => Some(Mat3::from_quat(Quat::from_scaled_axis(vec3(v, key, what)?))),
+        (None, Some((key, v))) => {
+            Some(Mat3::from_quat(Quat::from_scaled_axis(vec3(v, key, what)?)))
+        }
         (None, None) => None,
     };
     let trans = match first(o, &["T", "translation_vector", "tvec"]) {
@@ -176,10 +239,22 @@ pub fn parse_opencv(text: &str, what: &str) -> Result<OpenCvCamera> {
             Some(p)
         }
         (None, None) => None,
-        _ => return Err(Error::camera(what, "gives only half a pose: both a rotation and a translation are needed")),
+        _ => {
+            return Err(Error::camera(
+                what,
+                "gives only half a pose: both a rotation and a translation are needed",
+            ));
+        }
     };
-    let name = o.get("camera_name").and_then(Value::as_str).map(str::to_string);
-    Ok(OpenCvCamera { name, intrinsics, pose })
+    let name = o
+        .get("camera_name")
+        .and_then(Value::as_str)
+        .map(str::to_string);
+    Ok(OpenCvCamera {
+        name,
+        intrinsics,
+        pose,
+    })
 }
 
 fn load_opencv(path: &Path) -> Result<OpenCvCamera> {
@@ -188,13 +263,22 @@ fn load_opencv(path: &Path) -> Result<OpenCvCamera> {
 
 /// Camera-rig JSON, where a camera may take its intrinsics from `"calibration": "file"`.
 pub(crate) fn rig_from_json(text: &str, what: &str, base_dir: Option<&Path>) -> Result<CameraRig> {
-    let mut v: Value = serde_json::from_str(text).map_err(|e| Error::camera(what, format!("is not valid JSON: {e}")))?;
+    let mut v: Value = serde_json::from_str(text)
+        .map_err(|e| Error::camera(what, format!("is not valid JSON: {e}")))?;
     if let Some(cams) = v.get_mut("cameras").and_then(Value::as_array_mut) {
         for cam in cams.iter_mut() {
-            let Some(obj) = cam.as_object_mut() else { continue };
-            let Some(file) = obj.remove("calibration") else { continue };
-            let file = file.as_str().ok_or_else(|| Error::camera(what, "\"calibration\" must be a file name"))?;
-            let path = base_dir.map(|b| b.join(file)).unwrap_or_else(|| PathBuf::from(file));
+            let Some(obj) = cam.as_object_mut() else {
+                continue;
+            };
+            let Some(file) = obj.remove("calibration") else {
+                continue;
+            };
+            let file = file
+                .as_str()
+                .ok_or_else(|| Error::camera(what, "\"calibration\" must be a file name"))?;
+            let path = base_dir
+                .map(|b| b.join(file))
+                .unwrap_or_else(|| PathBuf::from(file));
             let k = load_opencv(&path)?.intrinsics;
             let kv = serde_json::to_value(k).map_err(|e| Error::camera(what, e.to_string()))?;
             if let Value::Object(m) = kv {
@@ -202,20 +286,30 @@ pub(crate) fn rig_from_json(text: &str, what: &str, base_dir: Option<&Path>) -> 
             }
         }
     } else if v.get("camera_matrix").is_some() {
-        return Err(Error::camera(what, "is an OpenCV calibration, not a camera-rig JSON"));
+        return Err(Error::camera(
+            what,
+            "is an OpenCV calibration, not a camera-rig JSON",
+        ));
     }
-    let rig: CameraRig = serde_json::from_value(v).map_err(|e| Error::camera(what, format!("is not a camera rig: {e}")))?;
+    let rig: CameraRig = serde_json::from_value(v)
+        .map_err(|e| Error::camera(what, format!("is not a camera rig: {e}")))?;
     rig.validate()?;
     Ok(rig)
 }
 
 fn is_rig_json(text: &str) -> bool {
-    serde_json::from_str::<Value>(text).ok().is_some_and(|v| v.get("cameras").is_some())
+    serde_json::from_str::<Value>(text)
+        .ok()
+        .is_some_and(|v| v.get("cameras").is_some())
 }
 
 /// Loads a camera rig from a camera-rig JSON file, or from OpenCV files separated by commas.
 pub(crate) fn load_rig_file(spec: &str) -> Result<CameraRig> {
-    let files: Vec<&str> = spec.split(',').map(str::trim).filter(|s| !s.is_empty()).collect();
+    let files: Vec<&str> = spec
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect();
     if files.is_empty() {
         return Err(Error::camera(spec, "names no preset and no file"));
     }
@@ -223,7 +317,10 @@ pub(crate) fn load_rig_file(spec: &str) -> Result<CameraRig> {
         let path = Path::new(files[0]);
         if !path.exists() {
             let names: Vec<&str> = super::PRESETS.iter().map(|p| p.0).collect();
-            return Err(Error::camera(spec, format!("is neither a preset ({}) nor a file", names.join(", "))));
+            return Err(Error::camera(
+                spec,
+                format!("is neither a preset ({}) nor a file", names.join(", ")),
+            ));
         }
         let text = read(path)?;
         if is_rig_json(&text) {
@@ -235,12 +332,26 @@ pub(crate) fn load_rig_file(spec: &str) -> Result<CameraRig> {
         let path = Path::new(f);
         let c = load_opencv(path)?;
         let pose = c.pose.ok_or_else(|| {
-            Error::camera(f.to_string(), "has no pose (R and T, rig → camera, mm); a camera rig needs one per camera")
+            Error::camera(
+                f.to_string(),
+                "has no pose (R and T, rig → camera, mm); a camera rig needs one per camera",
+            )
         })?;
-        let name = c.name.unwrap_or_else(|| path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
-        cameras.push(Camera { name, intrinsics: c.intrinsics, pose });
+        let name = c.name.unwrap_or_else(|| {
+            path.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        });
+        cameras.push(Camera {
+            name,
+            intrinsics: c.intrinsics,
+            pose,
+        });
     }
-    let rig = CameraRig { name: files.join(","), cameras };
+    let rig = CameraRig {
+        name: files.join(","),
+        cameras,
+    };
     rig.validate()?;
     Ok(rig)
 }
@@ -248,7 +359,11 @@ pub(crate) fn load_rig_file(spec: &str) -> Result<CameraRig> {
 /// Loads the intrinsics of every view from a camera-rig JSON or OpenCV files (comma
 /// separated); poses are not needed. Used by the `undistort` element.
 pub fn load_intrinsics(spec: &str) -> Result<Vec<Intrinsics>> {
-    let files: Vec<&str> = spec.split(',').map(str::trim).filter(|s| !s.is_empty()).collect();
+    let files: Vec<&str> = spec
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect();
     if files.is_empty() {
         return Err(Error::camera(spec, "names no calibration file"));
     }
@@ -260,7 +375,10 @@ pub fn load_intrinsics(spec: &str) -> Result<Vec<Intrinsics>> {
             return Ok(rig.cameras.into_iter().map(|c| c.intrinsics).collect());
         }
     }
-    files.iter().map(|f| load_opencv(Path::new(f)).map(|c| c.intrinsics)).collect()
+    files
+        .iter()
+        .map(|f| load_opencv(Path::new(f)).map(|c| c.intrinsics))
+        .collect()
 }
 
 /// Writes one camera as OpenCV FileStorage YAML (with its pose), as OpenCV itself would.
@@ -352,10 +470,19 @@ avg_reprojection_error: 0.21
         let cases = [
             ("", "empty"),
             ("%YAML:1.0\n---\nimage_width: 10\n", "no camera_matrix"),
-            (&OPENCV_YAML.replace("cols: 5", "cols: 3"), "data count mismatch"),
-            (&OPENCV_YAML.replace("5.6e+02, 0., 6.395e+02", "5.6e+02, 2., 6.395e+02"), "skew"),
+            (
+                &OPENCV_YAML.replace("cols: 5", "cols: 3"),
+                "data count mismatch",
+            ),
+            (
+                &OPENCV_YAML.replace("5.6e+02, 0., 6.395e+02", "5.6e+02, 2., 6.395e+02"),
+                "skew",
+            ),
             (&OPENCV_YAML.replace("image_height: 720\n", ""), "no height"),
-            (&OPENCV_YAML.replace("data: [ 5.6e+02", "data: [ -5.6e+02"), "negative focal"),
+            (
+                &OPENCV_YAML.replace("data: [ 5.6e+02", "data: [ -5.6e+02"),
+                "negative focal",
+            ),
             ("{ not json", "bad json"),
             ("key: [unclosed", "bad yaml"),
         ];
@@ -364,7 +491,9 @@ avg_reprojection_error: 0.21
         }
         let half = format!("{OPENCV_YAML}T: [1, 2, 3]\n");
         assert!(parse_opencv(&half, "t").is_err(), "accepted half a pose");
-        let rational = OPENCV_YAML.replace("cols: 5", "cols: 8").replace("0., 0., 0. ]", "0., 0., 0., 0.1, 0., 0. ]");
+        let rational = OPENCV_YAML
+            .replace("cols: 5", "cols: 8")
+            .replace("0., 0., 0. ]", "0., 0., 0., 0.1, 0., 0. ]");
         assert!(parse_opencv(&rational, "t").is_err());
     }
 

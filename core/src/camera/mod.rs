@@ -17,7 +17,7 @@ mod presets;
 use glam::{Mat3, Quat, Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
-pub use calib::{load_intrinsics, parse_opencv};
+pub use calib::{OpenCvCamera, load_intrinsics, parse_opencv, to_opencv_yaml};
 pub use presets::PRESETS;
 
 use crate::{Error, Result};
@@ -80,7 +80,10 @@ impl Intrinsics {
 
     /// The same camera without distortion (its pinhole model).
     pub fn without_distortion(&self) -> Self {
-        Intrinsics { distortion: [0.0; 5], ..*self }
+        Intrinsics {
+            distortion: [0.0; 5],
+            ..*self
+        }
     }
 
     /// Applies distortion to normalised coordinates.
@@ -169,7 +172,10 @@ impl Intrinsics {
     /// True when the pixel lies inside the image.
     #[inline]
     pub fn contains(&self, px: Vec2) -> bool {
-        px.x >= -0.5 && px.y >= -0.5 && px.x < self.width as f32 - 0.5 && px.y < self.height as f32 - 0.5
+        px.x >= -0.5
+            && px.y >= -0.5
+            && px.x < self.width as f32 - 0.5
+            && px.y < self.height as f32 - 0.5
     }
 }
 
@@ -187,14 +193,23 @@ impl Default for Pose {
 }
 
 impl Pose {
-    pub const IDENTITY: Pose = Pose { rotation: Mat3::IDENTITY, translation: Vec3::ZERO };
+    pub const IDENTITY: Pose = Pose {
+        rotation: Mat3::IDENTITY,
+        translation: Vec3::ZERO,
+    };
 
     pub fn new(rotation: Mat3, translation: Vec3) -> Self {
-        Pose { rotation, translation }
+        Pose {
+            rotation,
+            translation,
+        }
     }
 
     pub fn from_quat(q: Quat, translation: Vec3) -> Self {
-        Pose { rotation: Mat3::from_quat(q), translation }
+        Pose {
+            rotation: Mat3::from_quat(q),
+            translation,
+        }
     }
 
     #[inline]
@@ -204,12 +219,18 @@ impl Pose {
 
     /// `self ∘ other`: first `other`, then `self`.
     pub fn compose(&self, other: &Pose) -> Pose {
-        Pose { rotation: self.rotation * other.rotation, translation: self.rotation * other.translation + self.translation }
+        Pose {
+            rotation: self.rotation * other.rotation,
+            translation: self.rotation * other.translation + self.translation,
+        }
     }
 
     pub fn inverse(&self) -> Pose {
         let rt = self.rotation.transpose();
-        Pose { rotation: rt, translation: -(rt * self.translation) }
+        Pose {
+            rotation: rt,
+            translation: -(rt * self.translation),
+        }
     }
 
     /// A camera pose (rig→camera) for a camera at `eye` (rig space, mm) looking at `target`,
@@ -218,11 +239,17 @@ impl Pose {
         let z = (target - eye).normalize_or_zero();
         let x = down.cross(z).normalize_or_zero();
         if z == Vec3::ZERO || x == Vec3::ZERO {
-            return Err(Error::camera("look-at", "eye, target and down direction are degenerate"));
+            return Err(Error::camera(
+                "look-at",
+                "eye, target and down direction are degenerate",
+            ));
         }
         let y = z.cross(x);
         let rotation = Mat3::from_cols(x, y, z).transpose();
-        Ok(Pose { rotation, translation: -(rotation * eye) })
+        Ok(Pose {
+            rotation,
+            translation: -(rotation * eye),
+        })
     }
 
     /// The camera centre in rig space, for a rig→camera pose.
@@ -234,12 +261,19 @@ impl Pose {
     pub fn validate(&self, what: &str) -> Result<()> {
         let r = self.rotation;
         let rtr = r.transpose() * r;
-        let off = (rtr - Mat3::IDENTITY).to_cols_array().iter().map(|v| v.abs()).fold(0.0, f32::max);
+        let off = (rtr - Mat3::IDENTITY)
+            .to_cols_array()
+            .iter()
+            .map(|v| v.abs())
+            .fold(0.0, f32::max);
         if !r.is_finite() || !self.translation.is_finite() {
             return Err(Error::camera(what, "pose is not finite"));
         }
         if off > 1e-3 || (r.determinant() - 1.0).abs() > 1e-3 {
-            return Err(Error::camera(what, "pose rotation is not a proper rotation matrix (orthonormal, determinant +1)"));
+            return Err(Error::camera(
+                what,
+                "pose rotation is not a proper rotation matrix (orthonormal, determinant +1)",
+            ));
         }
         Ok(())
     }
@@ -256,14 +290,21 @@ struct PoseJson {
 impl Serialize for Pose {
     fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
         let r = self.rotation.transpose().to_cols_array_2d(); // rows
-        PoseJson { rotation: r, translation_mm: self.translation.to_array() }.serialize(s)
+        PoseJson {
+            rotation: r,
+            translation_mm: self.translation.to_array(),
+        }
+        .serialize(s)
     }
 }
 
 impl<'de> Deserialize<'de> for Pose {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
         let j = PoseJson::deserialize(d)?;
-        Ok(Pose { rotation: Mat3::from_cols_array_2d(&j.rotation).transpose(), translation: Vec3::from_array(j.translation_mm) })
+        Ok(Pose {
+            rotation: Mat3::from_cols_array_2d(&j.rotation).transpose(),
+            translation: Vec3::from_array(j.translation_mm),
+        })
     }
 }
 
@@ -329,13 +370,20 @@ impl CameraRig {
     }
     /// Size of one view, pixels.
     pub fn view_size(&self) -> (u32, u32) {
-        self.cameras.first().map(|c| (c.intrinsics.width, c.intrinsics.height)).unwrap_or((0, 0))
+        self.cameras
+            .first()
+            .map(|c| (c.intrinsics.width, c.intrinsics.height))
+            .unwrap_or((0, 0))
     }
 
     /// The rig's depth axis in rig space: the mean viewing direction of its cameras, pointing
     /// away from the cameras (unit vector). For the helmet presets this is −Z.
     pub fn depth_axis(&self) -> Vec3 {
-        let s: Vec3 = self.cameras.iter().map(|c| c.pose.rotation.transpose() * Vec3::Z).sum();
+        let s: Vec3 = self
+            .cameras
+            .iter()
+            .map(|c| c.pose.rotation.transpose() * Vec3::Z)
+            .sum();
         s.normalize_or(Vec3::NEG_Z)
     }
 
@@ -448,7 +496,11 @@ impl Intrinsics {
                 source.push([s.x, s.y]);
             }
         }
-        UndistortMap { width: self.width, height: self.height, source }
+        UndistortMap {
+            width: self.width,
+            height: self.height,
+            source,
+        }
     }
 }
 

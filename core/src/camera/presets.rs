@@ -13,11 +13,26 @@ use crate::Result;
 
 /// `(name, description)` of every preset.
 pub const PRESETS: &[(&str, &str)] = &[
-    ("mono-front", "one helmet camera straight in front of the face, 200 mm, 1280×720"),
-    ("helmet-narrow", "stereo helmet, cameras at ±5°, 200 mm, 1280×720, wide lenses, mild distortion"),
-    ("helmet-wide", "stereo helmet, cameras at ±50°, 200 mm, 1280×720, wide lenses, mild distortion"),
-    ("helmet-oblique", "stereo helmet, cameras at ±90° (side views), 200 mm, 1280×720, wide lenses, mild distortion"),
-    ("static-stereo", "static stereo rig, cameras at ±15°, 1 m, 1176×864, narrow lenses, almost no distortion"),
+    (
+        "mono-front",
+        "one helmet camera straight in front of the face, 200 mm, 1280×720",
+    ),
+    (
+        "helmet-narrow",
+        "stereo helmet, cameras at ±5°, 200 mm, 1280×720, wide lenses, mild distortion",
+    ),
+    (
+        "helmet-wide",
+        "stereo helmet, cameras at ±50°, 200 mm, 1280×720, wide lenses, mild distortion",
+    ),
+    (
+        "helmet-oblique",
+        "stereo helmet, cameras at ±90° (side views), 200 mm, 1280×720, wide lenses, mild distortion",
+    ),
+    (
+        "static-stereo",
+        "static stereo rig, cameras at ±15°, 1 m, 1176×864, narrow lenses, almost no distortion",
+    ),
 ];
 
 /// Helmet camera: 1280×720, about 97° × 65° field of view, mild barrel distortion.
@@ -46,7 +61,13 @@ fn static_intrinsics() -> Intrinsics {
     }
 }
 
-fn ring(name: &str, center: Vec3, distance: f32, azimuths_deg: &[f32], k: Intrinsics) -> Result<CameraRig> {
+fn ring(
+    name: &str,
+    center: Vec3,
+    distance: f32,
+    azimuths_deg: &[f32],
+    k: Intrinsics,
+) -> Result<CameraRig> {
     let mut cameras = Vec::new();
     for (i, &az) in azimuths_deg.iter().enumerate() {
         let a = az.to_radians();
@@ -57,9 +78,16 @@ fn ring(name: &str, center: Vec3, distance: f32, azimuths_deg: &[f32], k: Intrin
             (2, 1) => "left".to_string(),
             _ => format!("cam{i}"),
         };
-        cameras.push(Camera { name: cam_name, intrinsics: k, pose: Pose::look_at(eye, center, Vec3::NEG_Y)? });
+        cameras.push(Camera {
+            name: cam_name,
+            intrinsics: k,
+            pose: Pose::look_at(eye, center, Vec3::NEG_Y)?,
+        });
     }
-    Ok(CameraRig { name: name.to_string(), cameras })
+    Ok(CameraRig {
+        name: name.to_string(),
+        cameras,
+    })
 }
 
 /// The preset called `name`, aimed at `center`; `None` when no preset has that name.
@@ -88,7 +116,10 @@ mod tests {
             for cam in &rig.cameras {
                 let px = cam.project(c).unwrap();
                 let k = &cam.intrinsics;
-                assert!((px.x - k.cx).abs() < 0.5 && (px.y - k.cy).abs() < 0.5, "{name}");
+                assert!(
+                    (px.x - k.cx).abs() < 0.5 && (px.y - k.cy).abs() < 0.5,
+                    "{name}"
+                );
             }
         }
         let wide = CameraRig::load("helmet-wide", c).unwrap();

@@ -18,7 +18,12 @@ pub(crate) fn build() -> Rig {
         uvs: vec![Vec2::ZERO, Vec2::X, Vec2::ONE, Vec2::Y],
         positions,
         triangles: vec![[0, 1, 2], [0, 2, 3]],
-        primitives: vec![Primitive { name: "skin".into(), first_triangle: 0, triangle_count: 2, material: 0 }],
+        primitives: vec![Primitive {
+            name: "skin".into(),
+            first_triangle: 0,
+            triangle_count: 2,
+            material: 0,
+        }],
         materials: vec![Material::plain("skin", [0.6, 0.45, 0.4])],
         blendshapes: vec![Blendshape::from_dense("jawOpen", &lift)],
         sample_region: vec![0, 1, 2, 3],

@@ -21,7 +21,9 @@ pub struct DeformedMesh {
 
 pub(crate) fn chunk_starts(indices: &[u32], n: usize) -> Vec<u32> {
     let chunks = n.div_ceil(CHUNK);
-    (0..=chunks).map(|c| indices.partition_point(|&i| (i as usize) < c * CHUNK) as u32).collect()
+    (0..=chunks)
+        .map(|c| indices.partition_point(|&i| (i as usize) < c * CHUNK) as u32)
+        .collect()
 }
 
 impl Rig {
@@ -52,18 +54,20 @@ impl Rig {
             .map(|(j, w)| (j, *w))
             .collect();
         let neutral = self.neutral();
-        out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, chunk)| {
-            let base = c * CHUNK;
-            chunk.copy_from_slice(&neutral[base..base + chunk.len()]);
-            for &(j, w) in &active {
-                let b = &self.blendshapes()[j];
-                let starts = &self.chunk_starts[j];
-                let (s, e) = (starts[c] as usize, starts[c + 1] as usize);
-                for (&i, &d) in b.indices[s..e].iter().zip(&b.deltas[s..e]) {
-                    chunk[i as usize - base] += w * d;
+        out.par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(c, chunk)| {
+                let base = c * CHUNK;
+                chunk.copy_from_slice(&neutral[base..base + chunk.len()]);
+                for &(j, w) in &active {
+                    let b = &self.blendshapes()[j];
+                    let starts = &self.chunk_starts[j];
+                    let (s, e) = (starts[c] as usize, starts[c + 1] as usize);
+                    for (&i, &d) in b.indices[s..e].iter().zip(&b.deltas[s..e]) {
+                        chunk[i as usize - base] += w * d;
+                    }
                 }
-            }
-        });
+            });
     }
 
     /// Area-weighted vertex normals of `positions`, welded across UV seams.
@@ -73,20 +77,32 @@ impl Rig {
         let face: Vec<Vec3> = tris
             .par_iter()
             .map(|&[a, b, c]| {
-                let (pa, pb, pc) = (positions[a as usize], positions[b as usize], positions[c as usize]);
+                let (pa, pb, pc) = (
+                    positions[a as usize],
+                    positions[b as usize],
+                    positions[c as usize],
+                );
                 (pb - pa).cross(pc - pa)
             })
             .collect();
         let group_normals: Vec<Vec3> = (0..self.group_count)
             .into_par_iter()
             .map(|g| {
-                let (s, e) = (self.group_tri_start[g] as usize, self.group_tri_start[g + 1] as usize);
-                let sum: Vec3 = self.group_tris[s..e].iter().map(|&t| face[t as usize]).sum();
+                let (s, e) = (
+                    self.group_tri_start[g] as usize,
+                    self.group_tri_start[g + 1] as usize,
+                );
+                let sum: Vec3 = self.group_tris[s..e]
+                    .iter()
+                    .map(|&t| face[t as usize])
+                    .sum();
                 sum.normalize_or(Vec3::Z)
             })
             .collect();
         out.resize(positions.len(), Vec3::ZERO);
-        out.par_iter_mut().zip(self.normal_group.par_iter()).for_each(|(n, &g)| *n = group_normals[g as usize]);
+        out.par_iter_mut()
+            .zip(self.normal_group.par_iter())
+            .for_each(|(n, &g)| *n = group_normals[g as usize]);
     }
 }
 
@@ -122,7 +138,12 @@ mod tests {
             sample_region: (0..positions.len() as u32).collect(),
             positions,
             triangles,
-            primitives: vec![Primitive { name: "p".into(), first_triangle: 0, triangle_count: tc, material: 0 }],
+            primitives: vec![Primitive {
+                name: "p".into(),
+                first_triangle: 0,
+                triangle_count: tc,
+                material: 0,
+            }],
             materials: vec![Material::plain("m", [0.5; 3])],
             blendshapes: vec![Blendshape::from_dense("lift", &dense)],
             sample_region_source: SampleRegionSource::BuiltIn,

@@ -5,8 +5,8 @@
 //! A deformed mesh is `B0 + Σ a_j (B_j − B0)`; normals are recomputed after deformation, welded
 //! across UV seams so that split vertices shade alike.
 
-mod deform;
 pub mod default_actor;
+mod deform;
 pub mod gltf_import;
 mod texture;
 
@@ -93,7 +93,11 @@ impl Blendshape {
                 deltas.push(*d);
             }
         }
-        Blendshape { name: name.to_string(), indices, deltas }
+        Blendshape {
+            name: name.to_string(),
+            indices,
+            deltas,
+        }
     }
 
     /// The dense delta of every vertex (zero where the shape does not move it).
@@ -126,7 +130,9 @@ impl SampleRegionSource {
             SampleRegionSource::Narrow => "_SAMPLE_REGION_NARROW attribute",
             SampleRegionSource::Full => "_SAMPLE_REGION attribute",
             SampleRegionSource::BuiltIn => "built-in",
-            SampleRegionSource::FirstPrimitive => "no sample-region attribute: the whole first primitive",
+            SampleRegionSource::FirstPrimitive => {
+                "no sample-region attribute: the whole first primitive"
+            }
         }
     }
 }
@@ -183,19 +189,34 @@ impl Rig {
             return Err(err("has too many vertices".into()));
         }
         if let Some(i) = parts.positions.iter().position(|p| !p.is_finite()) {
-            return Err(err(format!("vertex {i} has a non-finite (NaN or infinite) position")));
+            return Err(err(format!(
+                "vertex {i} has a non-finite (NaN or infinite) position"
+            )));
         }
         if !parts.uvs.is_empty() && parts.uvs.len() != n {
-            return Err(err(format!("has {} texture coordinates for {n} vertices", parts.uvs.len())));
+            return Err(err(format!(
+                "has {} texture coordinates for {n} vertices",
+                parts.uvs.len()
+            )));
         }
         if let Some(i) = parts.uvs.iter().position(|p| !p.is_finite()) {
-            return Err(err(format!("vertex {i} has a non-finite texture coordinate")));
+            return Err(err(format!(
+                "vertex {i} has a non-finite texture coordinate"
+            )));
         }
         if parts.triangles.is_empty() {
             return Err(err("has no triangles".into()));
         }
-        if let Some((t, tri)) = parts.triangles.iter().enumerate().find(|(_, t)| t.iter().any(|&i| i as usize >= n)) {
-            return Err(err(format!("triangle {t} indexes vertex {:?}, but there are only {n} vertices", tri)));
+        if let Some((t, tri)) = parts
+            .triangles
+            .iter()
+            .enumerate()
+            .find(|(_, t)| t.iter().any(|&i| i as usize >= n))
+        {
+            return Err(err(format!(
+                "triangle {t} indexes vertex {:?}, but there are only {n} vertices",
+                tri
+            )));
         }
         if parts.materials.is_empty() {
             return Err(err("has no materials".into()));
@@ -203,11 +224,17 @@ impl Rig {
         let mut covered = 0u64;
         for p in &parts.primitives {
             if p.material as usize >= parts.materials.len() {
-                return Err(err(format!("primitive {} uses missing material {}", p.name, p.material)));
+                return Err(err(format!(
+                    "primitive {} uses missing material {}",
+                    p.name, p.material
+                )));
             }
             let end = p.first_triangle as u64 + p.triangle_count as u64;
             if end > parts.triangles.len() as u64 || p.first_triangle as u64 != covered {
-                return Err(err(format!("primitive {} has a bad triangle range", p.name)));
+                return Err(err(format!(
+                    "primitive {} has a bad triangle range",
+                    p.name
+                )));
             }
             covered = end;
         }
@@ -223,13 +250,26 @@ impl Rig {
                 return Err(err(format!("blendshape name {:?} appears twice", b.name)));
             }
             if b.indices.len() != b.deltas.len() {
-                return Err(err(format!("blendshape {} has {} indices and {} deltas", b.name, b.indices.len(), b.deltas.len())));
+                return Err(err(format!(
+                    "blendshape {} has {} indices and {} deltas",
+                    b.name,
+                    b.indices.len(),
+                    b.deltas.len()
+                )));
             }
-            if b.indices.windows(2).any(|w| w[0] >= w[1]) || b.indices.last().is_some_and(|&i| i as usize >= n) {
-                return Err(err(format!("blendshape {} has unsorted or out-of-range vertex indices", b.name)));
+            if b.indices.windows(2).any(|w| w[0] >= w[1])
+                || b.indices.last().is_some_and(|&i| i as usize >= n)
+            {
+                return Err(err(format!(
+                    "blendshape {} has unsorted or out-of-range vertex indices",
+                    b.name
+                )));
             }
             if b.deltas.iter().any(|d| !d.is_finite()) {
-                return Err(err(format!("blendshape {} has a non-finite (NaN or infinite) delta", b.name)));
+                return Err(err(format!(
+                    "blendshape {} has a non-finite (NaN or infinite) delta",
+                    b.name
+                )));
             }
         }
         if parts.sample_region.is_empty() {
@@ -285,7 +325,15 @@ impl Rig {
             .map(|b| deform::chunk_starts(&b.indices, n))
             .collect();
 
-        Ok(Rig { parts, sample_triangles, normal_group, group_tri_start, group_tris, group_count, chunk_starts })
+        Ok(Rig {
+            parts,
+            sample_triangles,
+            normal_group,
+            group_tri_start,
+            group_tris,
+            group_count,
+            chunk_starts,
+        })
     }
 
     /// Loads a rig: `default` gives the built-in actor, anything else is a glTF 2.0 file
@@ -335,7 +383,11 @@ impl Rig {
         self.parts.blendshapes.len()
     }
     pub fn blendshape_names(&self) -> Vec<String> {
-        self.parts.blendshapes.iter().map(|b| b.name.clone()).collect()
+        self.parts
+            .blendshapes
+            .iter()
+            .map(|b| b.name.clone())
+            .collect()
     }
     /// Index of the blendshape with this name.
     pub fn blendshape_index(&self, name: &str) -> Option<usize> {
@@ -366,12 +418,22 @@ impl Rig {
 
     /// Bounds of the neutral sample region, mm.
     pub fn sample_region_bounds(&self) -> (Vec3, Vec3) {
-        bounds_of(self.parts.sample_region.iter().map(|&i| self.parts.positions[i as usize]))
+        bounds_of(
+            self.parts
+                .sample_region
+                .iter()
+                .map(|&i| self.parts.positions[i as usize]),
+        )
     }
 
     /// Centroid of the neutral sample region, mm: where camera presets aim.
     pub fn face_center(&self) -> Vec3 {
-        let s: Vec3 = self.parts.sample_region.iter().map(|&i| self.parts.positions[i as usize]).sum();
+        let s: Vec3 = self
+            .parts
+            .sample_region
+            .iter()
+            .map(|&i| self.parts.positions[i as usize])
+            .sum();
         s / self.parts.sample_region.len() as f32
     }
 
@@ -382,7 +444,9 @@ impl Rig {
             .iter()
             .map(|&t| {
                 let [a, b, c] = self.parts.triangles[t as usize];
-                0.5 * (p[b as usize] - p[a as usize]).cross(p[c as usize] - p[a as usize]).length()
+                0.5 * (p[b as usize] - p[a as usize])
+                    .cross(p[c as usize] - p[a as usize])
+                    .length()
             })
             .sum()
     }
@@ -395,12 +459,21 @@ impl Rig {
                 .split_once('=')
                 .ok_or_else(|| Error::invalid("weights", format!("{item:?} is not name=value")))?;
             let j = self.blendshape_index(name.trim()).ok_or_else(|| {
-                Error::invalid("weights", format!("the rig {} has no blendshape {:?}", self.name(), name.trim()))
+                Error::invalid(
+                    "weights",
+                    format!(
+                        "the rig {} has no blendshape {:?}",
+                        self.name(),
+                        name.trim()
+                    ),
+                )
             })?;
-            let v: f32 = value
-                .trim()
-                .parse()
-                .map_err(|_| Error::invalid("weights", format!("{value:?} is not a number (in {item:?})")))?;
+            let v: f32 = value.trim().parse().map_err(|_| {
+                Error::invalid(
+                    "weights",
+                    format!("{value:?} is not a number (in {item:?})"),
+                )
+            })?;
             if !v.is_finite() {
                 return Err(Error::invalid("weights", format!("{item:?} is not finite")));
             }
@@ -411,7 +484,10 @@ impl Rig {
 }
 
 fn bounds_of(it: impl Iterator<Item = Vec3>) -> (Vec3, Vec3) {
-    it.fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), p| (lo.min(p), hi.max(p)))
+    it.fold(
+        (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+        |(lo, hi), p| (lo.min(p), hi.max(p)),
+    )
 }
 
 /// Groups vertices of the same primitive that share a neutral position exactly.
@@ -420,7 +496,9 @@ fn weld_groups(parts: &RigParts) -> (Vec<u32>, usize) {
     // Each vertex belongs to the primitive of the first triangle that uses it.
     let mut prim_of = vec![u32::MAX; n];
     for (pi, p) in parts.primitives.iter().enumerate() {
-        for t in &parts.triangles[p.first_triangle as usize..(p.first_triangle + p.triangle_count) as usize] {
+        for t in &parts.triangles
+            [p.first_triangle as usize..(p.first_triangle + p.triangle_count) as usize]
+        {
             for &i in t {
                 if prim_of[i as usize] == u32::MAX {
                     prim_of[i as usize] = pi as u32;

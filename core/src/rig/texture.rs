@@ -9,7 +9,11 @@ pub const LUMA: [f32; 3] = [0.2126, 0.7152, 0.0722];
 /// sRGB transfer function, decoded to linear in [0, 1].
 #[inline]
 pub fn srgb_to_linear(c: f32) -> f32 {
-    if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) }
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
 }
 
 /// One mip level: `width × height` texels, row-major, texel (0,0) at the image's top-left
@@ -34,7 +38,13 @@ pub struct Texture {
 impl Texture {
     /// Builds a texture from 8-bit RGBA texels. `srgb` says whether the colour channels are
     /// sRGB-encoded (glTF `baseColorTexture` is); alpha is always linear.
-    pub fn from_rgba8(name: &str, width: u32, height: u32, rgba: &[u8], srgb: bool) -> Result<Self> {
+    pub fn from_rgba8(
+        name: &str,
+        width: u32,
+        height: u32,
+        rgba: &[u8],
+        srgb: bool,
+    ) -> Result<Self> {
         let n = width as usize * height as usize;
         if width == 0 || height == 0 {
             return Err(Error::image(name, "texture has zero size"));
@@ -42,7 +52,11 @@ impl Texture {
         if rgba.len() != n * 4 {
             return Err(Error::image(
                 name,
-                format!("expected {} bytes of RGBA for {width}×{height}, got {}", n * 4, rgba.len()),
+                format!(
+                    "expected {} bytes of RGBA for {width}×{height}, got {}",
+                    n * 4,
+                    rgba.len()
+                ),
             ));
         }
         let mut lut = [0f32; 256];
@@ -54,24 +68,58 @@ impl Texture {
         let mut alpha = Vec::with_capacity(n);
         let mut translucent = false;
         for px in rgba.chunks_exact(4) {
-            luma.push(LUMA[0] * lut[px[0] as usize] + LUMA[1] * lut[px[1] as usize] + LUMA[2] * lut[px[2] as usize]);
+            luma.push(
+                LUMA[0] * lut[px[0] as usize]
+                    + LUMA[1] * lut[px[1] as usize]
+                    + LUMA[2] * lut[px[2] as usize],
+            );
             alpha.push(px[3] as f32 / 255.0);
             translucent |= px[3] != 255;
         }
-        let base = TextureLevel { width, height, luma, alpha: translucent.then_some(alpha) };
+        let base = TextureLevel {
+            width,
+            height,
+            luma,
+            alpha: translucent.then_some(alpha),
+        };
         Ok(Self::from_level(name, base))
     }
 
     /// Builds a texture from linear luminance (and optional alpha) texels.
-    pub fn from_luma(name: &str, width: u32, height: u32, luma: Vec<f32>, alpha: Option<Vec<f32>>) -> Result<Self> {
+    pub fn from_luma(
+        name: &str,
+        width: u32,
+        height: u32,
+        luma: Vec<f32>,
+        alpha: Option<Vec<f32>>,
+    ) -> Result<Self> {
         let n = width as usize * height as usize;
-        if width == 0 || height == 0 || luma.len() != n || alpha.as_ref().is_some_and(|a| a.len() != n) {
-            return Err(Error::image(name, format!("texel count does not match {width}×{height}")));
+        if width == 0
+            || height == 0
+            || luma.len() != n
+            || alpha.as_ref().is_some_and(|a| a.len() != n)
+        {
+            return Err(Error::image(
+                name,
+                format!("texel count does not match {width}×{height}"),
+            ));
         }
-        if luma.iter().chain(alpha.iter().flatten()).any(|v| !v.is_finite()) {
+        if luma
+            .iter()
+            .chain(alpha.iter().flatten())
+            .any(|v| !v.is_finite())
+        {
             return Err(Error::image(name, "texture has non-finite texels"));
         }
-        Ok(Self::from_level(name, TextureLevel { width, height, luma, alpha }))
+        Ok(Self::from_level(
+            name,
+            TextureLevel {
+                width,
+                height,
+                luma,
+                alpha,
+            },
+        ))
     }
 
     fn from_level(name: &str, base: TextureLevel) -> Self {
@@ -84,7 +132,10 @@ impl Texture {
             let next = downsample(prev);
             levels.push(next);
         }
-        Texture { name: name.to_string(), levels }
+        Texture {
+            name: name.to_string(),
+            levels,
+        }
     }
 
     pub fn width(&self) -> u32 {
@@ -111,7 +162,10 @@ fn downsample(src: &TextureLevel) -> TextureLevel {
         0.25 * (buf[y0 * sw + x0] + buf[y0 * sw + x1] + buf[y1 * sw + x0] + buf[y1 * sw + x1])
     };
     let mut luma = Vec::with_capacity(w as usize * h as usize);
-    let mut alpha = src.alpha.as_ref().map(|_| Vec::with_capacity(w as usize * h as usize));
+    let mut alpha = src
+        .alpha
+        .as_ref()
+        .map(|_| Vec::with_capacity(w as usize * h as usize));
     for y in 0..h as usize {
         for x in 0..w as usize {
             luma.push(sample(&src.luma, x, y));
@@ -120,7 +174,12 @@ fn downsample(src: &TextureLevel) -> TextureLevel {
             }
         }
     }
-    TextureLevel { width: w, height: h, luma, alpha }
+    TextureLevel {
+        width: w,
+        height: h,
+        luma,
+        alpha,
+    }
 }
 
 #[cfg(test)]
