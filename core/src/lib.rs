@@ -6,6 +6,7 @@
 pub mod assets;
 pub mod camera;
 pub mod error;
+pub mod render;
 pub mod rig;
 
 pub use error::{Error, Result};

@@ -15,12 +15,17 @@
 //!
 //! Everything else (normals, other attributes, animations, skins) is ignored: normals are
 //! recomputed after deformation.
+//!
+//! Malformed files give an error, never a panic: accessors are checked (element type, ranges,
+//! strides, sparse indices) before the glTF crate reads them, the node hierarchy must be a
+//! forest, and a rig may have at most 2²⁴ vertices and 2²⁷ vertices × morph targets.
 
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
 use glam::{Mat3, Mat4, Vec2, Vec3};
+use gltf::accessor::{DataType, Dimensions};
 use gltf::mesh::Mode;
 use gltf::mesh::Semantic;
 
@@ -31,6 +36,12 @@ use crate::{Error, Result};
 
 /// glTF is in metres; ferncap works in millimetres.
 const METRES_TO_MM: f32 = 1000.0;
+
+/// The most elements an accessor may have (16.7 M vertices is far beyond any face rig); a
+/// sparse accessor without a buffer view is otherwise unbounded by the file's size.
+const MAX_ELEMENTS: usize = 1 << 24;
+/// The most vertices × morph targets (dense deltas are built while importing: 1.6 GB).
+const MAX_DELTAS: usize = 1 << 27;
 
 /// Imports a rig from a `.glb` or `.gltf` file.
 pub fn import(path: &Path) -> Result<Rig> {
@@ -43,9 +54,34 @@ pub fn import(path: &Path) -> Result<Rig> {
 /// against `base`.
 pub fn import_bytes(bytes: &[u8], what: &str, base: Option<&Path>) -> Result<Rig> {
     let err = |m: String| Error::rig(what, m);
-    let gltf = gltf::Gltf::from_slice(bytes)
+    // The glTF crate subtracts 12 from the GLB header's length unchecked, and reads past it.
+    let mut bytes = bytes;
+    if bytes.len() >= 12 && bytes.starts_with(b"glTF") {
+        let len = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize;
+        if len < 12 {
+            return Err(err(format!(
+                "is not a valid glTF 2.0 file: the GLB header gives a length of {len} bytes"
+            )));
+        }
+        bytes = &bytes[..len.min(bytes.len())];
+    }
+    let gltf = gltf::Gltf::from_slice_without_validation(bytes)
         .map_err(|e| err(format!("is not a valid glTF 2.0 file: {e}")))?;
+    validate(gltf.document.as_json())
+        .map_err(|m| err(format!("is not a valid glTF 2.0 file: {m}")))?;
     let doc = gltf.document;
+    // The glTF crate unwraps the percent-decoding of relative buffer URIs.
+    for buffer in doc.buffers() {
+        if let gltf::buffer::Source::Uri(uri) = buffer.source()
+            && !uri.contains(':')
+            && String::from_utf8(percent_decode_bytes(uri)).is_err()
+        {
+            return Err(err(format!(
+                "buffer {} URI {uri:?} is not valid percent-encoded UTF-8",
+                buffer.index()
+            )));
+        }
+    }
     let buffers = gltf::import_buffers(&doc, base, gltf.blob)
         .map_err(|e| err(format!("buffer data: {e}")))?;
     let name = Path::new(what)
@@ -72,6 +108,36 @@ pub fn import_bytes(bytes: &[u8], what: &str, base: Option<&Path>) -> Result<Rig
     Rig::from_parts(b.parts)
 }
 
+/// The glTF crate's validation, after the one check its own validation assumes: the
+/// primitive hook indexes `accessors` with the POSITION attribute unchecked.
+fn validate(root: &gltf::json::Root) -> std::result::Result<(), String> {
+    use gltf::json::validation::Validate;
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            if let Some(i) = prim
+                .attributes
+                .values()
+                .map(|i| i.value())
+                .find(|&i| i >= root.accessors.len())
+            {
+                return Err(format!(
+                    "mesh {m} primitive {p} uses accessor {i}, but there are {}",
+                    root.accessors.len()
+                ));
+            }
+        }
+    }
+    let mut errors = Vec::new();
+    root.validate(root, gltf::json::Path::new, &mut |path, e| {
+        errors.push(format!("{}: {e}", path()))
+    });
+    if errors.is_empty() {
+        Ok(())
+    } else {
+        Err(format!("invalid glTF: {}", errors.join("; ")))
+    }
+}
+
 fn empty_parts(name: String) -> RigParts {
     RigParts {
         name,
@@ -86,6 +152,37 @@ fn empty_parts(name: String) -> RigParts {
         landmarks: None,
     }
 }
+
+/// The element types an accessor may have, and how to say so.
+struct Kind {
+    allowed: &'static [(DataType, Dimensions)],
+    describe: &'static str,
+}
+
+const VEC3: Kind = Kind {
+    allowed: &[(DataType::F32, Dimensions::Vec3)],
+    describe: "float VEC3",
+};
+const SCALAR: Kind = Kind {
+    allowed: &[(DataType::F32, Dimensions::Scalar)],
+    describe: "float SCALAR",
+};
+const TEXCOORD: Kind = Kind {
+    allowed: &[
+        (DataType::F32, Dimensions::Vec2),
+        (DataType::U8, Dimensions::Vec2),
+        (DataType::U16, Dimensions::Vec2),
+    ],
+    describe: "VEC2 of float, unsigned byte or unsigned short",
+};
+const INDICES: Kind = Kind {
+    allowed: &[
+        (DataType::U8, Dimensions::Scalar),
+        (DataType::U16, Dimensions::Scalar),
+        (DataType::U32, Dimensions::Scalar),
+    ],
+    describe: "SCALAR of unsigned byte, short or int",
+};
 
 struct Builder<'a> {
     what: &'a str,
@@ -116,19 +213,45 @@ impl<'a> Builder<'a> {
             .doc
             .default_scene()
             .or_else(|| self.doc.scenes().next());
-        let mut nodes = Vec::new();
-        match scene {
-            Some(s) => {
-                for n in s.nodes() {
-                    collect_nodes(n, Mat4::IDENTITY, &mut nodes);
-                }
-            }
+        let roots: Vec<gltf::Node<'a>> = match scene {
+            Some(s) => s.nodes().collect(),
             None => {
+                // no scene: every node that is nobody's child
+                let mut is_child = vec![false; self.doc.nodes().len()];
                 for n in self.doc.nodes() {
-                    let m = Mat4::from_cols_array_2d(&n.transform().matrix());
-                    nodes.push((n, m));
+                    for c in n.children() {
+                        if let Some(f) = is_child.get_mut(c.index()) {
+                            *f = true;
+                        }
+                    }
                 }
+                self.doc
+                    .nodes()
+                    .filter(|n| !is_child.get(n.index()).copied().unwrap_or(true))
+                    .collect()
             }
+        };
+        // Depth-first, iteratively: validation does not reject cycles, which would recurse
+        // without end. Each node may be reached once (glTF: the hierarchy is a forest).
+        let mut seen = vec![false; self.doc.nodes().len()];
+        let mut stack: Vec<(gltf::Node<'a>, Mat4)> = roots
+            .into_iter()
+            .rev()
+            .map(|n| (n, Mat4::IDENTITY))
+            .collect();
+        let mut nodes = Vec::new();
+        while let Some((node, parent)) = stack.pop() {
+            let i = node.index();
+            if seen.get(i) != Some(&false) {
+                return Err(self.err(format!(
+                    "node {i} is reached twice: the node hierarchy has a cycle or a node with two parents"
+                )));
+            }
+            seen[i] = true;
+            let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
+            let children: Vec<_> = node.children().collect();
+            stack.extend(children.into_iter().rev().map(|c| (c, world)));
+            nodes.push((node, world));
         }
         let mesh_nodes: Vec<_> = nodes
             .into_iter()
@@ -136,6 +259,25 @@ impl<'a> Builder<'a> {
             .collect();
         if mesh_nodes.is_empty() {
             return Err(self.err("has no mesh"));
+        }
+        // Bound memory before reading anything: accessor counts are bounded, but not how often
+        // nodes instance a mesh, nor how many (data-free, sparse) targets a mesh has.
+        let (mut vertices, mut targets) = (0usize, 0usize);
+        for (node, _) in &mesh_nodes {
+            let mut seen = std::collections::HashSet::new();
+            for p in node.mesh().iter().flat_map(|m| m.primitives()) {
+                if let Some(a) = p.get(&Semantic::Positions)
+                    && seen.insert(a.index())
+                {
+                    vertices = vertices.saturating_add(a.count());
+                    targets = targets.max(p.morph_targets().count());
+                }
+            }
+        }
+        if vertices > MAX_ELEMENTS || vertices.saturating_mul(targets) > MAX_DELTAS {
+            return Err(self.err(format!(
+                "is too large: {vertices} vertices and {targets} morph targets (at most {MAX_ELEMENTS} vertices and {MAX_DELTAS} vertices × targets are supported)"
+            )));
         }
         for (node, world) in &mesh_nodes {
             if let Some(mesh) = node.mesh() {
@@ -177,33 +319,136 @@ impl<'a> Builder<'a> {
         move |b: gltf::Buffer<'_>| buffers.get(b.index()).map(|d| &d.0[..])
     }
 
-    fn check_accessor(&self, a: &gltf::Accessor<'_>, what: &str) -> Result<()> {
-        if a.count() == 0 {
-            return Err(self.err(format!("{what} accessor {} is empty", a.index())));
-        }
-        if let Some(s) = a.sparse()
-            && s.count() == 0
-        {
+    /// Checks everything the glTF crate's readers assume (and would panic on, or allocate
+    /// without bound for): the element type, a bounded count, a stride no smaller than an
+    /// element, data inside its buffer view and the view inside its buffer, sparse indices
+    /// strictly increasing and in range.
+    fn check_accessor(&self, a: &gltf::Accessor<'_>, what: &str, kind: &Kind) -> Result<()> {
+        let what = format!("{what} accessor {}", a.index());
+        let (ty, dims) = (a.data_type(), a.dimensions());
+        if !kind.allowed.iter().any(|&(t, d)| t == ty && d == dims) {
             return Err(self.err(format!(
-                "{what} accessor {} has an empty sparse section",
-                a.index()
+                "{what} must be {} (it is {ty:?} {dims:?})",
+                kind.describe
             )));
         }
-        if a.view().is_none() && a.sparse().is_none() {
-            return Err(self.err(format!("{what} accessor {} has no data", a.index())));
+        let count = a.count();
+        if count == 0 {
+            return Err(self.err(format!("{what} is empty")));
+        }
+        if count > MAX_ELEMENTS {
+            return Err(self.err(format!(
+                "{what} has {count} elements, more than the {MAX_ELEMENTS} supported"
+            )));
+        }
+        let elem = a.size();
+        if let Some(view) = a.view() {
+            self.check_range(&view, a.offset(), elem, count, &what)?;
+        }
+        match a.sparse() {
+            Some(s) => {
+                let n = s.count();
+                if n == 0 {
+                    return Err(self.err(format!("{what} has an empty sparse section")));
+                }
+                if n > count {
+                    return Err(
+                        self.err(format!("{what} has {n} sparse values for {count} elements"))
+                    );
+                }
+                let values = s.values();
+                self.check_range(
+                    &values.view(),
+                    values.offset(),
+                    elem,
+                    n,
+                    &format!("{what} sparse values"),
+                )?;
+                let indices = s.indices();
+                let size = indices.index_type().size();
+                let view = indices.view();
+                let bytes = self.check_range(
+                    &view,
+                    indices.offset(),
+                    size,
+                    n,
+                    &format!("{what} sparse indices"),
+                )?;
+                let stride = view.stride().unwrap_or(size);
+                let mut prev: Option<usize> = None;
+                for k in 0..n {
+                    let b = &bytes[k * stride..k * stride + size];
+                    let i = match size {
+                        1 => b[0] as usize,
+                        2 => u16::from_le_bytes([b[0], b[1]]) as usize,
+                        _ => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize,
+                    };
+                    if i >= count || prev.is_some_and(|p| i <= p) {
+                        return Err(self.err(format!(
+                            "{what} sparse indices must increase strictly and stay below {count} (index {k} is {i})"
+                        )));
+                    }
+                    prev = Some(i);
+                }
+            }
+            None if a.view().is_none() => {
+                return Err(self.err(format!("{what} has no data")));
+            }
+            None => {}
         }
         Ok(())
+    }
+
+    /// Checks that `count` elements of `elem` bytes, `byteStride` apart, from `offset` in
+    /// `view`, lie inside the view, and the view inside its buffer; returns those bytes.
+    fn check_range(
+        &self,
+        view: &gltf::buffer::View<'_>,
+        offset: usize,
+        elem: usize,
+        count: usize,
+        what: &str,
+    ) -> Result<&'a [u8]> {
+        let stride = view.stride().unwrap_or(elem);
+        if stride < elem {
+            return Err(self.err(format!(
+                "{what}: byteStride {stride} is smaller than an element ({elem} bytes)"
+            )));
+        }
+        let buffer: &'a [u8] = self
+            .buffers
+            .get(view.buffer().index())
+            .map_or(&[], |b| &b.0[..]);
+        let start = view.offset();
+        let view_bytes = start
+            .checked_add(view.length())
+            .and_then(|end| buffer.get(start..end))
+            .ok_or_else(|| {
+                self.err(format!(
+                    "{what}: buffer view {} lies outside its buffer",
+                    view.index()
+                ))
+            })?;
+        stride
+            .checked_mul(count - 1)
+            .and_then(|n| n.checked_add(offset))
+            .and_then(|n| n.checked_add(elem))
+            .and_then(|end| view_bytes.get(offset..end))
+            .ok_or_else(|| {
+                self.err(format!(
+                    "{what} reads outside its buffer view {}",
+                    view.index()
+                ))
+            })
     }
 
     fn read_f32s<T: gltf::accessor::Item + Copy>(
         &self,
         a: gltf::Accessor<'a>,
         what: &str,
+        kind: &Kind,
     ) -> Result<Vec<T>> {
-        self.check_accessor(&a, what)?;
-        if a.data_type() != gltf::accessor::DataType::F32 {
-            return Err(self.err(format!("{what} accessor {} must be float", a.index())));
-        }
+        self.check_accessor(&a, what, kind)?;
         let count = a.count();
         let it = gltf::accessor::Iter::<T>::new(a, self.get_buffer())
             .ok_or_else(|| self.err(format!("{what} data is missing or truncated")))?;
@@ -231,7 +476,7 @@ impl<'a> Builder<'a> {
         let flip = linear.determinant() < 0.0;
         let mut vertex_base: HashMap<usize, u32> = HashMap::new();
         let mut target_count: Option<usize> = None;
-        let mut first_prim_base: Option<u32> = None;
+        let mut first_prim: Option<(u32, u32)> = None; // (base, vertex count)
         for (pi, prim) in mesh.primitives().enumerate() {
             let pname = format!("{mesh_name} primitive {pi}");
             if prim.mode() != Mode::Triangles {
@@ -293,13 +538,13 @@ impl<'a> Builder<'a> {
                     b
                 }
             };
-            if first_prim_base.is_none() {
-                first_prim_base = Some(base);
-            }
             let vcount = prim
                 .get(&Semantic::Positions)
                 .map(|a| a.count())
                 .unwrap_or(0) as u32;
+            if first_prim.is_none() {
+                first_prim = Some((base, vcount));
+            }
             self.add_triangles(&prim, base, vcount, flip, &pname)?;
             if self.parts.primitives.len() == 1 && self.first_primitive_vertices.is_empty() {
                 self.first_primitive_vertices = (base..base + vcount).collect();
@@ -311,8 +556,13 @@ impl<'a> Builder<'a> {
                     "mesh {mesh_name} extras.landmarks68 is not a list of vertex indices"
                 ))
             })?;
-            let base = first_prim_base.unwrap_or(0);
-            self.parts.landmarks = Some(idx.into_iter().map(|i| i.saturating_add(base)).collect());
+            let (base, count) = first_prim.unwrap_or((0, 0));
+            if let Some(&bad) = idx.iter().find(|&&i| i >= count) {
+                return Err(self.err(format!(
+                    "mesh {mesh_name} extras.landmarks68 indexes vertex {bad}, but the mesh's first primitive has {count}"
+                )));
+            }
+            self.parts.landmarks = Some(idx.into_iter().map(|i| i + base).collect());
         }
         Ok(())
     }
@@ -327,7 +577,7 @@ impl<'a> Builder<'a> {
         pname: &str,
     ) -> Result<u32> {
         let base = self.parts.positions.len() as u32;
-        let positions = self.read_f32s::<[f32; 3]>(pos_acc, &format!("{pname} POSITION"))?;
+        let positions = self.read_f32s::<[f32; 3]>(pos_acc, &format!("{pname} POSITION"), &VEC3)?;
         let n = positions.len();
         for p in &positions {
             self.parts
@@ -336,7 +586,7 @@ impl<'a> Builder<'a> {
         }
         let uvs = match prim.get(&Semantic::TexCoords(0)) {
             Some(a) => {
-                self.check_accessor(&a, "TEXCOORD_0")?;
+                self.check_accessor(&a, &format!("{pname} TEXCOORD_0"), &TEXCOORD)?;
                 let reader = prim.reader(self.get_buffer());
                 let uv: Vec<Vec2> = reader
                     .read_tex_coords(0)
@@ -369,7 +619,7 @@ impl<'a> Builder<'a> {
                                 format!("{what} has {} deltas for {n} vertices", a.count()),
                             ));
                         }
-                        self.read_f32s::<[f32; 3]>(a, &what)?
+                        self.read_f32s::<[f32; 3]>(a, &what, &VEC3)?
                     };
                     let dense = &mut self.deltas[k];
                     dense.extend(
@@ -390,7 +640,7 @@ impl<'a> Builder<'a> {
                             a.count()
                         )));
                     }
-                    Some(self.read_f32s::<f32>(a, &format!("{pname} _{attr}"))?)
+                    Some(self.read_f32s::<f32>(a, &format!("{pname} _{attr}"), &SCALAR)?)
                 }
                 None => None,
             };
@@ -425,7 +675,7 @@ impl<'a> Builder<'a> {
     ) -> Result<()> {
         let indices: Vec<u32> = match prim.indices() {
             Some(a) => {
-                self.check_accessor(&a, &format!("{pname} indices"))?;
+                self.check_accessor(&a, &format!("{pname} indices"), &INDICES)?;
                 let reader = prim.reader(self.get_buffer());
                 reader
                     .read_indices()
@@ -435,7 +685,7 @@ impl<'a> Builder<'a> {
             }
             None => (0..vcount).collect(),
         };
-        if indices.len() % 3 != 0 {
+        if !indices.len().is_multiple_of(3) {
             return Err(self.err(format!(
                 "{pname} has {} indices, not a multiple of 3",
                 indices.len()
@@ -468,21 +718,20 @@ impl<'a> Builder<'a> {
     }
 
     fn material(&mut self, m: gltf::Material<'a>, has_uv: bool, pname: &str) -> Result<u32> {
+        let pbr = m.pbr_metallic_roughness();
+        // before the cache: every primitive drawn with a textured material needs UVs
+        if !has_uv && pbr.base_color_texture().is_some() {
+            return Err(self.err(format!("{pname} has a baseColorTexture but no TEXCOORD_0")));
+        }
         if let Some(&i) = self.materials.get(&m.index()) {
             return Ok(i);
         }
-        let pbr = m.pbr_metallic_roughness();
         let factor = pbr.base_color_factor();
         if factor.iter().any(|v| !v.is_finite()) {
             return Err(self.err(format!("{pname} material has a non-finite baseColorFactor")));
         }
         let texture = match pbr.base_color_texture() {
             Some(info) => {
-                if !has_uv {
-                    return Err(
-                        self.err(format!("{pname} has a baseColorTexture but no TEXCOORD_0"))
-                    );
-                }
                 if info.tex_coord() != 0 {
                     return Err(self.err(format!(
                         "{pname} baseColorTexture uses TEXCOORD_{}; only 0 is supported",
@@ -524,18 +773,33 @@ impl<'a> Builder<'a> {
             .name()
             .map(str::to_string)
             .unwrap_or_else(|| format!("image {}", img.index()));
-        let bytes: Vec<u8> = match img.source() {
-            gltf::image::Source::View { view, .. } => {
+        // From the JSON: `Image::source` unwraps `mimeType` (for a bufferView) and `uri`
+        // (otherwise), which validation does not require; the bytes are sniffed anyway.
+        let json = self.doc.as_json().images.get(img.index());
+        let view = json
+            .and_then(|j| j.buffer_view)
+            .map(|v| self.doc.views().nth(v.value()));
+        let uri = json.and_then(|j| j.uri.as_deref());
+        let bytes: Vec<u8> = match (view, uri) {
+            (Some(view), _) => {
+                let view =
+                    view.ok_or_else(|| self.err(format!("texture {label}: missing buffer view")))?;
                 let buf = self
                     .buffers
                     .get(view.buffer().index())
-                    .ok_or_else(|| self.err(format!("{label}: missing buffer")))?;
-                buf.0
-                    .get(view.offset()..view.offset() + view.length())
-                    .ok_or_else(|| self.err(format!("{label}: image data is truncated")))?
+                    .ok_or_else(|| self.err(format!("texture {label}: missing buffer")))?;
+                view.offset()
+                    .checked_add(view.length())
+                    .and_then(|end| buf.0.get(view.offset()..end))
+                    .ok_or_else(|| self.err(format!("texture {label}: image data is truncated")))?
                     .to_vec()
             }
-            gltf::image::Source::Uri { uri, .. } => {
+            (None, None) => {
+                return Err(self.err(format!(
+                    "texture {label} has neither a uri nor a bufferView"
+                )));
+            }
+            (None, Some(uri)) => {
                 if let Some(rest) = uri.strip_prefix("data:") {
                     let (_, b64) = rest
                         .split_once(";base64,")
@@ -572,35 +836,30 @@ impl<'a> Builder<'a> {
     }
 }
 
-fn collect_nodes<'a>(node: gltf::Node<'a>, parent: Mat4, out: &mut Vec<(gltf::Node<'a>, Mat4)>) {
-    if out.len() > 100_000 {
-        return; // cyclic or absurd hierarchies are rejected by validation; this bounds recursion
-    }
-    let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
-    out.push((node.clone(), world));
-    for c in node.children() {
-        collect_nodes(c, world, out);
-    }
-}
-
-fn percent_decode(s: &str) -> String {
+/// `%XX` (two hex digits) decoded; anything else, a lone `%` included, kept as it is (as the
+/// glTF crate's own decoder does).
+fn percent_decode_bytes(s: &str) -> Vec<u8> {
+    let hex = |c: u8| (c as char).to_digit(16);
     let b = s.as_bytes();
     let mut out = Vec::with_capacity(b.len());
     let mut i = 0;
     while i < b.len() {
         if b[i] == b'%'
             && i + 2 < b.len()
-            && let Ok(v) =
-                u8::from_str_radix(std::str::from_utf8(&b[i + 1..i + 3]).unwrap_or("zz"), 16)
+            && let (Some(h), Some(l)) = (hex(b[i + 1]), hex(b[i + 2]))
         {
-            out.push(v);
+            out.push((h * 16 + l) as u8);
             i += 3;
             continue;
         }
         out.push(b[i]);
         i += 1;
     }
-    String::from_utf8_lossy(&out).into_owned()
+    out
+}
+
+fn percent_decode(s: &str) -> String {
+    String::from_utf8_lossy(&percent_decode_bytes(s)).into_owned()
 }
 
 fn decode_base64(s: &str) -> Option<Vec<u8>> {

@@ -16,7 +16,7 @@ use std::sync::Arc;
 use glam::{Vec2, Vec3};
 
 pub use deform::DeformedMesh;
-pub use texture::{LUMA, Texture, TextureLevel, srgb_to_linear};
+pub use texture::{LUMA, TEXEL_SCALE, Texture, TextureLevel, srgb_to_linear};
 
 use crate::{Error, Result};
 

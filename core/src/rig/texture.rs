@@ -17,15 +17,52 @@ pub fn srgb_to_linear(c: f32) -> f32 {
 }
 
 /// One mip level: `width × height` texels, row-major, texel (0,0) at the image's top-left
-/// (glTF UV (0,0)).
+/// (glTF UV (0,0)). Values are 16-bit fixed point ([`TEXEL_SCALE`] = 1.0): half the memory
+/// traffic of f32 in the renderer's texture fetches, and far finer than 8-bit input.
 #[derive(Clone, Debug)]
 pub struct TextureLevel {
     pub width: u32,
     pub height: u32,
-    /// Linear luminance (albedo) in [0, 1].
-    pub luma: Vec<f32>,
-    /// Alpha in [0, 1], present only when the texture has a non-opaque alpha channel.
-    pub alpha: Option<Vec<f32>>,
+    /// Linear luminance (albedo), [0, 1] × [`TEXEL_SCALE`].
+    pub luma: Vec<u16>,
+    /// Alpha, [0, 1] × [`TEXEL_SCALE`], present only when the texture has a non-opaque alpha
+    /// channel.
+    pub alpha: Option<Vec<u16>>,
+}
+
+/// The texel value that stands for 1.0.
+pub const TEXEL_SCALE: f32 = 65535.0;
+
+/// A level while the mip chain is built, in f32.
+struct LevelF32 {
+    width: u32,
+    height: u32,
+    luma: Vec<f32>,
+    alpha: Option<Vec<f32>>,
+}
+
+impl LevelF32 {
+    fn quantise(&self) -> TextureLevel {
+        let q = |v: &Vec<f32>| {
+            v.iter()
+                .map(|&x| (x.clamp(0.0, 1.0) * TEXEL_SCALE + 0.5) as u16)
+                .collect()
+        };
+        TextureLevel {
+            width: self.width,
+            height: self.height,
+            luma: q(&self.luma),
+            alpha: self.alpha.as_ref().map(q),
+        }
+    }
+}
+
+impl TextureLevel {
+    /// Luminance of texel `i` in [0, 1].
+    #[inline]
+    pub fn luma_at(&self, i: usize) -> f32 {
+        self.luma[i] as f32 / TEXEL_SCALE
+    }
 }
 
 /// A mip-mapped luminance (+ alpha) texture. Level 0 is full resolution.
@@ -76,7 +113,7 @@ impl Texture {
             alpha.push(px[3] as f32 / 255.0);
             translucent |= px[3] != 255;
         }
-        let base = TextureLevel {
+        let base = LevelF32 {
             width,
             height,
             luma,
@@ -113,7 +150,7 @@ impl Texture {
         }
         Ok(Self::from_level(
             name,
-            TextureLevel {
+            LevelF32 {
                 width,
                 height,
                 luma,
@@ -122,15 +159,12 @@ impl Texture {
         ))
     }
 
-    fn from_level(name: &str, base: TextureLevel) -> Self {
-        let mut levels = vec![base];
-        loop {
-            let prev = levels.last().expect("at least one level");
-            if prev.width == 1 && prev.height == 1 {
-                break;
-            }
-            let next = downsample(prev);
-            levels.push(next);
+    fn from_level(name: &str, base: LevelF32) -> Self {
+        let mut levels = vec![base.quantise()];
+        let mut prev = base;
+        while prev.width > 1 || prev.height > 1 {
+            prev = downsample(&prev);
+            levels.push(prev.quantise());
         }
         Texture {
             name: name.to_string(),
@@ -150,7 +184,7 @@ impl Texture {
 }
 
 /// 2×2 box filter (odd sizes clamp the last row/column).
-fn downsample(src: &TextureLevel) -> TextureLevel {
+fn downsample(src: &LevelF32) -> LevelF32 {
     let w = (src.width / 2).max(1);
     let h = (src.height / 2).max(1);
     let sw = src.width as usize;
@@ -174,7 +208,7 @@ fn downsample(src: &TextureLevel) -> TextureLevel {
             }
         }
     }
-    TextureLevel {
+    LevelF32 {
         width: w,
         height: h,
         luma,
@@ -194,14 +228,14 @@ mod tests {
         assert_eq!(t.levels.len(), 4);
         let last = t.levels.last().unwrap();
         assert_eq!((last.width, last.height), (1, 1));
-        assert!((last.luma[0] - mean).abs() < 1e-5);
+        assert!((last.luma_at(0) - mean).abs() < 1e-4);
     }
 
     #[test]
     fn rgba_rejects_wrong_length() {
         assert!(Texture::from_rgba8("t", 4, 4, &[0u8; 10], true).is_err());
         let t = Texture::from_rgba8("t", 1, 1, &[255, 255, 255, 255], true).unwrap();
-        assert!((t.levels[0].luma[0] - 1.0).abs() < 1e-5);
+        assert!((t.levels[0].luma_at(0) - 1.0).abs() < 1e-5);
         assert!(!t.has_alpha());
     }
 }

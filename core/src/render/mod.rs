@@ -1,0 +1,483 @@
+//! A CPU renderer for synthetic training and test images (§5).
+//!
+//! Lambertian shading with per-vertex SH9 irradiance ([`light`]), mip-mapped albedo textures,
+//! glTF `MASK` alpha, back-face culling, lens distortion and a sensor model ([`sensor`]).
+//! Output is GRAY8, one view per camera, stacked top to bottom in camera order.
+//!
+//! A frame is rendered in three steps: deform the rig ([`crate::rig::Rig::deform`]), shade its
+//! vertices once for all views ([`shade_vertices`]), then rasterise every view
+//! ([`ViewRenderer::render`]; [`Renderer`] does the views in parallel with rayon).
+//!
+//! The head transform `head` is the rig transform T of the face state: a head point x is
+//! seen at `E_c(R x + t)`. Lights live in rig space.
+
+pub mod light;
+mod raster;
+pub mod sensor;
+
+use glam::{Mat3, Vec3};
+use rayon::prelude::*;
+
+pub use light::{Environment, KeyLight, LIGHT_PRESETS, Lighting};
+pub use sensor::Sensor;
+
+use crate::camera::{Camera, CameraRig, Pose};
+use crate::rig::{DeformedMesh, Rig};
+use raster::{Bounds, Raster, ScreenVert};
+
+/// Everything about a render that is not the scene: the sensor and the background.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RenderSettings {
+    pub sensor: Sensor,
+    /// Linear radiance of empty pixels (a dim, flat background).
+    pub background: f32,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        RenderSettings {
+            sensor: Sensor::default(),
+            background: 0.04,
+        }
+    }
+}
+
+/// Per-vertex irradiance of a deformed mesh under `lighting`, with the head rotated by
+/// `head_rotation` (normals are rotated into rig space, where the lights are).
+pub fn shade_vertices(
+    mesh: &DeformedMesh,
+    head_rotation: Mat3,
+    lighting: &Lighting,
+    out: &mut Vec<f32>,
+) {
+    out.resize(mesh.normals.len(), 0.0);
+    out.par_chunks_mut(4096)
+        .zip(mesh.normals.par_chunks(4096))
+        .for_each(|(o, n)| {
+            for (s, n) in o.iter_mut().zip(n) {
+                *s = lighting.irradiance(head_rotation * *n);
+            }
+        });
+}
+
+/// Scratch buffers for rendering one view; reuse it across frames (no allocation once sized).
+#[derive(Default)]
+pub struct ViewRenderer {
+    width: usize,
+    height: usize,
+    raster: Raster,
+    color: Vec<f32>,
+    tmp: Vec<f32>,
+    verts: Vec<ScreenVert>,
+    /// Pixels touched by the previous render (the rest still holds the background).
+    dirty: Option<Bounds>,
+    background: f32,
+    covered: Bounds,
+}
+
+impl ViewRenderer {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    fn prepare(&mut self, cam: &Camera, background: f32) {
+        let (w, h) = (
+            cam.intrinsics.width as usize,
+            cam.intrinsics.height as usize,
+        );
+        if (w, h) != (self.width, self.height)
+            || self.background != background
+            || self.dirty.is_none()
+        {
+            self.width = w;
+            self.height = h;
+            self.raster.resize(w, h);
+            self.color.clear();
+            self.color.resize(w * h, background);
+            self.background = background;
+        } else if let Some(b) = self.dirty
+            && !b.is_empty()
+        {
+            // Blur spreads a few pixels past the covered area: clear with a margin.
+            let (x0, y0, x1, y1) = (
+                b.x0.saturating_sub(8),
+                b.y0.saturating_sub(8),
+                (b.x1 + 8).min(w),
+                (b.y1 + 8).min(h),
+            );
+            for y in y0..y1 {
+                self.color[y * w + x0..y * w + x1].fill(background);
+            }
+            self.raster.clear(&Bounds { x0, y0, x1, y1 });
+        }
+        self.raster.setups.clear();
+        self.dirty = Some(Bounds::EMPTY);
+        self.covered = Bounds::EMPTY;
+    }
+
+    fn project(&mut self, mesh: &DeformedMesh, head: &Pose, cam: &Camera) {
+        let full = cam.pose.compose(head);
+        self.verts
+            .resize(mesh.positions.len(), ScreenVert::default());
+        let k = &cam.intrinsics;
+        for (v, &p) in self.verts.iter_mut().zip(&mesh.positions) {
+            let c = full.apply(p);
+            *v = match k.project(c) {
+                Some(px) => ScreenVert {
+                    px,
+                    iz: 1.0 / c.z,
+                    cam: c,
+                },
+                None => ScreenVert {
+                    px: glam::Vec2::ZERO,
+                    iz: 0.0,
+                    cam: c,
+                },
+            };
+        }
+    }
+
+    fn visibility(&mut self, rig: &Rig) {
+        let bounds = self.raster.visibility(rig, &self.verts);
+        self.covered = bounds;
+        self.dirty = Some(bounds);
+    }
+
+    /// Renders one view of the deformed `mesh` to GRAY8 `out` (`width × height` bytes).
+    /// `shade` comes from [`shade_vertices`]; `seed` drives the sensor noise.
+    #[allow(clippy::too_many_arguments)]
+    pub fn render(
+        &mut self,
+        rig: &Rig,
+        mesh: &DeformedMesh,
+        head: &Pose,
+        shade: &[f32],
+        cam: &Camera,
+        settings: &RenderSettings,
+        seed: u64,
+        out: &mut [u8],
+    ) {
+        self.prepare(cam, settings.background);
+        self.project(mesh, head, cam);
+        self.visibility(rig);
+        if !self.covered.is_empty() {
+            self.raster
+                .shade(rig, &self.verts, shade, &self.covered, &mut self.color);
+        }
+        let taps = sensor::gaussian_taps(settings.sensor.blur);
+        if !self.covered.is_empty() {
+            let b = self.covered;
+            sensor::blur_region(
+                &mut self.color,
+                &mut self.tmp,
+                self.width,
+                self.height,
+                (b.x0, b.y0, b.x1, b.y1),
+                &taps,
+            );
+        }
+        self.encode(settings, seed, out);
+    }
+
+    /// Sensor encoding; outside the blurred covered area the radiance is the background.
+    fn encode(&self, settings: &RenderSettings, seed: u64, out: &mut [u8]) {
+        let r = sensor::gaussian_taps(settings.sensor.blur).len() / 2 + 1;
+        let b = self.covered;
+        let region = if b.is_empty() {
+            Some((0, 0, 0, 0, self.width, settings.background))
+        } else {
+            let (x0, y0) = (b.x0.saturating_sub(r), b.y0.saturating_sub(r));
+            let (x1, y1) = ((b.x1 + r).min(self.width), (b.y1 + r).min(self.height));
+            Some((x0, y0, x1, y1, self.width, settings.background))
+        };
+        settings.sensor.encode_region(
+            &self.color,
+            region,
+            seed,
+            &mut out[..self.width * self.height],
+        );
+    }
+
+    /// Renders depth only (1/z per pixel, 0 where empty), for visibility.
+    pub fn render_depth(&mut self, rig: &Rig, mesh: &DeformedMesh, head: &Pose, cam: &Camera) {
+        self.prepare(cam, self.background);
+        self.project(mesh, head, cam);
+        self.visibility(rig);
+    }
+
+    /// The depth buffer of the last render: 1/z (mm⁻¹) per pixel, 0 where empty.
+    pub fn depth(&self) -> &[f32] {
+        &self.raster.depth
+    }
+
+    /// Linear radiance of the last shaded render, before the sensor.
+    pub fn radiance(&self) -> &[f32] {
+        &self.color
+    }
+
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+}
+
+/// Renders every view of a camera rig into a stacked GRAY8 frame, views in parallel.
+#[derive(Default)]
+pub struct Renderer {
+    views: Vec<ViewRenderer>,
+    shade: Vec<f32>,
+}
+
+impl Renderer {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Renders all views into `out` (`views × width × height` bytes, stacked top to bottom).
+    /// View `c` uses noise seed `seed + c`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn render(
+        &mut self,
+        rig: &Rig,
+        mesh: &DeformedMesh,
+        head: &Pose,
+        cameras: &CameraRig,
+        lighting: &Lighting,
+        settings: &RenderSettings,
+        seed: u64,
+        out: &mut [u8],
+    ) {
+        shade_vertices(mesh, head.rotation, lighting, &mut self.shade);
+        let (w, h) = cameras.view_size();
+        let n = (w * h) as usize;
+        self.views.resize_with(cameras.len(), ViewRenderer::new);
+        let shade = &self.shade;
+        self.views
+            .par_iter_mut()
+            .zip(out.par_chunks_mut(n))
+            .zip(cameras.cameras.par_iter())
+            .enumerate()
+            .for_each(|(c, ((view, out), cam))| {
+                view.render(
+                    rig,
+                    mesh,
+                    head,
+                    shade,
+                    cam,
+                    settings,
+                    seed.wrapping_add(c as u64),
+                    out,
+                );
+            });
+    }
+
+    /// The per-view renderers of the last frame (depth buffers for visibility).
+    pub fn views(&self) -> &[ViewRenderer] {
+        &self.views
+    }
+}
+
+/// Per-point visibility and foreshortening in one camera (§4.1.1).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PointVisibility {
+    pub visible: Vec<bool>,
+    /// Cosine between the surface normal and the reversed viewing ray; 0 where not visible.
+    pub foreshortening: Vec<f32>,
+}
+
+/// Visibility of head-space points (with normals) in `cam`, against the depth buffer of a
+/// view rendered with the same `head` transform. A point is visible when it faces the
+/// camera, projects at least 2 px inside the image, and is no more than
+/// `1 mm + 0.5 %` of its depth behind the rendered surface there.
+pub fn point_visibility(
+    points: &[Vec3],
+    normals: &[Vec3],
+    head: &Pose,
+    cam: &Camera,
+    view: &ViewRenderer,
+) -> PointVisibility {
+    let full = cam.pose.compose(head);
+    let (w, h) = view.size();
+    let k = &cam.intrinsics;
+    let mut out = PointVisibility {
+        visible: vec![false; points.len()],
+        foreshortening: vec![0.0; points.len()],
+    };
+    for (i, (&p, &n)) in points.iter().zip(normals).enumerate() {
+        let c = full.apply(p);
+        let nc = full.rotation * n;
+        let cos = nc.dot(-c.normalize_or_zero());
+        if cos <= 0.0 {
+            continue;
+        }
+        let Some(px) = k.project(c) else { continue };
+        if px.x < 2.0 || px.y < 2.0 || px.x > w as f32 - 3.0 || px.y > h as f32 - 3.0 {
+            continue;
+        }
+        let (x, y) = ((px.x + 0.5) as usize, (px.y + 0.5) as usize);
+        // nearest rendered surface in a 3×3 neighbourhood (edges of thin parts)
+        let mut zmin = f32::INFINITY;
+        for yy in y.saturating_sub(1)..=(y + 1).min(h - 1) {
+            for xx in x.saturating_sub(1)..=(x + 1).min(w - 1) {
+                let d = view.depth()[yy * w + xx];
+                if d > 0.0 {
+                    zmin = zmin.min(1.0 / d);
+                }
+            }
+        }
+        if c.z <= zmin + 1.0 + 0.005 * c.z {
+            out.visible[i] = true;
+            out.foreshortening[i] = cos;
+        }
+    }
+    out
+}
+
+/// Visibility of every vertex of `mesh` in every camera, from a depth-only render of each.
+pub fn vertex_visibility(
+    rig: &Rig,
+    mesh: &DeformedMesh,
+    head: &Pose,
+    cameras: &CameraRig,
+) -> Vec<PointVisibility> {
+    cameras
+        .cameras
+        .par_iter()
+        .map(|cam| {
+            let mut view = ViewRenderer::new();
+            view.render_depth(rig, mesh, head, cam);
+            point_visibility(&mesh.positions, &mesh.normals, head, cam, &view)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Intrinsics;
+    use crate::rig::{Blendshape, Material, Primitive, RigParts, SampleRegionSource};
+    use glam::Vec2;
+
+    /// A square facing +Z at z = 0, 100 mm wide, with two triangles.
+    fn square() -> Rig {
+        let positions = vec![
+            Vec3::new(-50.0, -50.0, 0.0),
+            Vec3::new(50.0, -50.0, 0.0),
+            Vec3::new(50.0, 50.0, 0.0),
+            Vec3::new(-50.0, 50.0, 0.0),
+        ];
+        Rig::from_parts(RigParts {
+            name: "square".into(),
+            uvs: vec![
+                Vec2::new(0.0, 1.0),
+                Vec2::new(1.0, 1.0),
+                Vec2::new(1.0, 0.0),
+                Vec2::new(0.0, 0.0),
+            ],
+            positions,
+            triangles: vec![[0, 1, 2], [0, 2, 3]],
+            primitives: vec![Primitive {
+                name: "p".into(),
+                first_triangle: 0,
+                triangle_count: 2,
+                material: 0,
+            }],
+            materials: vec![Material::plain("m", [0.5; 3])],
+            blendshapes: vec![Blendshape::from_dense("b", &[Vec3::ZERO; 4])],
+            sample_region: vec![0, 1, 2, 3],
+            sample_region_source: SampleRegionSource::BuiltIn,
+            landmarks: None,
+        })
+        .unwrap()
+    }
+
+    fn front_camera(dist: f32) -> Camera {
+        Camera {
+            name: "c".into(),
+            intrinsics: Intrinsics::pinhole(200, 200, 200.0),
+            pose: Pose::look_at(Vec3::new(0.0, 0.0, dist), Vec3::ZERO, Vec3::NEG_Y).unwrap(),
+        }
+    }
+
+    #[test]
+    fn square_covers_the_projected_area_and_is_culled_from_behind() {
+        let rig = square();
+        let mesh = rig.deformed(&[]);
+        let light = Lighting::load("flat").unwrap();
+        let settings = RenderSettings {
+            sensor: Sensor {
+                exposure: 1.0,
+                gain: 1.0,
+                noise: 0.0,
+                blur: 0.0,
+            },
+            background: 0.0,
+        };
+        let mut r = Renderer::new();
+        let rig_cams = CameraRig {
+            name: "t".into(),
+            cameras: vec![front_camera(200.0)],
+        };
+        let mut out = vec![0u8; 200 * 200];
+        r.render(
+            &rig,
+            &mesh,
+            &Pose::IDENTITY,
+            &rig_cams,
+            &light,
+            &settings,
+            0,
+            &mut out,
+        );
+        // 100 mm at 200 mm with f = 200 px → 100 px square
+        let lit = out.iter().filter(|&&v| v > 0).count();
+        assert!((lit as i32 - 100 * 100).abs() < 500, "lit {lit}");
+        // albedo 0.5 × irradiance 1 → linear 0.5 → sRGB ≈ 188
+        assert!(
+            (out[100 * 200 + 100] as i32 - 188).abs() <= 2,
+            "{}",
+            out[100 * 200 + 100]
+        );
+        // seen from behind, a single-sided square is culled
+        let back = CameraRig {
+            name: "t".into(),
+            cameras: vec![Camera {
+                pose: Pose::look_at(Vec3::new(0.0, 0.0, -200.0), Vec3::ZERO, Vec3::NEG_Y).unwrap(),
+                ..front_camera(200.0)
+            }],
+        };
+        r.render(
+            &rig,
+            &mesh,
+            &Pose::IDENTITY,
+            &back,
+            &light,
+            &settings,
+            0,
+            &mut out,
+        );
+        assert!(out.iter().all(|&v| v == 0));
+    }
+
+    #[test]
+    fn visibility_and_foreshortening() {
+        let rig = square();
+        let mesh = rig.deformed(&[]);
+        let cams = CameraRig {
+            name: "t".into(),
+            cameras: vec![front_camera(200.0)],
+        };
+        let pts = vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(0.0, 0.0, -10.0),
+            Vec3::new(40.0, 0.0, 0.0),
+        ];
+        let normals = vec![Vec3::Z; 3];
+        let mut view = ViewRenderer::new();
+        view.render_depth(&rig, &mesh, &Pose::IDENTITY, &cams.cameras[0]);
+        let v = point_visibility(&pts, &normals, &Pose::IDENTITY, &cams.cameras[0], &view);
+        assert_eq!(v.visible, vec![true, false, true]);
+        assert!((v.foreshortening[0] - 1.0).abs() < 1e-5);
+        let expect = 200.0 / (200.0f32 * 200.0 + 40.0 * 40.0).sqrt();
+        assert!((v.foreshortening[2] - expect).abs() < 1e-4);
+    }
+}
