@@ -8,5 +8,6 @@ pub mod camera;
 pub mod error;
 pub mod render;
 pub mod rig;
+pub mod state;
 
 pub use error::{Error, Result};

@@ -1,8 +1,16 @@
-//! ferncap GStreamer plugin.
+//! ferncap GStreamer plugin: the elements that make up a capture pipeline.
+//!
+//! Each element lives in its own folder (`mod.rs` registers it, `imp.rs` implements it), in
+//! the style of gst-plugin-rs. Elements are thin: they convert buffers to core types and call
+//! `ferncap-core`.
 
 use gst::glib;
 
-fn plugin_init(_plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
+pub mod common;
+
+fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
+    common::register_truth_meta();
+    let _ = plugin;
     Ok(())
 }
 

@@ -1,0 +1,269 @@
+//! The face state S = (a, r, t) (§4) and the JSON-lines take format.
+//!
+//! `a` are the blend weights, one per blendshape of the rig; `r` is the rotation and `t` the
+//! translation (mm) of the rig transform T: a head point x is at `R(r) x + t` in the camera
+//! rig. T = identity is the head at the rig's nominal position.
+//!
+//! The state stream between elements (`application/x-ferncap-state`) and a take file
+//! (`take.jsonl`) hold one [`StateRecord`] per line:
+//!
+//! ```json
+//! {"frame":12,"pts_ns":200000000,"weights":{"jawOpen":0.52,"eyeBlink_L":0.0},
+//!  "rotation":[0.0,0.01,0.0,0.99995],"translation_mm":[0.3,-1.2,0.8],
+//!  "confidence":0.93,"tracking":true}
+//! ```
+//!
+//! `weights` keeps the rig's blendshape order; `rotation` is a unit quaternion (x, y, z, w).
+
+use glam::{Quat, Vec3};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+use crate::{Error, Result};
+
+/// A face state: blend weights and the rig transform.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FaceState {
+    pub weights: Vec<f32>,
+    /// Unit quaternion, head → rig.
+    pub rotation: Quat,
+    /// mm.
+    pub translation: Vec3,
+}
+
+impl FaceState {
+    /// Neutral expression at the identity transform.
+    pub fn neutral(blendshapes: usize) -> Self {
+        FaceState {
+            weights: vec![0.0; blendshapes],
+            rotation: Quat::IDENTITY,
+            translation: Vec3::ZERO,
+        }
+    }
+
+    /// The rig transform as a pose (head → rig).
+    pub fn pose(&self) -> crate::camera::Pose {
+        crate::camera::Pose::from_quat(self.rotation, self.translation)
+    }
+
+    /// Length of the flat regression vector: |B| + 4 + 3.
+    pub fn dim(blendshapes: usize) -> usize {
+        blendshapes + 7
+    }
+
+    /// Writes `[a.., qx, qy, qz, qw, tx, ty, tz]` into `out`.
+    pub fn to_flat(&self, out: &mut [f32]) {
+        let b = self.weights.len();
+        out[..b].copy_from_slice(&self.weights);
+        out[b..b + 4].copy_from_slice(&self.rotation.to_array());
+        out[b + 4..b + 7].copy_from_slice(&self.translation.to_array());
+    }
+
+    /// Reads a flat vector (see [`Self::to_flat`]); the quaternion is normalised.
+    pub fn from_flat(v: &[f32]) -> Self {
+        let b = v.len() - 7;
+        let q = Quat::from_xyzw(v[b], v[b + 1], v[b + 2], v[b + 3]);
+        FaceState {
+            weights: v[..b].to_vec(),
+            rotation: q.normalize(),
+            translation: Vec3::new(v[b + 4], v[b + 5], v[b + 6]),
+        }
+    }
+}
+
+/// One line of a take / one buffer of the state stream.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StateRecord {
+    pub frame: u64,
+    /// Presentation time in ns, when the frame had one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pts_ns: Option<u64>,
+    /// Blend weights by blendshape name, in rig order.
+    #[serde(serialize_with = "ser_weights", deserialize_with = "de_weights")]
+    pub weights: Vec<(String, f32)>,
+    /// Unit quaternion (x, y, z, w).
+    pub rotation: [f32; 4],
+    pub translation_mm: [f32; 3],
+    /// In [0, 1]: how much the parallel regressions agreed (1 for ground truth).
+    pub confidence: f32,
+    /// False on frames where tracking was lost and re-initialised.
+    pub tracking: bool,
+}
+
+fn ser_weights<S: Serializer>(w: &[(String, f32)], s: S) -> std::result::Result<S::Ok, S::Error> {
+    use serde::ser::SerializeMap;
+    let mut m = s.serialize_map(Some(w.len()))?;
+    for (k, v) in w {
+        m.serialize_entry(k, v)?;
+    }
+    m.end()
+}
+
+fn de_weights<'de, D: Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<Vec<(String, f32)>, D::Error> {
+    struct V;
+    impl<'de> serde::de::Visitor<'de> for V {
+        type Value = Vec<(String, f32)>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a map of blendshape name to weight")
+        }
+        fn visit_map<A: serde::de::MapAccess<'de>>(
+            self,
+            mut a: A,
+        ) -> std::result::Result<Self::Value, A::Error> {
+            let mut out = Vec::new();
+            while let Some((k, v)) = a.next_entry::<String, f32>()? {
+                out.push((k, v));
+            }
+            Ok(out)
+        }
+    }
+    d.deserialize_map(V)
+}
+
+impl StateRecord {
+    /// A record for `state`, naming weights with `names` (same order and length).
+    pub fn new(
+        frame: u64,
+        pts_ns: Option<u64>,
+        names: &[String],
+        state: &FaceState,
+        confidence: f32,
+        tracking: bool,
+    ) -> Self {
+        StateRecord {
+            frame,
+            pts_ns,
+            weights: names
+                .iter()
+                .cloned()
+                .zip(state.weights.iter().copied())
+                .collect(),
+            rotation: state.rotation.to_array(),
+            translation_mm: state.translation.to_array(),
+            confidence,
+            tracking,
+        }
+    }
+
+    /// The state, with weights in the order of `names`; a name the record lacks is an error.
+    pub fn state(&self, names: &[String]) -> Result<FaceState> {
+        let mut weights = vec![0.0; names.len()];
+        for (i, n) in names.iter().enumerate() {
+            weights[i] = self
+                .weights
+                .iter()
+                .find(|(k, _)| k == n)
+                .map(|(_, v)| *v)
+                .ok_or_else(|| {
+                    Error::invalid("state", format!("frame {} has no weight {n:?}", self.frame))
+                })?;
+        }
+        Ok(FaceState {
+            weights,
+            rotation: self.rotation_quat(),
+            translation: Vec3::from_array(self.translation_mm),
+        })
+    }
+
+    /// The state in the record's own weight order.
+    pub fn state_in_record_order(&self) -> FaceState {
+        FaceState {
+            weights: self.weights.iter().map(|(_, v)| *v).collect(),
+            rotation: self.rotation_quat(),
+            translation: Vec3::from_array(self.translation_mm),
+        }
+    }
+
+    pub fn names(&self) -> Vec<String> {
+        self.weights.iter().map(|(k, _)| k.clone()).collect()
+    }
+
+    fn rotation_quat(&self) -> Quat {
+        Quat::from_array(self.rotation).normalize()
+    }
+
+    /// One JSON line, with the trailing newline.
+    pub fn to_line(&self) -> String {
+        let mut s = serde_json::to_string(self).unwrap_or_default();
+        s.push('\n');
+        s
+    }
+
+    /// Parses one JSON line (surrounding white space allowed).
+    pub fn from_line(line: &str) -> Result<Self> {
+        let r: StateRecord = serde_json::from_str(line.trim())
+            .map_err(|e| Error::invalid("state record", e.to_string()))?;
+        if r.weights.iter().any(|(_, v)| !v.is_finite())
+            || r.rotation
+                .iter()
+                .chain(&r.translation_mm)
+                .any(|v| !v.is_finite())
+            || !r.confidence.is_finite()
+        {
+            return Err(Error::invalid(
+                "state record",
+                format!("frame {} has a non-finite value", r.frame),
+            ));
+        }
+        Ok(r)
+    }
+}
+
+/// Reads a take file (JSON lines); blank lines are skipped.
+pub fn read_take(path: &std::path::Path) -> Result<Vec<StateRecord>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            StateRecord::from_line(l).map_err(|e| {
+                Error::invalid(format!("{} line {}", path.display(), i + 1), e.to_string())
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn record_round_trip_keeps_order() {
+        let names = vec![
+            "jawOpen".to_string(),
+            "eyeBlink_L".to_string(),
+            "aaa".to_string(),
+        ];
+        let s = FaceState {
+            weights: vec![0.5, 0.25, 1.0],
+            rotation: Quat::from_rotation_y(0.1),
+            translation: Vec3::new(1.0, 2.0, 3.0),
+        };
+        let r = StateRecord::new(7, Some(1000), &names, &s, 0.9, true);
+        let line = r.to_line();
+        assert!(line.ends_with('\n'));
+        assert!(line.find("jawOpen").unwrap() < line.find("aaa").unwrap());
+        let back = StateRecord::from_line(&line).unwrap();
+        assert_eq!(back, r);
+        let st = back.state(&names).unwrap();
+        assert!((st.rotation.dot(s.rotation) - 1.0).abs() < 1e-6);
+        assert!(back.state(&["missing".to_string()]).is_err());
+        assert!(StateRecord::from_line("{\"frame\":1}").is_err());
+    }
+
+    #[test]
+    fn flat_round_trip() {
+        let s = FaceState {
+            weights: vec![0.1, 0.2],
+            rotation: Quat::from_rotation_x(0.2),
+            translation: Vec3::new(4.0, 5.0, 6.0),
+        };
+        let mut v = vec![0.0; FaceState::dim(2)];
+        s.to_flat(&mut v);
+        let b = FaceState::from_flat(&v);
+        assert_eq!(b.weights, s.weights);
+        assert!((b.rotation.dot(s.rotation) - 1.0).abs() < 1e-6);
+        assert_eq!(b.translation, s.translation);
+    }
+}
