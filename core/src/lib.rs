@@ -3,11 +3,21 @@
 //! Units are millimetres, seconds and radians. Head (rig) space is right-handed, +Y up, the
 //! face looking toward +Z. Camera space is OpenCV's (x right, y down, z forward).
 
+// `!(x > 0.0)` is used on purpose: it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod assets;
 pub mod camera;
+pub mod dataset;
 pub mod error;
+pub mod eval;
+pub mod filter;
+pub mod imgproc;
+pub mod regress;
 pub mod render;
 pub mod rig;
+pub mod rng;
 pub mod state;
+pub mod track;
 
 pub use error::{Error, Result};

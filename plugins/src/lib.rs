@@ -7,10 +7,11 @@
 use gst::glib;
 
 pub mod common;
+mod oscsink;
 
 fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     common::register_truth_meta();
-    let _ = plugin;
+    oscsink::register(plugin)?;
     Ok(())
 }
 

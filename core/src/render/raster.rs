@@ -590,8 +590,11 @@ fn draw_opaque(
                             .copy_from_slice(&hm.bitselect(id, u32x8::new(old)).to_array());
                     }
                 } else {
+                    // The last pixels of the buffer: element-wise (slice copies of a few
+                    // floats become libc calls that cost more than the loop).
                     let mut dbuf = [0f32; 8];
                     let mut ibuf = [0u32; 8];
+                    #[allow(clippy::manual_memcpy)]
                     for q in 0..cnt {
                         dbuf[q] = r.depth[p + q];
                         ibuf[q] = r.id[p + q];
@@ -603,6 +606,7 @@ fn draw_opaque(
                         let hm: u32x8 = bytemuck::cast(hit);
                         let nd = hit.bitselect(iz, d).to_array();
                         let ni = hm.bitselect(id, u32x8::new(ibuf)).to_array();
+                        #[allow(clippy::manual_memcpy)]
                         for q in 0..cnt {
                             r.depth[p + q] = nd[q];
                             r.id[p + q] = ni[q];

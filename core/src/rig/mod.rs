@@ -162,6 +162,8 @@ pub struct RigParts {
 #[derive(Clone, Debug)]
 pub struct Rig {
     parts: RigParts,
+    /// How the rig was loaded: `default` or the file path given to [`Rig::load`].
+    source: String,
     /// Triangles whose three vertices lie in the sample region.
     sample_triangles: Vec<u32>,
     /// Normal-welding groups: vertices of one primitive at the same neutral position share a
@@ -326,6 +328,7 @@ impl Rig {
             .collect();
 
         Ok(Rig {
+            source: String::new(),
             parts,
             sample_triangles,
             normal_group,
@@ -339,11 +342,18 @@ impl Rig {
     /// Loads a rig: `default` gives the built-in actor, anything else is a glTF 2.0 file
     /// (`.glb` or `.gltf`).
     pub fn load(spec: &str) -> Result<Self> {
-        if spec == "default" {
-            Ok(Self::default_actor())
+        let mut rig = if spec == "default" {
+            Self::default_actor()
         } else {
-            gltf_import::import(Path::new(spec))
-        }
+            gltf_import::import(Path::new(spec))?
+        };
+        rig.source = spec.to_string();
+        Ok(rig)
+    }
+
+    /// How the rig was loaded (`default` or a path); empty when built from parts.
+    pub fn source(&self) -> &str {
+        &self.source
     }
 
     /// The built-in default actor: a procedurally modelled human head, deterministic.

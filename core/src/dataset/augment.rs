@@ -1,0 +1,226 @@
+//! Training-sample augmentation (§4.1.3).
+//!
+//! Each training pair (I_n, Ŝ_n) yields M/N samples (I_n, Ŝ_n, S_m) with initial states:
+//! - `me` expression states (a_m, r̂_n, t̂_n): the me closest *distinct* expressions of the
+//!   training set to â_n, including â_n itself, by the sum of 3D distances over the sparse
+//!   points ([`ShapeMetric`]);
+//! - 6·mr rotation states: r̂_n composed with ±k·sr about each rig axis, k = 1..mr;
+//! - 6·mt translation states: t̂_n ± k·st along each rig axis, k = 1..mt.
+//!
+//! So M = (me + 6·mr + 6·mt)·N. Duplicated expressions (the same expression under several
+//! illuminations) are counted once when finding neighbours, so the me neighbours really are me
+//! different shapes.
+
+use glam::{Quat, Vec3};
+use serde::{Deserialize, Serialize};
+
+use super::ShapeMetric;
+use crate::state::FaceState;
+
+/// Augmentation settings; the paper's are me = 20, mr = mt = 2, sr = 1°, st = 1.5 mm.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Augmentation {
+    pub me: usize,
+    pub mr: usize,
+    pub mt: usize,
+    /// Rotation step, degrees.
+    pub sr_deg: f32,
+    /// Translation step, mm.
+    pub st_mm: f32,
+}
+
+impl Default for Augmentation {
+    fn default() -> Self {
+        Augmentation {
+            me: 20,
+            mr: 2,
+            mt: 2,
+            sr_deg: 1.0,
+            st_mm: 1.5,
+        }
+    }
+}
+
+impl Augmentation {
+    /// Samples per training pair: me + 6·mr + 6·mt (me limited by the distinct expressions).
+    pub fn per_pair(&self, distinct_expressions: usize) -> usize {
+        self.me.min(distinct_expressions) + 6 * self.mr + 6 * self.mt
+    }
+}
+
+/// One training sample: a pair index and an initial state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sample {
+    pub pair: usize,
+    pub init: FaceState,
+}
+
+/// The distinct expressions among `states` (first occurrence order).
+pub fn distinct_expressions(states: &[FaceState]) -> Vec<Vec<f32>> {
+    let mut out: Vec<Vec<f32>> = Vec::new();
+    for s in states {
+        if !out.contains(&s.weights) {
+            out.push(s.weights.clone());
+        }
+    }
+    out
+}
+
+/// Indices of the `k` expressions of `pool` closest to `a` (closest first).
+pub fn nearest_expressions(
+    metric: &ShapeMetric,
+    pool: &[Vec<f32>],
+    a: &[f32],
+    k: usize,
+) -> Vec<usize> {
+    let mut d: Vec<(f32, usize)> = pool
+        .iter()
+        .enumerate()
+        .map(|(i, e)| (metric.expression_distance(a, e), i))
+        .collect();
+    d.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+    d.into_iter().take(k).map(|x| x.1).collect()
+}
+
+/// All augmented samples for the training pairs `states`.
+pub fn augment(states: &[FaceState], metric: &ShapeMetric, aug: &Augmentation) -> Vec<Sample> {
+    let pool = distinct_expressions(states);
+    let me = aug.me.min(pool.len());
+    let axes = [Vec3::X, Vec3::Y, Vec3::Z];
+    let mut out = Vec::with_capacity(states.len() * aug.per_pair(pool.len()));
+    for (n, s) in states.iter().enumerate() {
+        for i in nearest_expressions(metric, &pool, &s.weights, me) {
+            out.push(Sample {
+                pair: n,
+                init: FaceState {
+                    weights: pool[i].clone(),
+                    ..s.clone()
+                },
+            });
+        }
+        for axis in axes {
+            for k in 1..=aug.mr {
+                for sign in [1.0f32, -1.0] {
+                    let dq = Quat::from_axis_angle(axis, sign * k as f32 * aug.sr_deg.to_radians());
+                    out.push(Sample {
+                        pair: n,
+                        init: FaceState {
+                            rotation: (dq * s.rotation).normalize(),
+                            ..s.clone()
+                        },
+                    });
+                }
+            }
+        }
+        for axis in axes {
+            for k in 1..=aug.mt {
+                for sign in [1.0f32, -1.0] {
+                    let t = s.translation + axis * (sign * k as f32 * aug.st_mm);
+                    out.push(Sample {
+                        pair: n,
+                        init: FaceState {
+                            translation: t,
+                            ..s.clone()
+                        },
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn metric(b: usize) -> ShapeMetric {
+        // one point per blendshape direction, so distances are easy to predict
+        let mut deltas = Vec::new();
+        for v in 0..3 {
+            for j in 0..b {
+                deltas.push(if j % 3 == v {
+                    [1.0, 0.0, 0.0]
+                } else {
+                    [0.0; 3]
+                });
+            }
+        }
+        ShapeMetric {
+            points: vec![[0.0; 3]; 3],
+            deltas,
+            blendshapes: b,
+        }
+    }
+
+    #[test]
+    fn counts_match_the_formula() {
+        let b = 5;
+        let mut states = vec![FaceState::neutral(b)];
+        for j in 0..b {
+            let mut s = FaceState::neutral(b);
+            s.weights[j] = 1.0;
+            states.push(s);
+        }
+        // the same expressions again (a second illumination): not new neighbours
+        states.extend(states.clone());
+        let aug = Augmentation {
+            me: 4,
+            mr: 2,
+            mt: 3,
+            sr_deg: 1.0,
+            st_mm: 1.5,
+        };
+        let samples = augment(&states, &metric(b), &aug);
+        assert_eq!(samples.len(), (4 + 6 * 2 + 6 * 3) * states.len());
+        // expression neighbours of a pair are distinct, and include the pair's own expression
+        for (n, st) in states.iter().enumerate() {
+            let e: Vec<&Vec<f32>> = samples
+                .iter()
+                .filter(|s| s.pair == n)
+                .take(4)
+                .map(|s| &s.init.weights)
+                .collect();
+            assert!(e.contains(&&st.weights));
+            for i in 0..e.len() {
+                for k in i + 1..e.len() {
+                    assert_ne!(e[i], e[k], "pair {n} has duplicate neighbours");
+                }
+            }
+        }
+        // rotation states differ from the truth by k·sr
+        let rot: Vec<&Sample> = samples
+            .iter()
+            .filter(|s| s.pair == 0 && s.init.rotation != Quat::IDENTITY)
+            .collect();
+        assert_eq!(rot.len(), 12);
+        let max_angle = rot
+            .iter()
+            .map(|s| s.init.rotation.angle_between(Quat::IDENTITY).to_degrees())
+            .fold(0.0, f32::max);
+        assert!((max_angle - 2.0).abs() < 1e-3);
+        let trans: Vec<&Sample> = samples
+            .iter()
+            .filter(|s| s.pair == 0 && s.init.translation != Vec3::ZERO)
+            .collect();
+        assert_eq!(trans.len(), 18);
+        let max_t = trans
+            .iter()
+            .map(|s| s.init.translation.length())
+            .fold(0.0, f32::max);
+        assert!((max_t - 4.5).abs() < 1e-4);
+    }
+
+    #[test]
+    fn me_is_limited_by_distinct_expressions() {
+        let states = vec![FaceState::neutral(3); 4];
+        let aug = Augmentation {
+            me: 20,
+            mr: 0,
+            mt: 0,
+            sr_deg: 1.0,
+            st_mm: 1.0,
+        };
+        assert_eq!(augment(&states, &metric(3), &aug).len(), 4);
+    }
+}

@@ -1,0 +1,370 @@
+//! Training-set designs [E×I, V] (§5, Table 1) and their rendering.
+//!
+//! A design samples three axes: expressions E (the neutral, every blendshape at weight 1,
+//! optional stepped weights and sampled combinations), illuminations I (light probes or
+//! built-in environments under random rotations and intensities) and rig transforms V
+//! (random shake around identity). Every expression is rendered under every illumination at
+//! the identity transform (NE·NI pairs); then NV pairs each combine one sampled transform
+//! with an expression (cycling through E) under the first illumination. So
+//! N = NE·NI + NV.
+//!
+//! Choices where the paper is silent: the viewpoint pairs cycle through the expressions
+//! (rather than all being neutral) so transform corrections are learnt across expressions;
+//! transforms are drawn uniformly within the shake ranges, with depth (along the camera
+//! rig's mean viewing direction) and lateral translation ranges set separately.
+
+use std::path::PathBuf;
+
+use glam::{Quat, Vec3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::CameraRig;
+use crate::imgproc::Views;
+use crate::render::{Lighting, RenderSettings, Renderer};
+use crate::rig::Rig;
+use crate::rng::Rng;
+use crate::state::FaceState;
+use crate::{Error, Result};
+
+/// Named designs mirroring Table 1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DesignKind {
+    /// NI = 1 (HelmetRigBasic).
+    Basic,
+    /// NI illuminations (HelmetRigA / StaticRigSynth).
+    Lit,
+    /// Basic plus NC sampled blendshape combinations (as HelmetRigB extends its shapes).
+    Extended,
+}
+
+impl std::str::FromStr for DesignKind {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "basic" => Ok(DesignKind::Basic),
+            "lit" => Ok(DesignKind::Lit),
+            "extended" => Ok(DesignKind::Extended),
+            _ => Err(Error::invalid(
+                "design",
+                format!("{s:?}: expected basic, lit or extended"),
+            )),
+        }
+    }
+}
+
+/// A training-set design. Sizes default per kind; all are settable.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Design {
+    pub kind: DesignKind,
+    /// NI: illuminations (1 for basic and extended).
+    pub illuminations: usize,
+    /// NV: sampled rig transforms.
+    pub viewpoints: usize,
+    /// NC: sampled blendshape combinations (extended only).
+    pub combinations: usize,
+    /// Extra expressions stepping one weight between 0 and 1: (name, steps) adds
+    /// weights 1/steps, 2/steps, … (steps−1)/steps of that blendshape.
+    pub steps: Vec<(String, usize)>,
+    /// Rotation shake range, ± degrees about each axis.
+    pub rotation_deg: f32,
+    /// Lateral translation shake range, ± mm.
+    pub lateral_mm: f32,
+    /// Depth translation range (along the rig's depth axis), ± mm.
+    pub depth_mm: f32,
+    /// The illumination of basic/extended sets and of the viewpoint pairs: a light preset or
+    /// probe file.
+    pub light: String,
+    /// Environments the lit design draws from: presets or probe files. Empty = the light
+    /// probes in the shared assets when present, else the built-in presets.
+    pub light_pool: Vec<String>,
+    pub seed: u64,
+}
+
+impl Design {
+    /// The defaults of a kind: basic NV = 72; lit NI = 20; extended NC = 100.
+    pub fn new(kind: DesignKind) -> Self {
+        Design {
+            kind,
+            illuminations: if kind == DesignKind::Lit { 20 } else { 1 },
+            viewpoints: 72,
+            combinations: if kind == DesignKind::Extended { 100 } else { 0 },
+            steps: Vec::new(),
+            rotation_deg: 3.0,
+            lateral_mm: 4.0,
+            depth_mm: 8.0,
+            light: "studio".into(),
+            light_pool: Vec::new(),
+            seed: 1,
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: &str| Err(Error::invalid("design", m.to_string()));
+        if self.illuminations == 0 {
+            return bad("needs at least one illumination");
+        }
+        if self.kind != DesignKind::Lit && self.illuminations != 1 {
+            return bad("only the lit design has several illuminations");
+        }
+        if !(self.rotation_deg >= 0.0 && self.lateral_mm >= 0.0 && self.depth_mm >= 0.0) {
+            return bad("shake ranges must be ≥ 0");
+        }
+        if self.rotation_deg > 45.0 || self.lateral_mm > 100.0 || self.depth_mm > 100.0 {
+            return bad(
+                "shake ranges are implausibly large (rotation ≤ 45°, translation ≤ 100 mm)",
+            );
+        }
+        Ok(())
+    }
+
+    /// The expressions E (neutral first).
+    pub fn expressions(&self, rig: &Rig) -> Result<Vec<Vec<f32>>> {
+        let b = rig.blendshape_count();
+        let mut out = vec![vec![0.0; b]];
+        for j in 0..b {
+            let mut w = vec![0.0; b];
+            w[j] = 1.0;
+            out.push(w);
+        }
+        for (name, n) in &self.steps {
+            let j = rig.blendshape_index(name).ok_or_else(|| {
+                Error::invalid(
+                    "design steps",
+                    format!("the rig has no blendshape {name:?}"),
+                )
+            })?;
+            for k in 1..*n {
+                let mut w = vec![0.0; b];
+                w[j] = k as f32 / *n as f32;
+                out.push(w);
+            }
+        }
+        if self.kind == DesignKind::Extended {
+            let mut rng = Rng::new(self.seed ^ 0xC0_4B_1E);
+            for _ in 0..self.combinations {
+                let k = 2 + rng.below(3);
+                let mut w = vec![0.0; b];
+                for j in rng.distinct(b, k) {
+                    w[j] = (1 + rng.below(4)) as f32 / 4.0;
+                }
+                out.push(w);
+            }
+        }
+        Ok(out)
+    }
+
+    /// The environments the lit design draws from.
+    fn pool(&self) -> Vec<String> {
+        if !self.light_pool.is_empty() {
+            return self.light_pool.clone();
+        }
+        if let Some(dir) = crate::assets::find("lightprobes") {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+                .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
+                .unwrap_or_default();
+            files.retain(|p| p.extension().is_some_and(|e| e == "exr" || e == "hdr"));
+            files.sort();
+            if !files.is_empty() {
+                return files.iter().map(|p| p.display().to_string()).collect();
+            }
+        }
+        crate::render::LIGHT_PRESETS
+            .iter()
+            .map(|p| p.0.to_string())
+            .filter(|n| n != "flat")
+            .collect()
+    }
+
+    /// The NI illuminations: the design's light for NI = 1, else environments from the pool
+    /// under random rotations about the vertical (full turn) and tilts (±20°), with
+    /// intensities in [0.6, 1.4].
+    pub fn lightings(&self) -> Result<Vec<Lighting>> {
+        if self.illuminations == 1 {
+            return Ok(vec![Lighting::load(&self.light)?]);
+        }
+        let pool = self.pool();
+        let loaded: Vec<Lighting> = pool
+            .iter()
+            .map(|p| Lighting::load(p))
+            .collect::<Result<_>>()?;
+        let mut rng = Rng::new(self.seed ^ 0x11_6B_75);
+        Ok((0..self.illuminations)
+            .map(|i| {
+                let mut l = loaded[if i < loaded.len() {
+                    i
+                } else {
+                    rng.below(loaded.len())
+                }]
+                .clone();
+                l.rotation = Quat::from_rotation_y(rng.range(0.0, std::f32::consts::TAU))
+                    * Quat::from_rotation_x(rng.symmetric(20f32.to_radians()));
+                l.intensity = rng.range(0.6, 1.4);
+                l
+            })
+            .collect())
+    }
+
+    /// A random rig transform within the shake ranges; `depth_axis` is the rig's depth axis.
+    pub fn sample_transform(&self, rng: &mut Rng, depth_axis: Vec3) -> (Quat, Vec3) {
+        let r = self.rotation_deg.to_radians();
+        let q = Quat::from_euler(
+            glam::EulerRot::XYZ,
+            rng.symmetric(r),
+            rng.symmetric(r),
+            rng.symmetric(r),
+        );
+        let (e1, e2) = depth_axis.any_orthonormal_pair();
+        let t = e1 * rng.symmetric(self.lateral_mm)
+            + e2 * rng.symmetric(self.lateral_mm)
+            + depth_axis * rng.symmetric(self.depth_mm);
+        (q, t)
+    }
+
+    /// Every training pair's state and illumination index, in render order.
+    pub fn pairs(&self, rig: &Rig, cams: &CameraRig) -> Result<Vec<(FaceState, usize)>> {
+        self.validate()?;
+        let exprs = self.expressions(rig)?;
+        let mut pairs = Vec::with_capacity(exprs.len() * self.illuminations + self.viewpoints);
+        for li in 0..self.illuminations {
+            for e in &exprs {
+                pairs.push((
+                    FaceState {
+                        weights: e.clone(),
+                        rotation: Quat::IDENTITY,
+                        translation: Vec3::ZERO,
+                    },
+                    li,
+                ));
+            }
+        }
+        let mut rng = Rng::new(self.seed ^ 0x7_1E_4F);
+        let axis = cams.depth_axis();
+        for i in 0..self.viewpoints {
+            let (q, t) = self.sample_transform(&mut rng, axis);
+            pairs.push((
+                FaceState {
+                    weights: exprs[i % exprs.len()].clone(),
+                    rotation: q,
+                    translation: t,
+                },
+                0,
+            ));
+        }
+        Ok(pairs)
+    }
+}
+
+/// Rendered training pairs (I_n, Ŝ_n), stored at the regressor's sampling level.
+#[derive(Clone, Debug, Default)]
+pub struct TrainingSet {
+    pub states: Vec<FaceState>,
+    /// One stacked set of views per pair, at pyramid `level`.
+    pub images: Vec<Views>,
+    pub level: u32,
+    /// Full-resolution view size, pixels.
+    pub full_width: usize,
+    pub full_height: usize,
+}
+
+impl TrainingSet {
+    pub fn new(level: u32, full_width: usize, full_height: usize) -> Self {
+        TrainingSet {
+            states: vec![],
+            images: vec![],
+            level,
+            full_width,
+            full_height,
+        }
+    }
+
+    /// Adds one full-resolution stacked frame with its true state.
+    pub fn push_frame(&mut self, frame: &[u8], views: usize, state: FaceState) -> Result<()> {
+        let need = self.full_width * self.full_height * views;
+        if frame.len() < need {
+            return Err(Error::invalid(
+                "training frame",
+                format!("has {} bytes, expected {need}", frame.len()),
+            ));
+        }
+        let mut v = Views::default();
+        let mut scratch = Vec::new();
+        v.downsample_from(
+            frame,
+            self.full_width,
+            self.full_height,
+            views,
+            self.level,
+            &mut scratch,
+        );
+        self.images.push(v);
+        self.states.push(state);
+        Ok(())
+    }
+
+    pub fn len(&self) -> usize {
+        self.states.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.states.is_empty()
+    }
+}
+
+/// Renders a design's pairs through `cams` (in parallel) and keeps them at `level`.
+/// `progress(done, total)` is called as pairs finish.
+pub fn render_training_set(
+    rig: &Rig,
+    cams: &CameraRig,
+    design: &Design,
+    settings: &RenderSettings,
+    level: u32,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<TrainingSet> {
+    let pairs = design.pairs(rig, cams)?;
+    let lightings = design.lightings()?;
+    let (w, h) = cams.view_size();
+    let total = pairs.len();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let images: Vec<Views> = pairs
+        .par_iter()
+        .enumerate()
+        .map_init(
+            || {
+                (
+                    Renderer::new(),
+                    crate::rig::DeformedMesh::default(),
+                    vec![0u8; (w * h) as usize * cams.len()],
+                    Vec::new(),
+                )
+            },
+            |(renderer, mesh, frame, scratch), (i, (state, li))| {
+                rig.deform(&state.weights, mesh);
+                renderer.render(
+                    rig,
+                    mesh,
+                    &state.pose(),
+                    cams,
+                    &lightings[*li],
+                    settings,
+                    design.seed.wrapping_mul(7919).wrapping_add(i as u64 * 31),
+                    frame,
+                );
+                let mut v = Views::default();
+                v.downsample_from(frame, w as usize, h as usize, cams.len(), level, scratch);
+                progress(
+                    done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
+                    total,
+                );
+                v
+            },
+        )
+        .collect();
+    Ok(TrainingSet {
+        states: pairs.into_iter().map(|p| p.0).collect(),
+        images,
+        level,
+        full_width: w as usize,
+        full_height: h as usize,
+    })
+}

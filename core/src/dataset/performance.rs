@@ -1,0 +1,370 @@
+//! Test performances (§6.2): keyframed, random, sparse blendshape combinations that no
+//! training set contains, with camera shake.
+//!
+//! Every 20–50 frames a keyframe picks 2–4 blendshapes with weights in [0.2, 1.0]; frames in
+//! between ease (smoothstep) from one keyframe to the next. Motion is smooth: a sum of three
+//! sinusoids per degree of freedom, 0.1–1.2 Hz, with random phases.
+//! - `seed=N`: camera shake within 70 % of the trained ranges (rotation, lateral and depth);
+//! - `depth=N`: the head moving mostly along the rig's depth axis (up to ±6 mm), with small
+//!   lateral (±0.8 mm) and rotational (±0.4°) motion, where a single camera is ill-posed
+//!   (§6.3.1).
+//!
+//! 830 frames at 60 fps by default, constant illumination. A performance can be written to and
+//! read from JSON, so the same one can be re-rendered.
+
+use std::path::Path;
+
+use glam::{Quat, Vec3};
+use serde::{Deserialize, Serialize};
+
+use super::design::Design;
+use crate::rng::Rng;
+use crate::state::FaceState;
+use crate::{Error, Result};
+
+/// The two kinds of motion.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Motion {
+    Shake,
+    Depth,
+}
+
+/// One frame of a performance file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PerformanceFrame {
+    pub weights: Vec<f32>,
+    /// Quaternion (x, y, z, w).
+    pub rotation: [f32; 4],
+    pub translation_mm: [f32; 3],
+}
+
+/// A test performance.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Performance {
+    pub name: String,
+    pub fps: f32,
+    /// The light it is rendered under (a preset or probe file).
+    pub light: String,
+    pub blendshapes: Vec<String>,
+    pub frames: Vec<PerformanceFrame>,
+}
+
+/// How to generate a random performance.
+#[derive(Clone, Debug)]
+pub struct PerformanceSpec {
+    pub seed: u64,
+    pub motion: Motion,
+    pub frames: usize,
+    pub fps: f32,
+    pub light: String,
+}
+
+impl PerformanceSpec {
+    /// Parses `seed=N` or `depth=N`.
+    pub fn parse(spec: &str) -> Option<Self> {
+        let (kind, n) = spec.split_once('=')?;
+        let seed: u64 = n.trim().parse().ok()?;
+        let motion = match kind.trim() {
+            "seed" => Motion::Shake,
+            "depth" => Motion::Depth,
+            _ => return None,
+        };
+        Some(PerformanceSpec {
+            seed,
+            motion,
+            frames: 830,
+            fps: 60.0,
+            light: "studio".into(),
+        })
+    }
+}
+
+fn smoothstep(x: f32) -> f32 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+/// Smooth random motion in [−1, 1]: three sinusoids with random frequencies and phases.
+struct Wobble {
+    terms: [(f32, f32, f32); 3],
+}
+
+impl Wobble {
+    fn new(rng: &mut Rng) -> Self {
+        let mut terms = [(0.0, 0.0, 0.0); 3];
+        for t in &mut terms {
+            *t = (
+                rng.range(0.1, 1.2),
+                rng.range(0.0, std::f32::consts::TAU),
+                rng.range(0.3, 1.0),
+            );
+        }
+        Wobble { terms }
+    }
+    fn at(&self, seconds: f32) -> f32 {
+        let norm: f32 = self.terms.iter().map(|t| t.2).sum();
+        self.terms
+            .iter()
+            .map(|(f, p, a)| a * (std::f32::consts::TAU * f * seconds + p).sin())
+            .sum::<f32>()
+            / norm
+    }
+}
+
+impl Performance {
+    /// A random performance for a rig with `names` blendshapes, trained with `design`'s
+    /// shake ranges, on a camera rig whose depth axis is `depth_axis`.
+    pub fn generate(
+        spec: &PerformanceSpec,
+        names: &[String],
+        design: &Design,
+        depth_axis: Vec3,
+    ) -> Self {
+        let b = names.len();
+        let mut rng = Rng::new(spec.seed.wrapping_mul(0x9E37_79B9).wrapping_add(17));
+        // keyframes
+        let mut keys: Vec<(usize, Vec<f32>)> = vec![(0, vec![0.0; b])];
+        let mut f = 0;
+        while f < spec.frames {
+            f += 20 + rng.below(31);
+            let mut w = vec![0.0; b];
+            let k = 2 + rng.below(3);
+            for j in rng.distinct(b, k.min(b)) {
+                w[j] = rng.range(0.2, 1.0);
+            }
+            keys.push((f, w));
+        }
+        let wob: Vec<Wobble> = (0..6).map(|_| Wobble::new(&mut rng)).collect();
+        let (e1, e2) = depth_axis.any_orthonormal_pair();
+        let (rot, lat, dep) = match spec.motion {
+            Motion::Shake => (
+                0.7 * design.rotation_deg.to_radians(),
+                0.7 * design.lateral_mm,
+                0.7 * design.depth_mm.min(design.lateral_mm.max(1.0) * 2.0),
+            ),
+            Motion::Depth => (0.4f32.to_radians(), 0.8, 6.0),
+        };
+        let mut frames = Vec::with_capacity(spec.frames);
+        let mut ki = 0;
+        for i in 0..spec.frames {
+            while ki + 1 < keys.len() && keys[ki + 1].0 <= i {
+                ki += 1;
+            }
+            let (f0, w0) = &keys[ki];
+            let (f1, w1) = &keys[(ki + 1).min(keys.len() - 1)];
+            let s = if f1 > f0 {
+                smoothstep((i - f0) as f32 / (f1 - f0) as f32)
+            } else {
+                0.0
+            };
+            let weights: Vec<f32> = w0.iter().zip(w1).map(|(a, b)| a + s * (b - a)).collect();
+            let t = i as f32 / spec.fps;
+            let q = Quat::from_euler(
+                glam::EulerRot::XYZ,
+                rot * wob[0].at(t),
+                rot * wob[1].at(t),
+                rot * wob[2].at(t),
+            );
+            let tr = e1 * (lat * wob[3].at(t))
+                + e2 * (lat * wob[4].at(t))
+                + depth_axis * (dep * wob[5].at(t));
+            frames.push(PerformanceFrame {
+                weights,
+                rotation: q.to_array(),
+                translation_mm: tr.to_array(),
+            });
+        }
+        let kind = match spec.motion {
+            Motion::Shake => "seed",
+            Motion::Depth => "depth",
+        };
+        Performance {
+            name: format!("{kind}={}", spec.seed),
+            fps: spec.fps,
+            light: spec.light.clone(),
+            blendshapes: names.to_vec(),
+            frames,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// The state of frame `i`.
+    pub fn state(&self, i: usize) -> FaceState {
+        let f = &self.frames[i];
+        FaceState {
+            weights: f.weights.clone(),
+            rotation: Quat::from_array(f.rotation).normalize(),
+            translation: Vec3::from_array(f.translation_mm),
+        }
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
+
+    /// Reads a performance file and checks it.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let p: Performance = serde_json::from_str(&text).map_err(|e| {
+            Error::invalid(
+                path.display().to_string(),
+                format!("not a performance file: {e}"),
+            )
+        })?;
+        p.validate()
+            .map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
+        Ok(p)
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let b = self.blendshapes.len();
+        if !(self.fps.is_finite() && self.fps > 0.0) {
+            return Err(Error::invalid("performance", "fps must be positive"));
+        }
+        for (i, f) in self.frames.iter().enumerate() {
+            if f.weights.len() != b {
+                return Err(Error::invalid(
+                    "performance",
+                    format!(
+                        "frame {i} has {} weights for {b} blendshapes",
+                        f.weights.len()
+                    ),
+                ));
+            }
+            if f.weights
+                .iter()
+                .chain(&f.rotation)
+                .chain(&f.translation_mm)
+                .any(|v| !v.is_finite())
+            {
+                return Err(Error::invalid(
+                    "performance",
+                    format!("frame {i} has a non-finite value"),
+                ));
+            }
+            if Quat::from_array(f.rotation).length() < 1e-3 {
+                return Err(Error::invalid(
+                    "performance",
+                    format!("frame {i} has a zero rotation quaternion"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Weights re-ordered for a rig with blendshape `names`: every performance blendshape must
+    /// exist in the rig.
+    pub fn for_rig(&self, names: &[String]) -> Result<Performance> {
+        let map: Vec<usize> = self
+            .blendshapes
+            .iter()
+            .map(|n| {
+                names.iter().position(|m| m == n).ok_or_else(|| {
+                    Error::invalid("performance", format!("blendshape {n:?} is not in the rig"))
+                })
+            })
+            .collect::<Result<_>>()?;
+        let mut p = self.clone();
+        p.blendshapes = names.to_vec();
+        for f in &mut p.frames {
+            let mut w = vec![0.0; names.len()];
+            for (k, &j) in map.iter().enumerate() {
+                w[j] = f.weights[k];
+            }
+            f.weights = w;
+        }
+        Ok(p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::design::DesignKind;
+
+    fn names(n: usize) -> Vec<String> {
+        (0..n).map(|i| format!("b{i}")).collect()
+    }
+
+    #[test]
+    fn performances_are_sparse_smooth_and_in_range() {
+        let d = Design::new(DesignKind::Basic);
+        let p = Performance::generate(
+            &PerformanceSpec::parse("seed=3").unwrap(),
+            &names(30),
+            &d,
+            Vec3::NEG_Z,
+        );
+        assert_eq!(p.len(), 830);
+        let mut max_active = 0;
+        for (i, f) in p.frames.iter().enumerate() {
+            let q = Quat::from_array(f.rotation);
+            assert!(q.angle_between(Quat::IDENTITY).to_degrees() < 3.0 * 3f32.sqrt());
+            let t = Vec3::from_array(f.translation_mm);
+            assert!(
+                t.z.abs() <= 5.7 && t.x.abs() <= 2.9 && t.y.abs() <= 2.9,
+                "{t:?}"
+            );
+            if i > 0 {
+                let prev = Vec3::from_array(p.frames[i - 1].translation_mm);
+                assert!((t - prev).length() < 0.5, "motion is smooth");
+            }
+            max_active = max_active.max(f.weights.iter().filter(|w| **w > 0.0).count());
+            assert!(f.weights.iter().all(|w| (0.0..=1.0).contains(w)));
+        }
+        assert!((2..=8).contains(&max_active));
+        // reproducible, and JSON round trip
+        let again = Performance::generate(
+            &PerformanceSpec::parse("seed=3").unwrap(),
+            &names(30),
+            &d,
+            Vec3::NEG_Z,
+        );
+        assert_eq!(p, again);
+        let back: Performance = serde_json::from_str(&p.to_json()).unwrap();
+        assert_eq!(back, p);
+    }
+
+    #[test]
+    fn depth_motion_is_mostly_along_the_axis() {
+        let d = Design::new(DesignKind::Basic);
+        let p = Performance::generate(
+            &PerformanceSpec::parse("depth=1").unwrap(),
+            &names(10),
+            &d,
+            Vec3::NEG_Z,
+        );
+        let (mut depth, mut lat) = (0.0f32, 0.0f32);
+        for f in &p.frames {
+            depth = depth.max(f.translation_mm[2].abs());
+            lat = lat.max(f.translation_mm[0].abs().max(f.translation_mm[1].abs()));
+        }
+        assert!(
+            depth > 3.0 && depth <= 6.0 && lat < 1.0,
+            "depth {depth} lateral {lat}"
+        );
+        assert!(PerformanceSpec::parse("bogus=1").is_none());
+    }
+
+    #[test]
+    fn bad_files_are_rejected() {
+        let d = Design::new(DesignKind::Basic);
+        let mut p = Performance::generate(
+            &PerformanceSpec::parse("seed=1").unwrap(),
+            &names(4),
+            &d,
+            Vec3::NEG_Z,
+        );
+        p.frames[3].weights.pop();
+        assert!(p.validate().is_err());
+        p.frames[3].weights.push(f32::NAN);
+        assert!(p.validate().is_err());
+    }
+}

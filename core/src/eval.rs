@@ -1,0 +1,370 @@
+//! Error metrics and evaluation on test performances (§6.2).
+//!
+//! The per-frame error is the mean distance, over the sample-region vertices, between the
+//! estimated and the true mesh in rig space (R x + t), in mm: the paper's per-frame mean
+//! vertex error. Rotation error is the angle between the two rotations; translation error is
+//! split into its component along the camera rig's depth axis and the lateral rest. Jitter is
+//! the mean magnitude of the second temporal difference of the per-vertex error vectors
+//! (est − true), mm: what a viewer sees as shaking. The rest pose (neutral at identity every
+//! frame) gives every error a scale.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use glam::{Quat, Vec3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::CameraRig;
+use crate::dataset::performance::Performance;
+use crate::filter::{FilterSettings, TemporalFilter};
+use crate::regress::Model;
+use crate::render::{Lighting, RenderSettings, Renderer};
+use crate::rig::{DeformedMesh, Rig};
+use crate::state::FaceState;
+use crate::track::{TrackSettings, Tracker};
+use crate::{Error, Result};
+
+/// Deforms only the sample-region vertices, fast, into rig space.
+pub struct RegionDeformer {
+    base: Vec<Vec3>,
+    /// `[j][r]`.
+    deltas: Vec<Vec3>,
+    count: usize,
+}
+
+impl RegionDeformer {
+    pub fn new(rig: &Rig) -> Self {
+        let region = rig.sample_region();
+        let base = region.iter().map(|&v| rig.neutral()[v as usize]).collect();
+        let mut deltas = Vec::with_capacity(region.len() * rig.blendshape_count());
+        for b in rig.blendshapes() {
+            let dense = b.to_dense(rig.vertex_count());
+            deltas.extend(region.iter().map(|&v| dense[v as usize]));
+        }
+        RegionDeformer {
+            base,
+            deltas,
+            count: region.len(),
+        }
+    }
+
+    /// Sample-region vertices of `s` in rig space.
+    pub fn positions(&self, s: &FaceState, out: &mut Vec<Vec3>) {
+        out.clear();
+        out.extend_from_slice(&self.base);
+        for (j, &w) in s.weights.iter().enumerate() {
+            if w != 0.0 {
+                for (p, d) in out
+                    .iter_mut()
+                    .zip(&self.deltas[j * self.count..(j + 1) * self.count])
+                {
+                    *p += w * *d;
+                }
+            }
+        }
+        for p in out.iter_mut() {
+            *p = s.rotation * *p + s.translation;
+        }
+    }
+}
+
+/// Errors of one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FrameError {
+    pub vertex_mm: f32,
+    pub rotation_deg: f32,
+    pub depth_mm: f32,
+    pub lateral_mm: f32,
+}
+
+pub fn frame_error(
+    est: &[Vec3],
+    truth: &[Vec3],
+    e: &FaceState,
+    t: &FaceState,
+    depth_axis: Vec3,
+) -> FrameError {
+    let vertex_mm = est
+        .iter()
+        .zip(truth)
+        .map(|(a, b)| (*a - *b).length())
+        .sum::<f32>()
+        / est.len().max(1) as f32;
+    let dt = e.translation - t.translation;
+    let depth = dt.dot(depth_axis);
+    FrameError {
+        vertex_mm,
+        rotation_deg: e.rotation.angle_between(t.rotation).to_degrees(),
+        depth_mm: depth.abs(),
+        lateral_mm: (dt - depth * depth_axis).length(),
+    }
+}
+
+/// Summary statistics of a sequence of frame errors.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub frames: usize,
+    pub mean_mm: f32,
+    pub median_mm: f32,
+    pub p95_mm: f32,
+    /// Mean rotation error, degrees.
+    pub rotation_deg: f32,
+    /// Mean depth-translation error, mm.
+    pub depth_mm: f32,
+    /// Mean lateral-translation error, mm.
+    pub lateral_mm: f32,
+    /// Mean |second temporal difference| of the per-vertex error, mm.
+    pub jitter_mm: f32,
+}
+
+fn percentile(sorted: &[f32], p: f32) -> f32 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let i = ((sorted.len() - 1) as f32 * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+/// Accumulates frame errors and jitter.
+#[derive(Default)]
+pub struct Accumulator {
+    errors: Vec<FrameError>,
+    /// The last two per-vertex error fields, for the second difference.
+    prev: [Vec<Vec3>; 2],
+    jitter_sum: f64,
+    jitter_n: usize,
+}
+
+impl Accumulator {
+    pub fn push(
+        &mut self,
+        est: &[Vec3],
+        truth: &[Vec3],
+        e: &FaceState,
+        t: &FaceState,
+        depth_axis: Vec3,
+    ) -> FrameError {
+        let fe = frame_error(est, truth, e, t, depth_axis);
+        self.errors.push(fe);
+        let d: Vec<Vec3> = est.iter().zip(truth).map(|(a, b)| *a - *b).collect();
+        if !self.prev[0].is_empty() && !self.prev[1].is_empty() {
+            let j: f32 = d
+                .iter()
+                .zip(&self.prev[0])
+                .zip(&self.prev[1])
+                .map(|((a, b), c)| (*a - 2.0 * *b + *c).length())
+                .sum::<f32>()
+                / d.len().max(1) as f32;
+            self.jitter_sum += j as f64;
+            self.jitter_n += 1;
+        }
+        self.prev.swap(0, 1);
+        self.prev[0] = d;
+        fe
+    }
+
+    pub fn summary(&self) -> Summary {
+        let n = self.errors.len();
+        let mut v: Vec<f32> = self.errors.iter().map(|e| e.vertex_mm).collect();
+        v.sort_by(f32::total_cmp);
+        let mean =
+            |f: fn(&FrameError) -> f32| self.errors.iter().map(f).sum::<f32>() / n.max(1) as f32;
+        Summary {
+            frames: n,
+            mean_mm: mean(|e| e.vertex_mm),
+            median_mm: percentile(&v, 0.5),
+            p95_mm: percentile(&v, 0.95),
+            rotation_deg: mean(|e| e.rotation_deg),
+            depth_mm: mean(|e| e.depth_mm),
+            lateral_mm: mean(|e| e.lateral_mm),
+            jitter_mm: if self.jitter_n > 0 {
+                (self.jitter_sum / self.jitter_n as f64) as f32
+            } else {
+                0.0
+            },
+        }
+    }
+
+    pub fn errors(&self) -> &[FrameError] {
+        &self.errors
+    }
+}
+
+/// One row of the per-frame CSV.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrameRow {
+    pub frame: usize,
+    pub raw_mm: f32,
+    pub filtered_mm: f32,
+    pub rest_mm: f32,
+    pub rotation_deg: f32,
+    pub depth_mm: f32,
+    pub lateral_mm: f32,
+    pub confidence: f32,
+    pub tracking: bool,
+}
+
+/// The result of evaluating a model on a performance.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    pub performance: String,
+    pub cameras: String,
+    /// Raw tracking (before the temporal filter).
+    #[serde(flatten)]
+    pub raw: Summary,
+    pub rest_mean_mm: f32,
+    /// raw mean / rest mean.
+    pub ratio_to_rest: f32,
+    pub filtered: Summary,
+    pub rest: Summary,
+    /// Frames on which tracking was lost.
+    pub lost_frames: usize,
+    /// Mean tracking time per frame in this run (pyramid + regressions), ms.
+    pub track_ms: f64,
+    #[serde(skip)]
+    pub per_frame: Vec<FrameRow>,
+}
+
+impl EvalReport {
+    /// The per-frame CSV, with a header.
+    pub fn csv(&self) -> String {
+        let mut s = String::from(
+            "frame,raw_mm,filtered_mm,rest_mm,rotation_deg,depth_mm,lateral_mm,confidence,tracking\n",
+        );
+        for r in &self.per_frame {
+            s.push_str(&format!(
+                "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{}\n",
+                r.frame,
+                r.raw_mm,
+                r.filtered_mm,
+                r.rest_mm,
+                r.rotation_deg,
+                r.depth_mm,
+                r.lateral_mm,
+                r.confidence,
+                r.tracking
+            ));
+        }
+        s
+    }
+}
+
+/// Renders a performance through the model's cameras and tracks it, frame by frame.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate(
+    model: Arc<Model>,
+    rig: &Rig,
+    perf: &Performance,
+    lighting: &Lighting,
+    render: &RenderSettings,
+    track: TrackSettings,
+    filter: FilterSettings,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<EvalReport> {
+    if model.blendshapes != rig.blendshape_names() {
+        return Err(Error::invalid(
+            "evaluation",
+            format!(
+                "the model was trained on rig {:?}, whose blendshapes differ from {:?}",
+                model.rig_name,
+                rig.name()
+            ),
+        ));
+    }
+    let perf = perf.for_rig(&rig.blendshape_names())?;
+    let cams: CameraRig = model.cameras.clone();
+    let (w, h) = cams.view_size();
+    let frame_len = (w * h) as usize * cams.len();
+    let depth_axis = cams.depth_axis();
+    let mut tracker = Tracker::new(model.clone(), track)?;
+    let mut filt = TemporalFilter::new(filter);
+    let region = RegionDeformer::new(rig);
+    let (mut acc_raw, mut acc_filt, mut acc_rest) = (
+        Accumulator::default(),
+        Accumulator::default(),
+        Accumulator::default(),
+    );
+    let rest_state = FaceState::neutral(rig.blendshape_count());
+    let (mut p_true, mut p_est, mut p_filt, mut p_rest) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut rows = Vec::with_capacity(perf.len());
+    let mut lost = 0;
+    let mut track_time = 0.0;
+    let batch = 16;
+    let mut frames = vec![0u8; frame_len * batch];
+    for start in (0..perf.len()).step_by(batch) {
+        let end = (start + batch).min(perf.len());
+        frames[..(end - start) * frame_len]
+            .par_chunks_mut(frame_len)
+            .enumerate()
+            .for_each_init(
+                || (Renderer::new(), DeformedMesh::default()),
+                |(r, mesh), (k, out)| {
+                    let i = start + k;
+                    let s = perf.state(i);
+                    rig.deform(&s.weights, mesh);
+                    r.render(
+                        rig,
+                        mesh,
+                        &s.pose(),
+                        &cams,
+                        lighting,
+                        render,
+                        0x5EED_0000 + i as u64 * 7,
+                        out,
+                    );
+                },
+            );
+        for i in start..end {
+            let truth = perf.state(i);
+            let t0 = Instant::now();
+            let res = tracker
+                .track_frame(&frames[(i - start) * frame_len..(i - start + 1) * frame_len])?;
+            track_time += t0.elapsed().as_secs_f64();
+            if !res.tracking {
+                lost += 1;
+                filt.reset();
+            }
+            let filtered = filt.push(&res.state).clone();
+            region.positions(&truth, &mut p_true);
+            region.positions(&res.state, &mut p_est);
+            region.positions(&filtered, &mut p_filt);
+            region.positions(&rest_state, &mut p_rest);
+            let fe = acc_raw.push(&p_est, &p_true, &res.state, &truth, depth_axis);
+            let ff = acc_filt.push(&p_filt, &p_true, &filtered, &truth, depth_axis);
+            let fr = acc_rest.push(&p_rest, &p_true, &rest_state, &truth, depth_axis);
+            rows.push(FrameRow {
+                frame: i,
+                raw_mm: fe.vertex_mm,
+                filtered_mm: ff.vertex_mm,
+                rest_mm: fr.vertex_mm,
+                rotation_deg: fe.rotation_deg,
+                depth_mm: fe.depth_mm,
+                lateral_mm: fe.lateral_mm,
+                confidence: res.confidence,
+                tracking: res.tracking,
+            });
+        }
+        progress(end, perf.len());
+    }
+    let raw = acc_raw.summary();
+    let rest = acc_rest.summary();
+    let _ = Quat::IDENTITY;
+    Ok(EvalReport {
+        performance: perf.name.clone(),
+        cameras: cams.name.clone(),
+        raw,
+        rest_mean_mm: rest.mean_mm,
+        ratio_to_rest: if rest.mean_mm > 0.0 {
+            raw.mean_mm / rest.mean_mm
+        } else {
+            0.0
+        },
+        filtered: acc_filt.summary(),
+        rest,
+        lost_frames: lost,
+        track_ms: 1e3 * track_time / perf.len().max(1) as f64,
+        per_frame: rows,
+    })
+}

@@ -1,0 +1,117 @@
+//! The `.ferns` model file: a versioned, checksummed, self-contained binary.
+//!
+//! Layout (little-endian):
+//!
+//! | offset | size | content |
+//! |---|---|---|
+//! | 0 | 8 | magic `FERNCAPM` |
+//! | 8 | 4 | format version ([`FORMAT_VERSION`]) |
+//! | 12 | 4 | flags (0) |
+//! | 16 | 8 | payload length in bytes |
+//! | 24 | 4 | CRC-32 of the payload |
+//! | 28 | … | payload: the [`Model`] encoded with bincode (serde, standard configuration) |
+//!
+//! The model holds everything tracking needs: camera rig, per-stage sample points with their
+//! blendshape deltas, features, hyperplanes, bin outputs, the training states that seed
+//! tracking, blendshape names and the training settings. Loading checks, in order: length,
+//! magic (a foreign file), version (a newer file), payload length (truncated), checksum
+//! (corrupt), decoding, and the model's internal consistency.
+
+use std::io::Write;
+use std::path::Path;
+
+use super::Model;
+use crate::{Error, Result};
+
+pub const MAGIC: &[u8; 8] = b"FERNCAPM";
+/// The format version this build writes and the newest it reads.
+pub const FORMAT_VERSION: u32 = 1;
+const HEADER: usize = 28;
+
+/// Encodes a model into file bytes.
+pub fn to_bytes(model: &Model) -> Result<Vec<u8>> {
+    let payload = bincode::serde::encode_to_vec(model, bincode::config::standard())
+        .map_err(|e| Error::model("encode", e.to_string()))?;
+    let mut out = Vec::with_capacity(HEADER + payload.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.extend_from_slice(&0u32.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+    out.extend_from_slice(&payload);
+    Ok(out)
+}
+
+/// Decodes file bytes; `what` names the file in errors.
+pub fn from_bytes(bytes: &[u8], what: &str) -> Result<Model> {
+    let err = |m: String| Error::model(what, m);
+    if bytes.len() < 8 || &bytes[..8] != MAGIC {
+        if bytes.len() < 8 && MAGIC.starts_with(bytes) {
+            return Err(err("is truncated: shorter than a model file header".into()));
+        }
+        return Err(err("is not a ferncap model file (wrong magic bytes)".into()));
+    }
+    if bytes.len() < HEADER {
+        return Err(err("is truncated: shorter than a model file header".into()));
+    }
+    let u32_at =
+        |o: usize| u32::from_le_bytes([bytes[o], bytes[o + 1], bytes[o + 2], bytes[o + 3]]);
+    let version = u32_at(8);
+    if version > FORMAT_VERSION {
+        return Err(err(format!(
+            "was written by a newer ferncap (model format {version}; this build reads format {FORMAT_VERSION} and older): upgrade ferncap or retrain"
+        )));
+    }
+    if version == 0 {
+        return Err(err("has an invalid format version 0".into()));
+    }
+    let mut len8 = [0u8; 8];
+    len8.copy_from_slice(&bytes[16..24]);
+    let len = u64::from_le_bytes(len8);
+    let have = (bytes.len() - HEADER) as u64;
+    if have < len {
+        return Err(err(format!("is truncated: {have} of {len} payload bytes")));
+    }
+    if have > len {
+        return Err(err(format!(
+            "has {} unexpected bytes after the model",
+            have - len
+        )));
+    }
+    let payload = &bytes[HEADER..];
+    if crc32fast::hash(payload) != u32_at(24) {
+        return Err(err("is corrupt (checksum mismatch)".into()));
+    }
+    let (model, used): (Model, usize) =
+        bincode::serde::decode_from_slice(payload, bincode::config::standard())
+            .map_err(|e| err(format!("is corrupt: {e}")))?;
+    if used != payload.len() {
+        return Err(err("is corrupt: trailing payload bytes".into()));
+    }
+    model
+        .validate()
+        .map_err(|e| err(format!("is inconsistent: {e}")))?;
+    Ok(model)
+}
+
+/// Writes a model file (atomically: to a temporary name, then renamed).
+pub fn save(model: &Model, path: &Path) -> Result<()> {
+    let bytes = to_bytes(model)?;
+    let tmp = path.with_extension("ferns.tmp");
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(&bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    };
+    write().map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::io(path, e)
+    })
+}
+
+/// Reads a model file.
+pub fn load(path: &Path) -> Result<Model> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    from_bytes(&bytes, &path.display().to_string())
+}

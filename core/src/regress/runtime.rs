@@ -1,0 +1,303 @@
+//! The cascade, rearranged for real-time tracking.
+//!
+//! [`cascade`](super::cascade) is the reference implementation (training uses it); this is the
+//! same computation laid out for speed, and a test holds the two to the same results:
+//! - each stage keeps only the sample points its ferns read ("the deformation of only the
+//!   points a stage uses"), in structure-of-arrays form padded to 8 lanes;
+//! - deformation, projection with lens distortion and bilinear sampling run 8 points at a time
+//!   (AVX2 through `wide`), every camera sampled branch-free (a feature's hyperplane has zero
+//!   coefficients for cameras it does not use);
+//! - [`FastModel::run_batch`] runs several regressions stage by stage, so a stage's data is
+//!   loaded into cache once for all of them.
+
+use glam::{Mat3, Quat, Vec3};
+use wide::{f32x8, i32x8};
+
+use super::Model;
+use super::cascade::normalize_quat;
+use crate::imgproc::Views;
+
+/// One stage, compacted to the points its ferns use.
+#[derive(Clone, Debug)]
+pub struct FastStage {
+    /// Points used, padded to a multiple of 8.
+    np: usize,
+    /// `[axis][np]`.
+    pos0: Vec<f32>,
+    /// `[j][axis][np]`.
+    deltas: Vec<f32>,
+    /// Local point indices of each feature.
+    fu: Vec<u32>,
+    fs: Vec<u32>,
+    /// `(C + 1)` coefficients per feature.
+    planes: Vec<f32>,
+    bins: Vec<f32>,
+}
+
+/// Camera intrinsics folded with the pyramid level, and the rig → camera pose.
+#[derive(Clone, Copy, Debug)]
+struct LevelCam {
+    rot: Mat3,
+    trans: Vec3,
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    dist: [f32; 5],
+}
+
+/// A model prepared for tracking.
+#[derive(Clone, Debug)]
+pub struct FastModel {
+    stages: Vec<FastStage>,
+    cams: Vec<LevelCam>,
+    blendshapes: usize,
+    dim: usize,
+    depth: usize,
+    ferns: usize,
+    max_np: usize,
+}
+
+/// Per-thread scratch for [`FastModel::run_batch`].
+#[derive(Clone, Debug, Default)]
+pub struct Work {
+    pos: Vec<f32>,
+    g: Vec<f32>,
+}
+
+impl FastModel {
+    pub fn new(model: &Model) -> Self {
+        let nc = model.views();
+        let b = model.blendshapes.len();
+        let s = (1u32 << model.settings.sample_level) as f32;
+        let cams = model
+            .cameras
+            .cameras
+            .iter()
+            .map(|c| {
+                let k = &c.intrinsics;
+                LevelCam {
+                    rot: c.pose.rotation,
+                    trans: c.pose.translation,
+                    fx: k.fx / s,
+                    fy: k.fy / s,
+                    cx: (k.cx + 0.5) / s - 0.5,
+                    cy: (k.cy + 0.5) / s - 0.5,
+                    dist: k.distortion,
+                }
+            })
+            .collect();
+        let mut max_np = 0;
+        let stages = model
+            .stages
+            .iter()
+            .map(|st| {
+                let u = st.points;
+                let mut local = vec![u32::MAX; u];
+                let mut used = Vec::new();
+                for f in &st.features {
+                    for p in [f.u as usize, f.s as usize] {
+                        if local[p] == u32::MAX {
+                            local[p] = used.len() as u32;
+                            used.push(p);
+                        }
+                    }
+                }
+                let np = used.len().div_ceil(8) * 8;
+                max_np = max_np.max(np);
+                let mut pos0 = vec![0f32; 3 * np];
+                let mut deltas = vec![0f32; b * 3 * np];
+                for (l, &p) in used.iter().enumerate() {
+                    for a in 0..3 {
+                        pos0[a * np + l] = st.pos0[a * u + p];
+                        for j in 0..b {
+                            deltas[(j * 3 + a) * np + l] = st.deltas[(j * 3 + a) * u + p];
+                        }
+                    }
+                }
+                // padding lanes sit at the first used point, so they project inside the image
+                for l in used.len()..np {
+                    for a in 0..3 {
+                        pos0[a * np + l] = pos0[a * np];
+                    }
+                }
+                let mut planes = Vec::with_capacity(st.features.len() * (nc + 1));
+                for f in &st.features {
+                    let mut k = 0;
+                    for cam in 0..nc {
+                        if f.cams & (1 << cam) != 0 {
+                            planes.push(f.plane[k]);
+                            k += 1;
+                        } else {
+                            planes.push(0.0);
+                        }
+                    }
+                    planes.push(f.plane[k]);
+                }
+                FastStage {
+                    np,
+                    pos0,
+                    deltas,
+                    fu: st.features.iter().map(|f| local[f.u as usize]).collect(),
+                    fs: st.features.iter().map(|f| local[f.s as usize]).collect(),
+                    planes,
+                    bins: st.bins.clone(),
+                }
+            })
+            .collect();
+        FastModel {
+            stages,
+            cams,
+            blendshapes: b,
+            dim: model.dim(),
+            depth: model.settings.depth,
+            ferns: model.settings.ferns,
+            max_np,
+        }
+    }
+
+    /// Points actually evaluated per stage (padded), for reports.
+    pub fn points_per_stage(&self) -> Vec<usize> {
+        self.stages.iter().map(|s| s.np).collect()
+    }
+
+    pub fn work(&self) -> Work {
+        Work {
+            pos: vec![0.0; 3 * self.max_np],
+            g: vec![0.0; self.cams.len() * self.max_np],
+        }
+    }
+
+    /// Runs the cascade for every state in `states` (flat, updated in place), stage by stage.
+    pub fn run_batch(&self, views: &Views, states: &mut [Vec<f32>], work: &mut Work) {
+        let b = self.blendshapes;
+        let nc = self.cams.len();
+        let nbins = 1usize << self.depth;
+        let p = self.dim;
+        if work.pos.len() < 3 * self.max_np || work.g.len() < nc * self.max_np {
+            *work = self.work();
+        }
+        for st in &self.stages {
+            let np = st.np;
+            for state in states.iter_mut() {
+                // deform
+                let pos = &mut work.pos[..3 * np];
+                pos.copy_from_slice(&st.pos0);
+                for (j, &w) in state[..b].iter().enumerate() {
+                    if w != 0.0 {
+                        let d = &st.deltas[j * 3 * np..(j + 1) * 3 * np];
+                        for (x, &dd) in pos.iter_mut().zip(d) {
+                            *x = w.mul_add(dd, *x);
+                        }
+                    }
+                }
+                // project and sample every camera
+                let q =
+                    Quat::from_xyzw(state[b], state[b + 1], state[b + 2], state[b + 3]).normalize();
+                let t = Vec3::new(state[b + 4], state[b + 5], state[b + 6]);
+                let r = Mat3::from_quat(q);
+                for (c, cam) in self.cams.iter().enumerate() {
+                    let m = cam.rot * r;
+                    let tr = cam.rot * t + cam.trans;
+                    project_sample(
+                        pos,
+                        np,
+                        m,
+                        tr,
+                        cam,
+                        views.view(c),
+                        views.width,
+                        views.height,
+                        &mut work.g[c * np..(c + 1) * np],
+                    );
+                }
+                // ferns
+                let g = &work.g[..nc * np];
+                for f in 0..self.ferns {
+                    let mut bin = 0usize;
+                    for d in 0..self.depth {
+                        let i = f * self.depth + d;
+                        let (u, s) = (st.fu[i] as usize, st.fs[i] as usize);
+                        let h = &st.planes[i * (nc + 1)..(i + 1) * (nc + 1)];
+                        let mut v = h[nc];
+                        for c in 0..nc {
+                            v += h[c] * (g[c * np + u] - g[c * np + s]);
+                        }
+                        bin |= ((v > 0.0) as usize) << d;
+                    }
+                    let out = &st.bins[(f * nbins + bin) * p..(f * nbins + bin + 1) * p];
+                    for (sv, &o) in state.iter_mut().zip(out) {
+                        *sv += o;
+                    }
+                }
+                normalize_quat(state);
+            }
+        }
+    }
+}
+
+/// Transforms, projects (with distortion, at the pyramid level) and bilinearly samples `np`
+/// SoA points, 8 at a time.
+#[allow(clippy::too_many_arguments)]
+fn project_sample(
+    pos: &[f32],
+    np: usize,
+    m: Mat3,
+    t: Vec3,
+    k: &LevelCam,
+    img: &[u8],
+    w: usize,
+    h: usize,
+    out: &mut [f32],
+) {
+    let sp = f32x8::splat;
+    let (m00, m01, m02) = (sp(m.x_axis.x), sp(m.y_axis.x), sp(m.z_axis.x));
+    let (m10, m11, m12) = (sp(m.x_axis.y), sp(m.y_axis.y), sp(m.z_axis.y));
+    let (m20, m21, m22) = (sp(m.x_axis.z), sp(m.y_axis.z), sp(m.z_axis.z));
+    let (tx, ty, tz) = (sp(t.x), sp(t.y), sp(t.z));
+    let [k1, k2, p1, p2, k3] = k.dist.map(sp);
+    let (fx, fy, cx, cy) = (sp(k.fx), sp(k.fy), sp(k.cx), sp(k.cy));
+    let (xmax, ymax) = (sp(w as f32 - 1.001), sp(h as f32 - 1.001));
+    let (zero, one, two, eps) = (sp(0.0), sp(1.0), sp(2.0), sp(1e-3));
+    let load = |s: &[f32]| f32x8::new(s[..8].try_into().unwrap_or([0.0; 8]));
+    for i in (0..np).step_by(8) {
+        let (px, py, pz) = (
+            load(&pos[i..]),
+            load(&pos[np + i..]),
+            load(&pos[2 * np + i..]),
+        );
+        let x = m00.mul_add(px, m01.mul_add(py, m02.mul_add(pz, tx)));
+        let y = m10.mul_add(px, m11.mul_add(py, m12.mul_add(pz, ty)));
+        let z = m20
+            .mul_add(px, m21.mul_add(py, m22.mul_add(pz, tz)))
+            .max(eps);
+        let iz = one / z;
+        let (xn, yn) = (x * iz, y * iz);
+        let r2 = xn * xn + yn * yn;
+        let radial = one + r2 * (k1 + r2 * (k2 + r2 * k3));
+        let xy = xn * yn;
+        let xd = xn * radial + two * p1 * xy + p2 * (r2 + two * xn * xn);
+        let yd = yn * radial + p1 * (r2 + two * yn * yn) + two * p2 * xy;
+        let u = fx.mul_add(xd, cx).max(zero).min(xmax);
+        let v = fy.mul_add(yd, cy).max(zero).min(ymax);
+        let ui: i32x8 = u.trunc_int();
+        let vi: i32x8 = v.trunc_int();
+        let fu = u - f32x8::from_i32x8(ui);
+        let fv = v - f32x8::from_i32x8(vi);
+        let (ua, va) = (ui.to_array(), vi.to_array());
+        let (mut a, mut b, mut c, mut d) = ([0f32; 8], [0f32; 8], [0f32; 8], [0f32; 8]);
+        for l in 0..8 {
+            let idx = va[l] as usize * w + ua[l] as usize;
+            let q = &img[idx..idx + w + 2];
+            a[l] = q[0] as f32;
+            b[l] = q[1] as f32;
+            c[l] = q[w] as f32;
+            d[l] = q[w + 1] as f32;
+        }
+        let (a, b, c, d) = (f32x8::new(a), f32x8::new(b), f32x8::new(c), f32x8::new(d));
+        let top = fu.mul_add(b - a, a);
+        let bot = fu.mul_add(d - c, c);
+        let val = fv.mul_add(bot - top, top);
+        out[i..i + 8].copy_from_slice(&val.to_array());
+    }
+}

@@ -1,0 +1,532 @@
+//! Training the cascade (§4.1): Eqs. 1–7.
+//!
+//! For each stage t:
+//! 1. draw U sample points ([`super::points`]);
+//! 2. sample the appearance g of every training sample m at its current state S_m^{t−1};
+//! 3. train F ferns in sequence on the residuals δŜ_m − δS_m^{f−1} (Eq. 3): each fern picks D
+//!    features by correlation ([`super::select`]), a hyperplane per feature through |C′| random
+//!    samples (Eq. 5), and its bin outputs with shrinkage (Eq. 6); the residuals are updated
+//!    after every fern (Eq. 4);
+//! 4. update every sample's state (Eq. 2) and renormalise its quaternion.
+//!
+//! Residuals of the quaternion are taken after aligning the target's sign with the current
+//! estimate (q and −q are the same rotation). Weights are never clamped mid-cascade.
+
+use std::time::Instant;
+
+use glam::{Quat, Vec3};
+use rayon::prelude::*;
+
+use super::cascade::{appearance, normalize_quat};
+use super::hyperplane;
+use super::points::{SurfaceSampler, beta};
+use super::select::{Candidate, Rows, best, center, covariances, pair_variances};
+use super::{Feature, FeatureKind, Model, ShakeRange, Stage, TrainReport, TrainSettings};
+use crate::camera::CameraRig;
+use crate::dataset::ShapeMetric;
+use crate::dataset::augment::{augment, distinct_expressions};
+use crate::dataset::design::TrainingSet;
+use crate::rig::Rig;
+use crate::rng::Rng;
+use crate::state::FaceState;
+use crate::{Error, Result};
+
+/// Where training is, for progress reports.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrainProgress {
+    /// Stage being trained (0-based).
+    pub stage: usize,
+    pub stages: usize,
+    /// Ferns done in this stage.
+    pub fern: usize,
+    pub ferns: usize,
+}
+
+impl TrainProgress {
+    /// Fraction of all ferns done, in [0, 1].
+    pub fn fraction(&self) -> f64 {
+        (self.stage * self.ferns + self.fern) as f64 / (self.stages * self.ferns).max(1) as f64
+    }
+}
+
+/// The candidate feature pool of a stage (§4.1.2): point pairs within `radius` mm on the
+/// neutral. Multi-view: the two points have the same (non-empty) visibility; one candidate
+/// per pair using all those cameras (rows are points). Stacked: one candidate per pair and
+/// camera that sees both (rows are `u·C + c`).
+pub fn candidates(
+    pos: &[Vec3],
+    vis: &[u8],
+    kind: FeatureKind,
+    radius: f32,
+    nc: usize,
+) -> Vec<Candidate> {
+    let r2 = radius * radius;
+    let mut out = Vec::new();
+    for u in 0..pos.len() {
+        for s in u + 1..pos.len() {
+            if (pos[u] - pos[s]).length_squared() >= r2 {
+                continue;
+            }
+            match kind {
+                FeatureKind::Multiview => {
+                    if vis[u] == vis[s] && vis[u] != 0 {
+                        out.push(Candidate {
+                            ru: u as u32,
+                            rs: s as u32,
+                            u: u as u16,
+                            s: s as u16,
+                            cams: vis[u],
+                        });
+                    }
+                }
+                FeatureKind::Stacked => {
+                    for c in 0..nc {
+                        if vis[u] & vis[s] & (1 << c) != 0 {
+                            out.push(Candidate {
+                                ru: (u * nc + c) as u32,
+                                rs: (s * nc + c) as u32,
+                                u: u as u16,
+                                s: s as u16,
+                                cams: 1 << c,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Bin outputs (Eq. 6): the sum of the residuals in each bin divided by (ω + |Ω_b|).
+pub fn bin_outputs(
+    residuals: &[f32],
+    dim: usize,
+    bins: &[u16],
+    nbins: usize,
+    omega: f32,
+) -> Vec<f32> {
+    let mut sum = vec![0f64; nbins * dim];
+    let mut count = vec![0usize; nbins];
+    for (m, &b) in bins.iter().enumerate() {
+        count[b as usize] += 1;
+        let r = &residuals[m * dim..(m + 1) * dim];
+        for (s, &v) in sum[b as usize * dim..(b as usize + 1) * dim]
+            .iter_mut()
+            .zip(r)
+        {
+            *s += v as f64;
+        }
+    }
+    let mut out = vec![0f32; nbins * dim];
+    for b in 0..nbins {
+        let den = omega as f64 + count[b] as f64;
+        if den > 0.0 {
+            for k in 0..dim {
+                out[b * dim + k] = (sum[b * dim + k] / den) as f32;
+            }
+        }
+    }
+    out
+}
+
+/// Aligns the target quaternion's sign with the current one (both flat states).
+fn align_target(target: &mut [f32], current: &[f32]) {
+    let b = target.len() - 7;
+    let dot: f32 = (0..4).map(|i| target[b + i] * current[b + i]).sum();
+    if dot < 0.0 {
+        for i in 0..4 {
+            target[b + i] = -target[b + i];
+        }
+    }
+}
+
+/// Trains a regressor on a rendered training set.
+pub fn train(
+    rig: &Rig,
+    cams: &CameraRig,
+    set: &TrainingSet,
+    settings: &TrainSettings,
+    shake: ShakeRange,
+    progress: &(dyn Fn(TrainProgress) + Sync),
+) -> Result<Model> {
+    let start = Instant::now();
+    settings.validate()?;
+    cams.validate()?;
+    let nc = cams.len();
+    let nb = rig.blendshape_count();
+    let dim = FaceState::dim(nb);
+    if nc > 8 {
+        return Err(Error::invalid("cameras", "at most 8 cameras are supported"));
+    }
+    if set.is_empty() {
+        return Err(Error::invalid("training set", "is empty"));
+    }
+    if set.level != settings.sample_level {
+        return Err(Error::invalid(
+            "training set",
+            format!(
+                "is at level {} but the settings sample level {}",
+                set.level, settings.sample_level
+            ),
+        ));
+    }
+    let (vw, vh) = cams.view_size();
+    if (set.full_width, set.full_height) != (vw as usize, vh as usize) {
+        return Err(Error::invalid(
+            "training set",
+            "view size does not match the cameras",
+        ));
+    }
+    for (i, (s, img)) in set.states.iter().zip(&set.images).enumerate() {
+        if s.weights.len() != nb {
+            return Err(Error::invalid(
+                "training set",
+                format!(
+                    "pair {i} has {} weights, the rig has {nb} blendshapes",
+                    s.weights.len()
+                ),
+            ));
+        }
+        if img.count != nc {
+            return Err(Error::invalid(
+                "training set",
+                format!("pair {i} has {} views, the camera rig has {nc}", img.count),
+            ));
+        }
+    }
+
+    let mut rng = Rng::new(settings.seed);
+    let metric = ShapeMetric::new(rig, settings.metric_points, settings.seed ^ 0x3E7);
+    let samples = augment(&set.states, &metric, &settings.augmentation);
+    let m = samples.len();
+    let beta = beta(rig);
+    let sampler = SurfaceSampler::new(rig, cams);
+    let depth = settings.depth;
+    let nbins = 1usize << depth;
+    let omega = settings.shrinkage * m as f32 / nbins as f32;
+
+    let mut cur = vec![0f32; m * dim];
+    let mut target = vec![0f32; m * dim];
+    for (i, s) in samples.iter().enumerate() {
+        s.init.to_flat(&mut cur[i * dim..(i + 1) * dim]);
+        set.states[s.pair].to_flat(&mut target[i * dim..(i + 1) * dim]);
+    }
+    let error_of = |cur: &[f32]| -> f32 {
+        let step = (m / 2000).max(1);
+        let picks: Vec<usize> = (0..m).step_by(step).collect();
+        picks
+            .iter()
+            .map(|&i| {
+                metric.state_distance(
+                    &FaceState::from_flat(&cur[i * dim..(i + 1) * dim]),
+                    &set.states[samples[i].pair],
+                )
+            })
+            .sum::<f32>()
+            / picks.len() as f32
+    };
+    let mut report = TrainReport {
+        pairs: set.len(),
+        samples: m,
+        stage_error_mm: vec![error_of(&cur)],
+        ..Default::default()
+    };
+
+    let mut stages = Vec::with_capacity(settings.stages);
+    for t in 0..settings.stages {
+        progress(TrainProgress {
+            stage: t,
+            stages: settings.stages,
+            fern: 0,
+            ferns: settings.ferns,
+        });
+        let mut srng = rng.fork(t as u64);
+        let pts = sampler.sample(
+            cams,
+            settings.points,
+            settings.min_foreshortening,
+            &mut srng,
+        )?;
+        let u_count = pts.pos0.len();
+        let mut stage = Stage {
+            points: u_count,
+            pos0: (0..3)
+                .flat_map(|a| pts.pos0.iter().map(move |p| p[a]))
+                .collect(),
+            deltas: {
+                let mut d = Vec::with_capacity(nb * 3 * u_count);
+                for j in 0..nb {
+                    for a in 0..3 {
+                        d.extend(pts.deltas.iter().map(|pd| pd[j][a]));
+                    }
+                }
+                d
+            },
+            visibility: pts.visibility.clone(),
+            foreshortening: pts.foreshortening.clone(),
+            features: Vec::with_capacity(settings.ferns * depth),
+            bins: Vec::with_capacity(settings.ferns * nbins * dim),
+        };
+
+        // Appearance of every sample at its current state, then transposed to rows over m.
+        let gw = u_count * nc;
+        let mut by_sample = vec![0f32; m * gw];
+        by_sample
+            .par_chunks_mut(gw)
+            .zip(cur.par_chunks(dim))
+            .zip(samples.par_iter())
+            .for_each_init(Vec::new, |pos, ((g, s), sample)| {
+                appearance(
+                    &stage,
+                    &cams.cameras,
+                    settings.sample_level,
+                    s,
+                    &set.images[sample.pair],
+                    pos,
+                    g,
+                )
+            });
+        let mut g_rows = vec![0f32; gw * m];
+        g_rows.par_chunks_mut(m).enumerate().for_each(|(r, row)| {
+            for (k, v) in row.iter_mut().enumerate() {
+                *v = by_sample[k * gw + r];
+            }
+        });
+        drop(by_sample);
+        let rho: Vec<f32> = match settings.features {
+            FeatureKind::Multiview => {
+                let mut rho = vec![0f32; u_count * m];
+                rho.par_chunks_mut(m).enumerate().for_each(|(u, row)| {
+                    for c in 0..nc {
+                        let a = stage.foreshortening[u * nc + c];
+                        if a != 0.0 {
+                            for (r, &g) in row
+                                .iter_mut()
+                                .zip(&g_rows[(u * nc + c) * m..(u * nc + c + 1) * m])
+                            {
+                                *r += a * g;
+                            }
+                        }
+                    }
+                });
+                rho
+            }
+            FeatureKind::Stacked => Vec::new(),
+        };
+        let rows = match settings.features {
+            FeatureKind::Multiview => Rows { data: &rho, m },
+            FeatureKind::Stacked => Rows { data: &g_rows, m },
+        };
+        let cands = candidates(
+            &pts.pos0,
+            &pts.visibility,
+            settings.features,
+            settings.pair_radius_mm,
+            nc,
+        );
+        if cands.is_empty() {
+            return Err(Error::invalid(
+                "features",
+                format!(
+                    "stage {t} found no point pairs within {} mm",
+                    settings.pair_radius_mm
+                ),
+            ));
+        }
+        report.pool_sizes.push(cands.len());
+        let var_pair = pair_variances(rows, &cands);
+
+        // Residuals δŜ_m = Ŝ_m − S_m^{t−1}.
+        let mut resid = target.clone();
+        resid
+            .par_chunks_mut(dim)
+            .zip(cur.par_chunks(dim))
+            .for_each(|(r, c)| {
+                align_target(r, c);
+                for (a, b) in r.iter_mut().zip(c) {
+                    *a -= b;
+                }
+            });
+
+        let mut ys: Vec<Vec<f32>> = vec![vec![0f32; m]; depth];
+        let mut cov = Vec::new();
+        let mut bins = vec![0u16; m];
+        let mut values = vec![0f32; m * nc];
+        for f in 0..settings.ferns {
+            // D random projections of the residuals.
+            let dirs: Vec<Vec<f32>> = (0..depth)
+                .map(|_| beta.iter().map(|&b| b * srng.symmetric(1.0)).collect())
+                .collect();
+            ys.par_iter_mut().zip(dirs.par_iter()).for_each(|(y, v)| {
+                for (k, yk) in y.iter_mut().enumerate() {
+                    let r = &resid[k * dim..(k + 1) * dim];
+                    *yk = r.iter().zip(v).map(|(a, b)| a * b).sum();
+                }
+            });
+            let var_y = center(&mut ys);
+            covariances(rows, &ys, &mut cov);
+            bins.iter_mut().for_each(|b| *b = 0);
+            let mut chosen: Vec<usize> = Vec::with_capacity(depth);
+            for (d, &vy) in var_y.iter().enumerate() {
+                let ci = best(&cands, &var_pair, &cov, d, depth, vy, &chosen)
+                    .unwrap_or_else(|| srng.below(cands.len()));
+                chosen.push(ci);
+                let c = cands[ci];
+                let cam_list: Vec<usize> = (0..nc).filter(|&k| c.cams & (1 << k) != 0).collect();
+                let k = cam_list.len();
+                // δ′ for every sample, [m][k]
+                values.resize(m * k, 0.0);
+                for (i, &cam) in cam_list.iter().enumerate() {
+                    let gu =
+                        &g_rows[(c.u as usize * nc + cam) * m..(c.u as usize * nc + cam + 1) * m];
+                    let gs =
+                        &g_rows[(c.s as usize * nc + cam) * m..(c.s as usize * nc + cam + 1) * m];
+                    for j in 0..m {
+                        values[j * k + i] = gu[j] - gs[j];
+                    }
+                }
+                // Eq. 5: a hyperplane through k random samples (retried while degenerate).
+                let mut plane = None;
+                for _ in 0..32 {
+                    let picks = srng.distinct(m, k);
+                    let pr: Vec<&[f32]> =
+                        picks.iter().map(|&p| &values[p * k..(p + 1) * k]).collect();
+                    if let Some(h) = hyperplane::through_points(&pr) {
+                        plane = Some(h);
+                        break;
+                    }
+                }
+                // Degenerate features (e.g. constant): split the first dimension at its mean.
+                let plane = plane.unwrap_or_else(|| {
+                    let mean = (0..m).map(|j| values[j * k]).sum::<f32>() / m as f32;
+                    let mut h = vec![0.0; k + 1];
+                    h[0] = 1.0;
+                    h[k] = -mean;
+                    h
+                });
+                for (j, b) in bins.iter_mut().enumerate() {
+                    if hyperplane::side(&plane, &values[j * k..(j + 1) * k]) {
+                        *b |= 1 << d;
+                    }
+                }
+                stage.features.push(Feature {
+                    u: c.u,
+                    s: c.s,
+                    cams: c.cams,
+                    plane,
+                });
+            }
+            let out = bin_outputs(&resid, dim, &bins, nbins, omega);
+            resid
+                .par_chunks_mut(dim)
+                .zip(bins.par_iter())
+                .for_each(|(r, &b)| {
+                    for (a, o) in r
+                        .iter_mut()
+                        .zip(&out[b as usize * dim..(b as usize + 1) * dim])
+                    {
+                        *a -= o;
+                    }
+                });
+            stage.bins.extend_from_slice(&out);
+            if f % 10 == 9 {
+                progress(TrainProgress {
+                    stage: t,
+                    stages: settings.stages,
+                    fern: f + 1,
+                    ferns: settings.ferns,
+                });
+            }
+        }
+        // Eq. 2: S^t = S^{t−1} + R^t = Ŝ − (remaining residual).
+        cur.par_chunks_mut(dim)
+            .zip(target.par_chunks(dim))
+            .zip(resid.par_chunks(dim))
+            .for_each(|((c, tg), r)| {
+                let mut tg = tg.to_vec();
+                align_target(&mut tg, c);
+                for ((cv, &t), &rv) in c.iter_mut().zip(&tg).zip(r) {
+                    *cv = t - rv;
+                }
+                normalize_quat(c);
+            });
+        report.stage_error_mm.push(error_of(&cur));
+        stages.push(stage);
+    }
+    progress(TrainProgress {
+        stage: settings.stages,
+        stages: settings.stages,
+        fern: 0,
+        ferns: settings.ferns,
+    });
+
+    let expressions = distinct_expressions(&set.states);
+    let mut transforms: Vec<([f32; 4], [f32; 3])> = Vec::new();
+    for s in &set.states {
+        let tr = (s.rotation.to_array(), s.translation.to_array());
+        if !transforms.contains(&tr) {
+            transforms.push(tr);
+        }
+    }
+    report.seconds = start.elapsed().as_secs_f64();
+    let _ = (Quat::IDENTITY, &mut rng);
+    Ok(Model {
+        rig_name: rig.name().to_string(),
+        rig_source: rig.source().to_string(),
+        blendshapes: rig.blendshape_names(),
+        cameras: cams.clone(),
+        settings: settings.clone(),
+        shake,
+        beta,
+        metric,
+        expressions,
+        transforms,
+        stages,
+        report,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shrinkage_follows_eq6() {
+        // two bins; bin 0 holds residuals 1, 3 (sum 4), bin 1 holds 10 (sum 10); ω = 2
+        let resid = [1.0, 3.0, 10.0];
+        let out = bin_outputs(&resid, 1, &[0, 0, 1], 2, 2.0);
+        assert!((out[0] - 4.0 / (2.0 + 2.0)).abs() < 1e-6);
+        assert!((out[1] - 10.0 / (2.0 + 1.0)).abs() < 1e-6);
+        // ω = 0 gives the plain mean
+        let out = bin_outputs(&resid, 1, &[0, 0, 1], 2, 0.0);
+        assert!((out[0] - 2.0).abs() < 1e-6 && (out[1] - 10.0).abs() < 1e-6);
+        // an empty bin outputs zero
+        let out = bin_outputs(&resid, 1, &[0, 0, 0], 2, 1.0);
+        assert_eq!(out[1], 0.0);
+    }
+
+    #[test]
+    fn candidate_pools() {
+        let pos = vec![
+            Vec3::ZERO,
+            Vec3::new(5.0, 0.0, 0.0),
+            Vec3::new(20.0, 0.0, 0.0),
+            Vec3::new(0.0, 3.0, 0.0),
+        ];
+        let vis = vec![0b11, 0b11, 0b11, 0b01];
+        let md = candidates(&pos, &vis, FeatureKind::Multiview, 10.0, 2);
+        // (0,1) same visibility and close; (0,3),(1,3) differ in visibility; 2 is far
+        assert_eq!(md.len(), 1);
+        assert_eq!((md[0].u, md[0].s, md[0].cams), (0, 1, 0b11));
+        let st = candidates(&pos, &vis, FeatureKind::Stacked, 10.0, 2);
+        // (0,1) in both cameras, (0,3) and (1,3) in camera 0
+        assert_eq!(st.len(), 4);
+        assert!(st.iter().all(|c| c.cams.count_ones() == 1));
+        assert!(st.iter().any(|c| c.u == 0
+            && c.s == 1
+            && c.cams == 0b10
+            && c.ru == 1
+            && c.rs == 3));
+    }
+}

@@ -1,0 +1,765 @@
+//! `oscsink` implementation: settings, the UDP socket, and rendering a state line into OSC.
+
+use std::io;
+use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, ToSocketAddrs, UdpSocket};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{LazyLock, Mutex, MutexGuard};
+use std::time::Instant;
+
+use ferncap_core::state::StateRecord;
+use gst::glib;
+use gst::prelude::*;
+use gst::subclass::prelude::*;
+use gst_base::subclass::prelude::*;
+
+use super::Protocol;
+use super::mapping::{Mapping, Rule};
+use super::{packet, raw, vmc};
+use crate::common::STATE_CAPS;
+
+static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
+    gst::DebugCategory::new(
+        "oscsink",
+        gst::DebugColorFlags::empty(),
+        Some("ferncap OSC face state sink"),
+    )
+});
+
+const DEFAULT_HOST: &str = "127.0.0.1";
+/// The VMC Marionette port.
+const DEFAULT_PORT: u32 = 39539;
+const DEFAULT_PROTOCOL: Protocol = Protocol::Vmc;
+const DEFAULT_BUNDLE_SIZE: u32 = packet::DEFAULT_MAX_DATAGRAM as u32;
+/// Room for the largest fixed-size message (`/VMC/Ext/Bone/Pos`, 88 bytes in a bundle).
+const MIN_BUNDLE_SIZE: u32 = 128;
+/// The largest UDP payload over IPv4.
+const MAX_BUNDLE_SIZE: u32 = 65507;
+const DEFAULT_SEND_POSE: bool = true;
+const DEFAULT_NAMES_INTERVAL: u32 = 0;
+
+/// Locks a mutex, recovering the data if a panicking thread poisoned it.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[derive(Debug, Clone)]
+struct Settings {
+    host: String,
+    port: u32,
+    protocol: Protocol,
+    mapping: Option<PathBuf>,
+    bundle_size: u32,
+    send_pose: bool,
+    names_interval: u32,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            host: DEFAULT_HOST.to_string(),
+            port: DEFAULT_PORT,
+            protocol: DEFAULT_PROTOCOL,
+            mapping: None,
+            bundle_size: DEFAULT_BUNDLE_SIZE,
+            send_pose: DEFAULT_SEND_POSE,
+            names_interval: DEFAULT_NAMES_INTERVAL,
+        }
+    }
+}
+
+/// Everything that exists between `start()` and `stop()`.
+struct Started {
+    socket: UdpSocket,
+    dest: SocketAddr,
+    protocol: Protocol,
+    mapping: Mapping,
+    max_datagram: usize,
+    send_pose: bool,
+    names_interval: u32,
+    /// The blendshape names of the last frame, and how each is sent (vmc).
+    names: Vec<String>,
+    rules: Vec<Option<Rule>>,
+    frames: u64,
+    /// Frames rendered since `/ferncap/names` was last sent.
+    frames_since_names: u32,
+    started_at: Instant,
+    /// In a send-failure episode: warned once, silent until a frame goes out cleanly.
+    failing: bool,
+    /// Failed datagrams in the current episode.
+    episode_errors: u64,
+}
+
+#[derive(Default)]
+pub struct OscSink {
+    settings: Mutex<Settings>,
+    state: Mutex<Option<Started>>,
+    sent: AtomicU64,
+    send_errors: AtomicU64,
+}
+
+#[glib::object_subclass]
+impl ObjectSubclass for OscSink {
+    const NAME: &'static str = "GstFerncapOscSink";
+    type Type = super::OscSink;
+    type ParentType = gst_base::BaseSink;
+}
+
+impl ObjectImpl for OscSink {
+    fn properties() -> &'static [glib::ParamSpec] {
+        static PROPERTIES: LazyLock<Vec<glib::ParamSpec>> = LazyLock::new(|| {
+            vec![
+                glib::ParamSpecString::builder("host")
+                    .nick("Host")
+                    .blurb(
+                        "Host name or IP address of the OSC receiver (a VMC Marionette or \
+                         Performer, or any OSC server); resolved at start, IPv4 preferred",
+                    )
+                    .default_value(Some(DEFAULT_HOST))
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecUInt::builder("port")
+                    .nick("Port")
+                    .blurb(
+                        "UDP port of the receiver (39539: VMC Marionette; 39540: a VMC \
+                         Performer listening to assistants)",
+                    )
+                    .minimum(1)
+                    .maximum(u32::from(u16::MAX))
+                    .default_value(DEFAULT_PORT)
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecEnum::builder_with_default("protocol", DEFAULT_PROTOCOL)
+                    .nick("Protocol")
+                    .blurb(
+                        "What to send: vmc (VMC protocol: /VMC/Ext/Blend/Val with PerfectSync \
+                         names, /VMC/Ext/Bone/Pos Head in Unity's frame) or raw (ferncap's \
+                         /ferncap/frame, /ferncap/weights, /ferncap/pose, /ferncap/names)",
+                    )
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecString::builder("mapping")
+                    .nick("Blendshape mapping file")
+                    .blurb(
+                        "Optional JSON file that renames, scales, offsets, clamps or drops \
+                         blendshapes for protocol=vmc, e.g. {\"jawOpen\": {\"name\": \
+                         \"MouthOpen\", \"scale\": 1.2, \"clamp\": [0, 1]}, \"tongueOut\": \
+                         {\"drop\": true}, \"*\": {\"clamp\": [0, 1]}}; read and validated at \
+                         start, an invalid file fails the start",
+                    )
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecUInt::builder("bundle-size")
+                    .nick("Bundle size")
+                    .blurb(
+                        "Largest UDP datagram in bytes: each frame is packed in order into as \
+                         few OSC bundles of at most this size as needed, and long weight or \
+                         name lists are split (1200 stays below common MTUs)",
+                    )
+                    .minimum(MIN_BUNDLE_SIZE)
+                    .maximum(MAX_BUNDLE_SIZE)
+                    .default_value(DEFAULT_BUNDLE_SIZE)
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecBoolean::builder("send-pose")
+                    .nick("Send head pose")
+                    .blurb(
+                        "Send the head pose each frame (vmc: /VMC/Ext/Bone/Pos \"Head\", \
+                         raw: /ferncap/pose); turn off to drive expressions only",
+                    )
+                    .default_value(DEFAULT_SEND_POSE)
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecUInt::builder("names-interval")
+                    .nick("Names interval")
+                    .blurb(
+                        "protocol=raw: besides the first frame and every change of the \
+                         blendshape list, re-send /ferncap/names every this many frames, for \
+                         receivers that join late or lose a datagram (0: never re-send)",
+                    )
+                    .default_value(DEFAULT_NAMES_INTERVAL)
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecUInt64::builder("sent")
+                    .nick("Datagrams sent")
+                    .blurb("Number of UDP datagrams (OSC bundles) sent since the element started")
+                    .read_only()
+                    .build(),
+                glib::ParamSpecUInt64::builder("send-errors")
+                    .nick("Send errors")
+                    .blurb(
+                        "Number of failed datagram sends since the element started (receiver \
+                         port closed, host unreachable, socket buffer full); the pipeline \
+                         keeps running and each failure episode posts one warning",
+                    )
+                    .read_only()
+                    .build(),
+            ]
+        });
+        PROPERTIES.as_ref()
+    }
+
+    fn set_property(&self, _id: usize, value: &glib::Value, pspec: &glib::ParamSpec) {
+        let mut settings = lock(&self.settings);
+        // The values are type-checked by GObject before they reach here.
+        match pspec.name() {
+            "host" => {
+                let host = value
+                    .get::<Option<String>>()
+                    .ok()
+                    .flatten()
+                    .unwrap_or_else(|| DEFAULT_HOST.to_string());
+                gst::info!(CAT, imp = self, "host: {} → {}", settings.host, host);
+                settings.host = host;
+            }
+            "port" => {
+                settings.port = value.get().unwrap_or(DEFAULT_PORT);
+                gst::info!(CAT, imp = self, "port: {}", settings.port);
+            }
+            "protocol" => {
+                settings.protocol = value.get().unwrap_or(DEFAULT_PROTOCOL);
+                gst::info!(CAT, imp = self, "protocol: {:?}", settings.protocol);
+            }
+            "mapping" => {
+                settings.mapping = value
+                    .get::<Option<String>>()
+                    .ok()
+                    .flatten()
+                    .filter(|s| !s.is_empty())
+                    .map(PathBuf::from);
+                gst::info!(CAT, imp = self, "mapping: {:?}", settings.mapping);
+            }
+            "bundle-size" => {
+                settings.bundle_size = value.get().unwrap_or(DEFAULT_BUNDLE_SIZE);
+            }
+            "send-pose" => {
+                settings.send_pose = value.get().unwrap_or(DEFAULT_SEND_POSE);
+            }
+            "names-interval" => {
+                settings.names_interval = value.get().unwrap_or(DEFAULT_NAMES_INTERVAL);
+            }
+            other => {
+                gst::warning!(CAT, imp = self, "no writable property {other:?}");
+            }
+        }
+    }
+
+    fn property(&self, _id: usize, pspec: &glib::ParamSpec) -> glib::Value {
+        let settings = lock(&self.settings);
+        match pspec.name() {
+            "host" => settings.host.to_value(),
+            "port" => settings.port.to_value(),
+            "protocol" => settings.protocol.to_value(),
+            "mapping" => settings
+                .mapping
+                .as_ref()
+                .map(|p| p.to_string_lossy().into_owned())
+                .to_value(),
+            "bundle-size" => settings.bundle_size.to_value(),
+            "send-pose" => settings.send_pose.to_value(),
+            "names-interval" => settings.names_interval.to_value(),
+            "sent" => self.sent.load(Ordering::Relaxed).to_value(),
+            "send-errors" => self.send_errors.load(Ordering::Relaxed).to_value(),
+            other => {
+                gst::warning!(CAT, imp = self, "no readable property {other:?}");
+                pspec.default_value().clone()
+            }
+        }
+    }
+}
+
+impl GstObjectImpl for OscSink {}
+
+impl ElementImpl for OscSink {
+    fn metadata() -> Option<&'static gst::subclass::ElementMetadata> {
+        static ELEMENT_METADATA: LazyLock<gst::subclass::ElementMetadata> = LazyLock::new(|| {
+            gst::subclass::ElementMetadata::new(
+                "ferncap OSC sink",
+                "Sink/Network",
+                "Streams the tracked face state (blend weights, head pose, confidence) over \
+                 OSC/UDP to animation tools: the VMC protocol (PerfectSync blendshapes, head \
+                 bone in Unity's frame) or ferncap's raw /ferncap addresses",
+                "ferncap developers",
+            )
+        });
+        Some(&*ELEMENT_METADATA)
+    }
+
+    fn pad_templates() -> &'static [gst::PadTemplate] {
+        static PAD_TEMPLATES: LazyLock<Vec<gst::PadTemplate>> = LazyLock::new(|| {
+            let caps = gst::Caps::builder(STATE_CAPS).build();
+            match gst::PadTemplate::new(
+                "sink",
+                gst::PadDirection::Sink,
+                gst::PadPresence::Always,
+                &caps,
+            ) {
+                Ok(t) => vec![t],
+                Err(e) => {
+                    gst::error!(CAT, "cannot create the sink pad template: {e}");
+                    vec![]
+                }
+            }
+        });
+        PAD_TEMPLATES.as_ref()
+    }
+}
+
+/// Resolves `host:port`, preferring an IPv4 address (VMC receivers usually listen on IPv4
+/// only, and `localhost` may resolve to `::1` first).
+fn resolve(host: &str, port: u16) -> Result<SocketAddr, gst::ErrorMessage> {
+    if host.trim().is_empty() {
+        return Err(gst::error_msg!(
+            gst::ResourceError::Settings,
+            ("The host property is empty: set the receiver's host name or IP address")
+        ));
+    }
+    let addrs: Vec<SocketAddr> = (host, port)
+        .to_socket_addrs()
+        .map_err(|e| {
+            gst::error_msg!(
+                gst::ResourceError::NotFound,
+                ("Cannot resolve OSC receiver host {:?}: {}", host, e)
+            )
+        })?
+        .collect();
+    addrs
+        .iter()
+        .find(|a| a.is_ipv4())
+        .or(addrs.first())
+        .copied()
+        .ok_or_else(|| {
+            gst::error_msg!(
+                gst::ResourceError::NotFound,
+                ("OSC receiver host {:?} resolves to no address", host)
+            )
+        })
+}
+
+/// Why a buffer is not a state line.
+fn parse_record(data: &[u8]) -> Result<StateRecord, String> {
+    let text = std::str::from_utf8(data).map_err(|e| {
+        format!(
+            "not UTF-8 text (invalid byte at offset {})",
+            e.valid_up_to()
+        )
+    })?;
+    let line = text.trim();
+    if line.is_empty() {
+        return Err("empty (no JSON state line)".to_string());
+    }
+    let lines = line.lines().filter(|l| !l.trim().is_empty()).count();
+    if lines > 1 {
+        return Err(format!(
+            "holds {lines} lines; each {STATE_CAPS} buffer must hold one JSON state line"
+        ));
+    }
+    let rec = StateRecord::from_line(line).map_err(|e| e.to_string())?;
+    let q = rec.rotation;
+    let norm2: f32 = q.iter().map(|v| v * v).sum();
+    if norm2 < 1e-12 {
+        return Err(format!(
+            "frame {} has a zero rotation quaternion {:?}",
+            rec.frame, rec.rotation
+        ));
+    }
+    Ok(rec)
+}
+
+/// The first characters of a buffer's text, escaped, for an error message.
+fn summarize(data: &[u8]) -> String {
+    const MAX: usize = 120;
+    let text = String::from_utf8_lossy(data);
+    let short: String = text.chars().take(MAX).collect();
+    let more = if text.chars().nth(MAX).is_some() {
+        "…"
+    } else {
+        ""
+    };
+    format!("{} bytes: \"{}{more}\"", data.len(), short.escape_debug())
+}
+
+/// Sends one datagram. A pending ICMP error (`ECONNREFUSED` for the previous datagram) is
+/// reported by this call without sending; one retry then sends this datagram. Returns the
+/// first error seen, with whether the datagram went out after all.
+fn send_datagram(socket: &UdpSocket, data: &[u8]) -> (bool, Option<io::Error>) {
+    match socket.send(data) {
+        Ok(_) => (true, None),
+        Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {
+            let ok = socket.send(data).is_ok();
+            (ok, Some(e))
+        }
+        Err(e) => (false, Some(e)),
+    }
+}
+
+/// What `render` reports once the state lock is released.
+enum Outcome {
+    Ok,
+    /// First failure of an episode: (error, failed datagrams, frame).
+    Warn(io::Error, u64, u64),
+    Fail(String),
+}
+
+impl OscSink {
+    /// Builds, packs and sends one frame. Runs with the state lock held; posts nothing.
+    fn send_frame(&self, st: &mut Started, rec: &StateRecord, pts_ns: Option<u64>) -> Outcome {
+        let same_names = rec.weights.len() == st.names.len()
+            && rec.weights.iter().zip(&st.names).all(|((n, _), m)| n == m);
+        let names_changed = st.frames == 0 || !same_names;
+        if names_changed {
+            st.names = rec.names();
+            st.rules = st.names.iter().map(|n| st.mapping.rule(n)).collect();
+            gst::info!(
+                CAT,
+                imp = self,
+                "frame {}: {} blendshapes, {} sent",
+                rec.frame,
+                st.names.len(),
+                match st.protocol {
+                    Protocol::Vmc => st.rules.iter().flatten().count(),
+                    Protocol::Raw => st.names.len(),
+                }
+            );
+            if st.protocol == Protocol::Vmc {
+                let unknown = st.mapping.unknown_keys(&st.names);
+                if !unknown.is_empty() {
+                    gst::warning!(
+                        CAT,
+                        imp = self,
+                        "mapping keys that are not blendshapes of this rig: {unknown:?}"
+                    );
+                }
+            }
+        }
+
+        let messages = match st.protocol {
+            Protocol::Vmc => {
+                let head = if st.send_pose {
+                    match vmc::to_unity(rec.rotation, rec.translation_mm) {
+                        Some(p) => Some(p),
+                        None => {
+                            return Outcome::Fail(format!(
+                                "frame {} has no usable rotation {:?}",
+                                rec.frame, rec.rotation
+                            ));
+                        }
+                    }
+                } else {
+                    None
+                };
+                let time_s = match pts_ns {
+                    Some(ns) => ns as f64 / 1e9,
+                    None => st.started_at.elapsed().as_secs_f64(),
+                } as f32;
+                let weights =
+                    rec.weights.iter().zip(&st.rules).filter_map(|((_, v), r)| {
+                        r.as_ref().map(|r| (r.name.as_str(), r.apply(*v)))
+                    });
+                Ok(vmc::frame_messages(weights, head.as_ref(), time_s))
+            }
+            Protocol::Raw => {
+                let due = st.names_interval > 0
+                    && st.frames_since_names.saturating_add(1) >= st.names_interval;
+                let with_names = names_changed || due;
+                if with_names {
+                    st.frames_since_names = 0;
+                } else {
+                    st.frames_since_names = st.frames_since_names.saturating_add(1);
+                }
+                raw::frame_messages(rec, pts_ns, with_names, st.max_datagram).map(|mut m| {
+                    if !st.send_pose {
+                        m.retain(|m| m.addr != raw::ADDR_POSE);
+                    }
+                    m
+                })
+            }
+        };
+        let datagrams =
+            match messages.and_then(|m| packet::pack(m, st.max_datagram, packet::IMMEDIATELY)) {
+                Ok(d) => d,
+                Err(e) => return Outcome::Fail(format!("cannot send frame {}: {e}", rec.frame)),
+            };
+        st.frames += 1;
+
+        let mut first_err = None;
+        let mut failed = 0u64;
+        for d in &datagrams {
+            let (ok, err) = send_datagram(&st.socket, d);
+            if ok {
+                self.sent.fetch_add(1, Ordering::Relaxed);
+            }
+            if let Some(e) = err {
+                failed += 1;
+                self.send_errors.fetch_add(1, Ordering::Relaxed);
+                first_err.get_or_insert(e);
+            }
+        }
+        gst::trace!(
+            CAT,
+            imp = self,
+            "frame {}: {} datagrams, {} failed",
+            rec.frame,
+            datagrams.len(),
+            failed
+        );
+        match first_err {
+            Some(e) if !st.failing => {
+                st.failing = true;
+                st.episode_errors = failed;
+                Outcome::Warn(e, failed, rec.frame)
+            }
+            Some(e) => {
+                st.episode_errors += failed;
+                gst::debug!(CAT, imp = self, "frame {}: still failing: {e}", rec.frame);
+                Outcome::Ok
+            }
+            None => {
+                if st.failing {
+                    gst::info!(
+                        CAT,
+                        imp = self,
+                        "sending to {} works again after {} failed sends",
+                        st.dest,
+                        st.episode_errors
+                    );
+                    st.failing = false;
+                    st.episode_errors = 0;
+                }
+                Outcome::Ok
+            }
+        }
+    }
+}
+
+impl BaseSinkImpl for OscSink {
+    fn start(&self) -> Result<(), gst::ErrorMessage> {
+        let settings = lock(&self.settings).clone();
+
+        let mapping = match &settings.mapping {
+            Some(path) => {
+                let text = std::fs::read_to_string(path).map_err(|e| {
+                    gst::error_msg!(
+                        gst::ResourceError::OpenRead,
+                        ("Cannot read mapping file {}: {}", path.display(), e)
+                    )
+                })?;
+                let m = Mapping::parse(&text).map_err(|e| {
+                    gst::error_msg!(
+                        gst::ResourceError::Settings,
+                        ("Invalid mapping file {}: {}", path.display(), e)
+                    )
+                })?;
+                if settings.protocol == Protocol::Raw {
+                    gst::warning!(
+                        CAT,
+                        imp = self,
+                        "mapping {} is ignored with protocol=raw (raw sends the rig's weights)",
+                        path.display()
+                    );
+                }
+                m
+            }
+            None => Mapping::default(),
+        };
+
+        let port = u16::try_from(settings.port).map_err(|_| {
+            gst::error_msg!(
+                gst::ResourceError::Settings,
+                ("Port {} is out of range", settings.port)
+            )
+        })?;
+        let dest = resolve(&settings.host, port)?;
+        let open_err = |what: &str, e: io::Error| {
+            gst::error_msg!(
+                gst::ResourceError::OpenWrite,
+                ("Cannot {} the UDP socket for {}: {}", what, dest, e)
+            )
+        };
+        let local: SocketAddr = if dest.is_ipv4() {
+            (Ipv4Addr::UNSPECIFIED, 0).into()
+        } else {
+            (Ipv6Addr::UNSPECIFIED, 0).into()
+        };
+        let socket = UdpSocket::bind(local).map_err(|e| open_err("bind", e))?;
+        socket
+            .set_nonblocking(true)
+            .map_err(|e| open_err("configure", e))?;
+        if dest.is_ipv4() {
+            // Lets `host` be a broadcast address; harmless otherwise.
+            if let Err(e) = socket.set_broadcast(true) {
+                gst::debug!(CAT, imp = self, "cannot enable broadcast: {e}");
+            }
+        }
+        // Connected, so that the kernel reports ICMP errors (port unreachable) on later sends.
+        socket.connect(dest).map_err(|e| open_err("connect", e))?;
+
+        self.sent.store(0, Ordering::Relaxed);
+        self.send_errors.store(0, Ordering::Relaxed);
+        gst::info!(
+            CAT,
+            imp = self,
+            "sending {:?} to {} ({}), bundles ≤ {} bytes",
+            settings.protocol,
+            dest,
+            settings.host,
+            settings.bundle_size
+        );
+        *lock(&self.state) = Some(Started {
+            socket,
+            dest,
+            protocol: settings.protocol,
+            mapping,
+            max_datagram: settings.bundle_size as usize,
+            send_pose: settings.send_pose,
+            names_interval: settings.names_interval,
+            names: Vec::new(),
+            rules: Vec::new(),
+            frames: 0,
+            frames_since_names: 0,
+            started_at: Instant::now(),
+            failing: false,
+            episode_errors: 0,
+        });
+        Ok(())
+    }
+
+    fn stop(&self) -> Result<(), gst::ErrorMessage> {
+        if let Some(st) = lock(&self.state).take() {
+            gst::info!(
+                CAT,
+                imp = self,
+                "stopped after {} frames: {} datagrams sent, {} send errors",
+                st.frames,
+                self.sent.load(Ordering::Relaxed),
+                self.send_errors.load(Ordering::Relaxed)
+            );
+        }
+        Ok(())
+    }
+
+    fn render(&self, buffer: &gst::Buffer) -> Result<gst::FlowSuccess, gst::FlowError> {
+        if buffer.size() == 0 && buffer.flags().contains(gst::BufferFlags::GAP) {
+            gst::trace!(CAT, imp = self, "skipping an empty gap buffer");
+            return Ok(gst::FlowSuccess::Ok);
+        }
+        let map = buffer.map_readable().map_err(|_| {
+            gst::element_imp_error!(self, gst::CoreError::Failed, ("Failed to map buffer"));
+            gst::FlowError::Error
+        })?;
+        let rec = match parse_record(map.as_slice()) {
+            Ok(r) => r,
+            Err(why) => {
+                let summary = summarize(map.as_slice());
+                gst::element_imp_error!(
+                    self,
+                    gst::StreamError::Decode,
+                    ("Buffer is not a valid face state line: {}", why),
+                    ["buffer with PTS {}, {}", buffer.pts().display(), summary]
+                );
+                return Err(gst::FlowError::Error);
+            }
+        };
+        drop(map);
+        let pts_ns = rec.pts_ns.or(buffer.pts().map(|t| t.nseconds()));
+
+        let (outcome, dest) = {
+            let mut guard = lock(&self.state);
+            let Some(st) = guard.as_mut() else {
+                drop(guard);
+                gst::element_imp_error!(self, gst::CoreError::Failed, ("Not started"));
+                return Err(gst::FlowError::Error);
+            };
+            (self.send_frame(st, &rec, pts_ns), st.dest)
+        };
+
+        match outcome {
+            Outcome::Ok => Ok(gst::FlowSuccess::Ok),
+            Outcome::Warn(e, failed, frame) => {
+                gst::warning!(
+                    CAT,
+                    imp = self,
+                    "cannot send to {dest}: {e} ({failed} datagrams of frame {frame} lost)"
+                );
+                gst::element_imp_warning!(
+                    self,
+                    gst::ResourceError::Write,
+                    ("Cannot send OSC to {}: {}", dest, e),
+                    [
+                        "{} datagrams of frame {} were not sent. The pipeline keeps running; \
+                         failures are counted in send-errors and not warned about again until \
+                         a frame is sent without errors.",
+                        failed,
+                        frame
+                    ]
+                );
+                Ok(gst::FlowSuccess::Ok)
+            }
+            Outcome::Fail(why) => {
+                gst::element_imp_error!(
+                    self,
+                    gst::StreamError::Encode,
+                    ("Cannot encode the face state as OSC: {}", why)
+                );
+                Err(gst::FlowError::Error)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parse_record_explains_bad_buffers() {
+        let good = StateRecord {
+            frame: 3,
+            pts_ns: None,
+            weights: vec![("jawOpen".into(), 0.5)],
+            rotation: [0.0, 0.0, 0.0, 1.0],
+            translation_mm: [0.0; 3],
+            confidence: 1.0,
+            tracking: true,
+        };
+        assert_eq!(parse_record(good.to_line().as_bytes()).unwrap(), good);
+        let two = format!("{}{}", good.to_line(), good.to_line());
+        assert!(
+            parse_record(two.as_bytes())
+                .unwrap_err()
+                .contains("2 lines")
+        );
+        assert!(parse_record(b"").unwrap_err().contains("empty"));
+        assert!(parse_record(b"  \n").unwrap_err().contains("empty"));
+        assert!(parse_record(b"{\"a\xff\"}").unwrap_err().contains("UTF-8"));
+        assert!(parse_record(b"hello").is_err());
+        let zero = StateRecord {
+            rotation: [0.0; 4],
+            ..good
+        };
+        assert!(
+            parse_record(zero.to_line().as_bytes())
+                .unwrap_err()
+                .contains("zero rotation")
+        );
+    }
+
+    #[test]
+    fn summaries_are_short_and_escaped() {
+        assert_eq!(summarize(b"ab\n"), "3 bytes: \"ab\\n\"");
+        let long = "x".repeat(500);
+        let s = summarize(long.as_bytes());
+        assert!(s.starts_with("500 bytes: ") && s.ends_with("…\"") && s.len() < 140);
+    }
+
+    #[test]
+    fn resolve_prefers_ipv4_and_rejects_bad_hosts() {
+        assert_eq!(
+            resolve("127.0.0.1", 9).unwrap(),
+            "127.0.0.1:9".parse::<SocketAddr>().unwrap()
+        );
+        assert!(resolve("localhost", 9).unwrap().is_ipv4());
+        assert!(resolve("", 9).is_err());
+        assert!(resolve("no-such-host.invalid", 9).is_err());
+    }
+}
