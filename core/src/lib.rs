@@ -11,6 +11,7 @@ pub mod camera;
 pub mod dataset;
 pub mod error;
 pub mod eval;
+pub mod experiment;
 pub mod filter;
 pub mod imgproc;
 pub mod regress;

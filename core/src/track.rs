@@ -112,6 +112,11 @@ impl Tracker {
         self.settings
     }
 
+    /// Regressions run per frame (le + lT, limited by the training states).
+    pub fn regressions(&self) -> usize {
+        self.states.len()
+    }
+
     /// Forgets the previous solution: the next frame starts from neutral at identity.
     pub fn reset(&mut self) {
         self.prev = None;

@@ -24,6 +24,14 @@ enum Command {
     Rig(cmd::rig::RigCommand),
     /// Render a rig through a camera rig to a stacked multi-view PNG.
     Render(cmd::render::RenderArgs),
+    /// Render an actor's training set and train its regressor.
+    Train(cmd::train::TrainArgs),
+    /// Track a test performance and measure the error against the truth.
+    Eval(cmd::eval::EvalArgs),
+    /// Measure tracking speed (ms per frame).
+    Bench(cmd::bench::BenchArgs),
+    /// Reproduce the paper's experiments (mono-vs-stereo, baselines, features).
+    Experiment(cmd::experiment::ExperimentArgs),
 }
 
 fn main() -> ExitCode {
@@ -31,6 +39,10 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Rig(c) => cmd::rig::run(c),
         Command::Render(a) => cmd::render::run(a),
+        Command::Train(a) => cmd::train::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
+        Command::Experiment(a) => cmd::experiment::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

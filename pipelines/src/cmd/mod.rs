@@ -1,7 +1,12 @@
 //! Subcommands.
 
+pub mod bench;
+pub mod eval;
+pub mod experiment;
+mod plot;
 pub mod render;
 pub mod rig;
+pub mod train;
 
 /// Errors of the command line: a message for stderr.
 pub type CliResult = Result<(), Box<dyn std::error::Error>>;

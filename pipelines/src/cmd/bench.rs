@@ -1,0 +1,124 @@
+//! `ferncap bench`: tracking speed of a model, ms per frame.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use clap::Args;
+use ferncap_core::regress::model_file;
+use ferncap_core::render::{Lighting, RenderSettings, Renderer};
+use ferncap_core::rig::{DeformedMesh, Rig};
+use ferncap_core::track::{TrackSettings, Tracker};
+
+use super::CliResult;
+
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Model file from `ferncap train`.
+    #[arg(long)]
+    model: PathBuf,
+    /// Rig to render test frames with (default: the one the model was trained on).
+    #[arg(long)]
+    rig: Option<String>,
+    /// Distinct frames rendered for the benchmark.
+    #[arg(long, default_value_t = 120)]
+    frames: usize,
+    /// Passes over the frames (the first is a warm-up and not counted).
+    #[arg(long, default_value_t = 4)]
+    passes: usize,
+    /// le / lT seeds per frame.
+    #[arg(long, default_value_t = 10)]
+    le: usize,
+    #[arg(long, default_value_t = 10)]
+    lt: usize,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    sorted[(((sorted.len() - 1) as f64) * p).round() as usize]
+}
+
+pub fn run(a: BenchArgs) -> CliResult {
+    let model = Arc::new(model_file::load(&a.model)?);
+    let rig = Rig::load(a.rig.as_deref().unwrap_or(&model.rig_source))?;
+    let perf = super::eval::performance("seed=1", a.frames.max(1), &model)?
+        .for_rig(&rig.blendshape_names())?;
+    let cams = &model.cameras;
+    let (w, h) = cams.view_size();
+    let len = (w * h) as usize * cams.len();
+    let light = Lighting::load("studio")?;
+    let mut frames = vec![0u8; len * perf.len()];
+    let (mut r, mut mesh) = (Renderer::new(), DeformedMesh::default());
+    for (i, out) in frames.chunks_mut(len).enumerate() {
+        let s = perf.state(i);
+        rig.deform(&s.weights, &mut mesh);
+        r.render(
+            &rig,
+            &mesh,
+            &s.pose(),
+            cams,
+            &light,
+            &RenderSettings::default(),
+            i as u64,
+            out,
+        );
+    }
+    let mut tracker = Tracker::new(
+        model.clone(),
+        TrackSettings {
+            le: a.le,
+            lt: a.lt,
+            ..TrackSettings::default()
+        },
+    )?;
+    let mut times = Vec::with_capacity(perf.len() * a.passes);
+    for pass in 0..a.passes.max(2) {
+        tracker.reset();
+        for f in frames.chunks(len) {
+            let t = Instant::now();
+            let res = tracker.track_frame(f)?;
+            let dt = t.elapsed().as_secs_f64() * 1e3;
+            std::hint::black_box(res);
+            if pass > 0 {
+                times.push(dt);
+            }
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    let median = percentile(&times, 0.5);
+    let p95 = percentile(&times, 0.95);
+    let mean = times.iter().sum::<f64>() / times.len() as f64;
+    let v = serde_json::json!({
+        "model": a.model.display().to_string(),
+        "cameras": cams.name,
+        "views": cams.len(),
+        "view_size": [w, h],
+        "threads": rayon::current_num_threads(),
+        "regressions": tracker.regressions(),
+        "stages": model.settings.stages,
+        "ferns": model.settings.ferns,
+        "points": model.settings.points,
+        "frames_timed": times.len(),
+        "ms_median": median,
+        "ms_p95": p95,
+        "ms_mean": mean,
+        "fps_median": 1e3 / median,
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "{} views, {} threads, {} regressions: median {:.3} ms, p95 {:.3} ms, mean {:.3} ms per frame ({:.0} fps)",
+            cams.len(),
+            rayon::current_num_threads(),
+            tracker.regressions(),
+            median,
+            p95,
+            mean,
+            1e3 / median
+        );
+    }
+    Ok(())
+}

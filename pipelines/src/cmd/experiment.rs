@@ -1,0 +1,151 @@
+//! `ferncap experiment`: the paper's experiments, with a JSON summary and PNG plots.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use ferncap_core::experiment::{Experiment, ExperimentProgress, run as run_experiment, summarize};
+use ferncap_core::rig::Rig;
+use indicatif::ProgressBar;
+
+use super::CliResult;
+use super::plot::{Series, error_per_frame};
+use super::train::{DesignArgs, RegressorArgs};
+
+#[derive(Args)]
+pub struct ExperimentArgs {
+    /// mono-vs-stereo (Fig. 5), baselines (Fig. 8) or features (multi-view vs stacked).
+    name: String,
+    /// Rig: a .glb/.gltf file, or `default`.
+    #[arg(long, default_value = "default")]
+    rig: String,
+    /// Training seeds (results are means over them).
+    #[arg(long, value_delimiter = ',', default_values_t = [1u64, 2])]
+    seeds: Vec<u64>,
+    /// Frames per test performance.
+    #[arg(long, default_value_t = 830)]
+    frames: usize,
+    /// Light of the test performances.
+    #[arg(long, default_value = "studio")]
+    light: String,
+    #[command(flatten)]
+    design: DesignArgs,
+    #[command(flatten)]
+    regressor: RegressorArgs,
+    /// Output folder for summary.json, runs.json, per-frame CSVs and plots.
+    #[arg(long)]
+    out_dir: Option<PathBuf>,
+}
+
+pub fn run(a: ExperimentArgs) -> CliResult {
+    let rig = Rig::load(&a.rig)?;
+    let design = a.design.design(1)?;
+    let exp = Experiment::new(&a.name, &a.regressor.settings(1), &design)?;
+    let dir = a
+        .out_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("experiments/{}", a.name)));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let pb = ProgressBar::new_spinner();
+    let runs = run_experiment(&exp, &rig, &a.seeds, a.frames, &a.light, &|p| match p {
+        ExperimentProgress::Training { variant, seed } => {
+            pb.set_message(format!("training {variant} (seed {seed})"))
+        }
+        ExperimentProgress::Evaluating {
+            variant,
+            seed,
+            performance,
+            frame,
+            frames,
+        } => pb.set_message(format!(
+            "evaluating {variant} (seed {seed}) on {performance}: {frame}/{frames}"
+        )),
+    })?;
+    pb.finish_and_clear();
+    let summary = summarize(&exp, &runs);
+    let json = serde_json::json!({
+        "experiment": exp.name,
+        "rig": rig.name(),
+        "seeds": a.seeds,
+        "frames": a.frames,
+        "settings": exp.variants.first().map(|v| &v.settings),
+        "design": design,
+        "summary": summary,
+    });
+    std::fs::write(
+        dir.join("summary.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    std::fs::write(dir.join("runs.json"), serde_json::to_string_pretty(&runs)?)?;
+    for (pi, perf) in exp.performances.iter().enumerate() {
+        let first = a.seeds.first().copied().unwrap_or(1);
+        let mut series: Vec<Series> = Vec::new();
+        let mut rest = None;
+        for r in runs.iter().filter(|r| r.seed == first) {
+            if let Some(rep) = r.reports.get(pi) {
+                std::fs::write(
+                    dir.join(format!(
+                        "{}-{}-seed{}.csv",
+                        r.variant,
+                        perf.replace('=', ""),
+                        r.seed
+                    )),
+                    rep.csv(),
+                )?;
+                series.push(Series {
+                    label: &r.variant,
+                    values: rep.per_frame.iter().map(|f| f.raw_mm).collect(),
+                });
+                rest.get_or_insert_with(|| {
+                    rep.per_frame
+                        .iter()
+                        .map(|f| f.rest_mm)
+                        .collect::<Vec<f32>>()
+                });
+            }
+        }
+        if let Some(rv) = rest {
+            series.push(Series {
+                label: "rest pose",
+                values: rv,
+            });
+        }
+        let png = dir.join(format!("{}-{}.png", exp.name, perf.replace('=', "")));
+        error_per_frame(
+            &png,
+            &format!("{} on {} ({}, seed {first})", exp.name, perf, rig.name()),
+            &series,
+        )?;
+    }
+    println!(
+        "{:<10} {:<9} {:>8} {:>8} {:>7} {:>8} {:>8} {:>8} {:>9} {:>8} {:>8}",
+        "variant",
+        "perf",
+        "mean",
+        "rest",
+        "ratio",
+        "rot°",
+        "depth",
+        "jitter",
+        "filt mean",
+        "filt jit",
+        "train s"
+    );
+    for s in &summary {
+        println!(
+            "{:<10} {:<9} {:>8.3} {:>8.3} {:>7.3} {:>8.3} {:>8.3} {:>8.3} {:>9.3} {:>8.3} {:>8.1}",
+            s.variant,
+            s.performance,
+            s.mean_mm,
+            s.rest_mean_mm,
+            s.ratio_to_rest,
+            s.rotation_deg,
+            s.depth_mm,
+            s.jitter_mm,
+            s.filtered_mean_mm,
+            s.filtered_jitter_mm,
+            s.train_seconds
+        );
+    }
+    println!("wrote {}", dir.display());
+    Ok(())
+}
