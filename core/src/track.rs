@@ -20,7 +20,6 @@ use std::sync::Arc;
 use glam::{Quat, Vec3};
 use rayon::prelude::*;
 
-use crate::dataset::ShapeMetric;
 use crate::imgproc::Views;
 use crate::regress::Model;
 use crate::regress::cascade::normalize_quat;
@@ -78,6 +77,81 @@ pub struct Tracker {
     work: Vec<Work>,
     order: Vec<(f32, usize)>,
     mean: Vec<f32>,
+    seeds: SeedTables,
+}
+
+/// Precomputed sparse-point tables that make seeding and the spread cheap per frame.
+struct SeedTables {
+    /// Metric deltas `[v][j]`.
+    deltas: Vec<Vec3>,
+    /// Neutral metric points.
+    points: Vec<Vec3>,
+    /// Displacement Δ_v e of every training expression e, `[e][v]`.
+    expr: Vec<Vec3>,
+    /// Metric points moved by every training transform, `[t][v]`.
+    xform: Vec<Vec3>,
+    /// Scratch: displacement of the previous expression, and of each regression's result.
+    disp: Vec<Vec3>,
+    moved: Vec<Vec3>,
+    /// Rig-space metric points of each regression (spread), `[r][v]` for the first
+    /// `SPREAD_POINTS` points, and of the mean.
+    spread_pts: Vec<Vec3>,
+}
+
+/// Metric points used for the spread (confidence).
+const SPREAD_POINTS: usize = 48;
+
+impl SeedTables {
+    fn new(model: &Model, regressions: usize) -> Self {
+        let m = &model.metric;
+        let b = m.blendshapes;
+        let v = m.points.len();
+        let deltas: Vec<Vec3> = m.deltas.iter().map(|d| Vec3::from_array(*d)).collect();
+        let points: Vec<Vec3> = m.points.iter().map(|p| Vec3::from_array(*p)).collect();
+        let disp_of = |a: &[f32], out: &mut Vec<Vec3>| {
+            for vi in 0..v {
+                let mut d = Vec3::ZERO;
+                for (j, &w) in a.iter().enumerate().take(b) {
+                    if w != 0.0 {
+                        d += w * deltas[vi * b + j];
+                    }
+                }
+                out.push(d);
+            }
+        };
+        let mut expr = Vec::with_capacity(model.expressions.len() * v);
+        for e in &model.expressions {
+            disp_of(e, &mut expr);
+        }
+        let mut xform = Vec::with_capacity(model.transforms.len() * v);
+        for (q, t) in &model.transforms {
+            let (q, t) = (Quat::from_array(*q), Vec3::from_array(*t));
+            xform.extend(points.iter().map(|p| q * *p + t));
+        }
+        SeedTables {
+            deltas,
+            points,
+            expr,
+            xform,
+            disp: Vec::with_capacity(v),
+            moved: Vec::with_capacity(v),
+            spread_pts: vec![Vec3::ZERO; (regressions + 1) * SPREAD_POINTS.min(v)],
+        }
+    }
+}
+
+/// Rig-space positions of the first `k` metric points under a flat state.
+fn st_rig_points(points: &[Vec3], deltas: &[Vec3], s: &[f32], k: usize, out: &mut [Vec3]) {
+    let b = s.len() - 7;
+    let q = Quat::from_xyzw(s[b], s[b + 1], s[b + 2], s[b + 3]).normalize();
+    let t = Vec3::new(s[b + 4], s[b + 5], s[b + 6]);
+    for (vi, o) in out.iter_mut().enumerate().take(k) {
+        let mut p = points[vi];
+        for (j, &w) in s[..b].iter().enumerate() {
+            p += w * deltas[vi * b + j];
+        }
+        *o = q * p + t;
+    }
 }
 
 impl Tracker {
@@ -90,13 +164,16 @@ impl Tracker {
         let dim = model.dim();
         let threads = rayon::current_num_threads().max(1);
         Ok(Tracker {
-            work: (0..threads).map(|_| fast.work()).collect(),
+            work: (0..threads)
+                .map(|_| fast.work_for(n.div_ceil(threads)))
+                .collect(),
             fast,
             level: model.settings.sample_level,
             settings,
             prev: None,
             views: Views::default(),
             pyr_scratch: Vec::new(),
+            seeds: SeedTables::new(&model, n.max(1)),
             states: vec![vec![0.0; dim]; n.max(1)],
             order: Vec::new(),
             mean: vec![0.0; dim],
@@ -147,22 +224,44 @@ impl Tracker {
     pub fn track_views(&mut self, views: &Views) -> TrackResult {
         let model = &*self.model;
         let b = model.blendshapes.len();
-        let prev = self.prev.clone().unwrap_or_else(|| FaceState::neutral(b));
-        let metric: &ShapeMetric = &model.metric;
-        // Seeds.
+        let neutral;
+        let prev = match &self.prev {
+            Some(p) => p,
+            None => {
+                neutral = FaceState::neutral(b);
+                &neutral
+            }
+        };
+        let nv = model.metric.points.len();
+        let st = &mut self.seeds;
+        // Seeds: the le nearest training expressions (sum of sparse-point distances) ...
         let le = self.settings.le.min(model.expressions.len());
         let lt = self.settings.lt.min(model.transforms.len());
-        let mut k = 0;
+        st.disp.clear();
+        for vi in 0..nv {
+            let mut d = Vec3::ZERO;
+            for (j, &w) in prev.weights.iter().enumerate() {
+                if w != 0.0 {
+                    d += w * st.deltas[vi * b + j];
+                }
+            }
+            st.disp.push(d);
+        }
         self.order.clear();
-        self.order.extend(
-            model
-                .expressions
-                .iter()
-                .enumerate()
-                .map(|(i, e)| (metric.expression_distance(&prev.weights, e), i)),
-        );
+        self.order.extend((0..model.expressions.len()).map(|e| {
+            let ex = &st.expr[e * nv..(e + 1) * nv];
+            (
+                st.disp
+                    .iter()
+                    .zip(ex)
+                    .map(|(a, c)| (*a - *c).length())
+                    .sum::<f32>(),
+                e,
+            )
+        }));
         self.order
-            .sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            .sort_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)));
+        let mut k = 0;
         for &(_, i) in self.order.iter().take(le) {
             let s = &mut self.states[k];
             s[..b].copy_from_slice(&model.expressions[i]);
@@ -170,21 +269,27 @@ impl Tracker {
             s[b + 4..b + 7].copy_from_slice(&prev.translation.to_array());
             k += 1;
         }
+        // ... and the lT nearest training transforms.
+        st.moved.clear();
+        st.moved.extend(
+            st.points
+                .iter()
+                .map(|p| prev.rotation * *p + prev.translation),
+        );
         self.order.clear();
+        self.order.extend((0..model.transforms.len()).map(|t| {
+            let xt = &st.xform[t * nv..(t + 1) * nv];
+            (
+                st.moved
+                    .iter()
+                    .zip(xt)
+                    .map(|(a, c)| (*a - *c).length())
+                    .sum::<f32>(),
+                t,
+            )
+        }));
         self.order
-            .extend(model.transforms.iter().enumerate().map(|(i, (q, t))| {
-                (
-                    metric.transform_distance(
-                        prev.rotation,
-                        prev.translation,
-                        Quat::from_array(*q),
-                        Vec3::from_array(*t),
-                    ),
-                    i,
-                )
-            }));
-        self.order
-            .sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            .sort_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)));
         for &(_, i) in self.order.iter().take(lt) {
             let s = &mut self.states[k];
             s[..b].copy_from_slice(&prev.weights);
@@ -201,7 +306,7 @@ impl Tracker {
             .par_chunks_mut(per)
             .zip(self.work.par_iter_mut())
             .for_each(|(batch, work)| fast.run_batch(views, batch, work));
-        // Fusion.
+        // Fusion: per-variable mean, quaternions sign-aligned first.
         self.mean.iter_mut().for_each(|v| *v = 0.0);
         let q0 = Quat::from_slice(&self.states[0][b..b + 4]);
         for s in &self.states[..n] {
@@ -216,15 +321,31 @@ impl Tracker {
             }
         }
         normalize_quat(&mut self.mean);
+        // Spread: mean distance of each regression's sparse points from the mean's.
+        let kp = SPREAD_POINTS.min(nv);
+        let st = &mut self.seeds;
+        let (mean_pts, reg_pts) = st.spread_pts.split_at_mut(kp);
+        st_rig_points(&st.points, &st.deltas, &self.mean, kp, mean_pts);
+        let mut spread = 0.0;
+        for (r, s) in self.states[..n].iter().enumerate() {
+            let pts = &mut reg_pts[r * kp..(r + 1) * kp];
+            st_rig_points(&st.points, &st.deltas, s, kp, pts);
+            spread += pts
+                .iter()
+                .zip(mean_pts.iter())
+                .map(|(a, c)| (*a - *c).length())
+                .sum::<f32>()
+                / kp.max(1) as f32;
+        }
+        let spread = spread / n as f32;
         let state = FaceState::from_flat(&self.mean);
-        let spread = self.states[..n]
-            .iter()
-            .map(|s| metric.state_distance(&FaceState::from_flat(s), &state))
-            .sum::<f32>()
-            / n as f32;
         let confidence = (-spread / self.settings.spread_scale_mm).exp();
         let tracking = confidence >= self.settings.min_confidence && self.in_range(&state);
-        self.prev = if tracking { Some(state.clone()) } else { None };
+        match (&mut self.prev, tracking) {
+            (Some(p), true) => p.clone_from(&state),
+            (p, true) => *p = Some(state.clone()),
+            (p, false) => *p = None,
+        }
         TrackResult {
             state,
             confidence,

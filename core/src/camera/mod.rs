@@ -308,14 +308,65 @@ impl<'de> Deserialize<'de> for Pose {
     }
 }
 
-/// One calibrated camera of a rig.
+/// One calibrated camera of a rig. In JSON its intrinsic fields sit beside `name` and
+/// `pose`: `{"name", "width", "height", "fx", "fy", "cx", "cy", "distortion", "pose"}`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(from = "CameraFields", into = "CameraFields")]
 pub struct Camera {
     pub name: String,
-    #[serde(flatten)]
     pub intrinsics: Intrinsics,
     /// Rig → camera transform E_c.
     pub pose: Pose,
+}
+
+/// The serialised form of a [`Camera`] (flat fields, so binary formats work too).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct CameraFields {
+    name: String,
+    width: u32,
+    height: u32,
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    #[serde(default)]
+    distortion: [f32; 5],
+    pose: Pose,
+}
+
+impl From<CameraFields> for Camera {
+    fn from(c: CameraFields) -> Self {
+        Camera {
+            name: c.name,
+            intrinsics: Intrinsics {
+                width: c.width,
+                height: c.height,
+                fx: c.fx,
+                fy: c.fy,
+                cx: c.cx,
+                cy: c.cy,
+                distortion: c.distortion,
+            },
+            pose: c.pose,
+        }
+    }
+}
+
+impl From<Camera> for CameraFields {
+    fn from(c: Camera) -> Self {
+        let k = c.intrinsics;
+        CameraFields {
+            name: c.name,
+            width: k.width,
+            height: k.height,
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            distortion: k.distortion,
+            pose: c.pose,
+        }
+    }
 }
 
 impl Camera {

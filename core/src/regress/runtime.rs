@@ -24,8 +24,11 @@ pub struct FastStage {
     np: usize,
     /// `[axis][np]`.
     pos0: Vec<f32>,
-    /// `[j][axis][np]`.
-    deltas: Vec<f32>,
+    /// Sparse deltas per chunk of 8 points: the blendshapes that move any point of chunk k
+    /// are `dj[ds[k]..ds[k + 1]]`, each with a `[axis][8]` block in `dv`.
+    ds: Vec<u32>,
+    dj: Vec<u16>,
+    dv: Vec<f32>,
     /// Local point indices of each feature.
     fu: Vec<u32>,
     fs: Vec<u32>,
@@ -63,6 +66,8 @@ pub struct FastModel {
 pub struct Work {
     pos: Vec<f32>,
     g: Vec<f32>,
+    /// Bin index per regression and fern.
+    bins: Vec<u16>,
 }
 
 impl FastModel {
@@ -98,21 +103,30 @@ impl FastModel {
                 for f in &st.features {
                     for p in [f.u as usize, f.s as usize] {
                         if local[p] == u32::MAX {
-                            local[p] = used.len() as u32;
+                            local[p] = 0;
                             used.push(p);
                         }
                     }
                 }
+                // Spatial order (Morton code of 8 mm cells in x, y): blendshapes are local, so
+                // chunks of nearby points share few of them and the sparse deltas stay short.
+                let key = |p: usize| -> u64 {
+                    let cell = |v: f32| ((v / 8.0 + 512.0).clamp(0.0, 1023.0)) as u64;
+                    let (x, y) = (cell(st.pos0[p]), cell(st.pos0[u + p]));
+                    (0..10)
+                        .map(|i| (((x >> i) & 1) << (2 * i)) | (((y >> i) & 1) << (2 * i + 1)))
+                        .sum()
+                };
+                used.sort_by_key(|&p| (key(p), p));
+                for (l, &p) in used.iter().enumerate() {
+                    local[p] = l as u32;
+                }
                 let np = used.len().div_ceil(8) * 8;
                 max_np = max_np.max(np);
                 let mut pos0 = vec![0f32; 3 * np];
-                let mut deltas = vec![0f32; b * 3 * np];
                 for (l, &p) in used.iter().enumerate() {
                     for a in 0..3 {
                         pos0[a * np + l] = st.pos0[a * u + p];
-                        for j in 0..b {
-                            deltas[(j * 3 + a) * np + l] = st.deltas[(j * 3 + a) * u + p];
-                        }
                     }
                 }
                 // padding lanes sit at the first used point, so they project inside the image
@@ -120,6 +134,27 @@ impl FastModel {
                     for a in 0..3 {
                         pos0[a * np + l] = pos0[a * np];
                     }
+                }
+                let (mut ds, mut dj, mut dv) = (vec![0u32], Vec::new(), Vec::new());
+                for k in 0..np / 8 {
+                    for j in 0..b {
+                        let mut block = [0f32; 24];
+                        let mut any = false;
+                        for l in 0..8 {
+                            if let Some(&p) = used.get(k * 8 + l) {
+                                for a in 0..3 {
+                                    let d = st.deltas[(j * 3 + a) * u + p];
+                                    block[a * 8 + l] = d;
+                                    any |= d != 0.0;
+                                }
+                            }
+                        }
+                        if any {
+                            dj.push(j as u16);
+                            dv.extend_from_slice(&block);
+                        }
+                    }
+                    ds.push(dj.len() as u32);
                 }
                 let mut planes = Vec::with_capacity(st.features.len() * (nc + 1));
                 for f in &st.features {
@@ -137,7 +172,9 @@ impl FastModel {
                 FastStage {
                     np,
                     pos0,
-                    deltas,
+                    ds,
+                    dj,
+                    dv,
                     fu: st.features.iter().map(|f| local[f.u as usize]).collect(),
                     fs: st.features.iter().map(|f| local[f.s as usize]).collect(),
                     planes,
@@ -161,43 +198,65 @@ impl FastModel {
         self.stages.iter().map(|s| s.np).collect()
     }
 
-    pub fn work(&self) -> Work {
+    /// Scratch for batches of up to `batch` regressions.
+    pub fn work_for(&self, batch: usize) -> Work {
         Work {
             pos: vec![0.0; 3 * self.max_np],
             g: vec![0.0; self.cams.len() * self.max_np],
+            bins: vec![0; batch.max(1) * self.ferns],
         }
     }
 
     /// Runs the cascade for every state in `states` (flat, updated in place), stage by stage.
+    ///
+    /// Per stage, every regression first finds its bin in every fern; then the bin outputs
+    /// are added fern by fern across the regressions, so a fern's block of outputs is read
+    /// from memory once for the whole batch (nearby states mostly land in the same bins).
     pub fn run_batch(&self, views: &Views, states: &mut [Vec<f32>], work: &mut Work) {
         let b = self.blendshapes;
         let nc = self.cams.len();
         let nbins = 1usize << self.depth;
         let p = self.dim;
-        if work.pos.len() < 3 * self.max_np || work.g.len() < nc * self.max_np {
-            *work = self.work();
+        let n = states.len();
+        if work.pos.len() < 3 * self.max_np
+            || work.g.len() < nc * self.max_np
+            || work.bins.len() < n * self.ferns
+        {
+            *work = self.work_for(n);
         }
         for st in &self.stages {
             let np = st.np;
-            for state in states.iter_mut() {
-                // deform
+            for (r, state) in states.iter().enumerate() {
+                // deform: pos = pos0 + Σ_j a_j Δ_j, chunk by chunk over the sparse deltas
                 let pos = &mut work.pos[..3 * np];
                 pos.copy_from_slice(&st.pos0);
-                for (j, &w) in state[..b].iter().enumerate() {
-                    if w != 0.0 {
-                        let d = &st.deltas[j * 3 * np..(j + 1) * 3 * np];
-                        for (x, &dd) in pos.iter_mut().zip(d) {
-                            *x = w.mul_add(dd, *x);
+                for k in 0..np / 8 {
+                    let (mut x, mut y, mut z) = (
+                        load8(&pos[k * 8..]),
+                        load8(&pos[np + k * 8..]),
+                        load8(&pos[2 * np + k * 8..]),
+                    );
+                    for e in st.ds[k] as usize..st.ds[k + 1] as usize {
+                        let w = state[st.dj[e] as usize];
+                        if w != 0.0 {
+                            let w = f32x8::splat(w);
+                            let d = &st.dv[e * 24..e * 24 + 24];
+                            x = w.mul_add(load8(d), x);
+                            y = w.mul_add(load8(&d[8..]), y);
+                            z = w.mul_add(load8(&d[16..]), z);
                         }
                     }
+                    pos[k * 8..k * 8 + 8].copy_from_slice(&x.to_array());
+                    pos[np + k * 8..np + k * 8 + 8].copy_from_slice(&y.to_array());
+                    pos[2 * np + k * 8..2 * np + k * 8 + 8].copy_from_slice(&z.to_array());
                 }
                 // project and sample every camera
                 let q =
                     Quat::from_xyzw(state[b], state[b + 1], state[b + 2], state[b + 3]).normalize();
                 let t = Vec3::new(state[b + 4], state[b + 5], state[b + 6]);
-                let r = Mat3::from_quat(q);
+                let rot = Mat3::from_quat(q);
                 for (c, cam) in self.cams.iter().enumerate() {
-                    let m = cam.rot * r;
+                    let m = cam.rot * rot;
                     let tr = cam.rot * t + cam.trans;
                     project_sample(
                         pos,
@@ -211,10 +270,11 @@ impl FastModel {
                         &mut work.g[c * np..(c + 1) * np],
                     );
                 }
-                // ferns
+                // the bin of every fern
                 let g = &work.g[..nc * np];
-                for f in 0..self.ferns {
-                    let mut bin = 0usize;
+                let bins = &mut work.bins[r * self.ferns..(r + 1) * self.ferns];
+                for (f, bo) in bins.iter_mut().enumerate() {
+                    let mut bin = 0u16;
                     for d in 0..self.depth {
                         let i = f * self.depth + d;
                         let (u, s) = (st.fu[i] as usize, st.fs[i] as usize);
@@ -223,17 +283,31 @@ impl FastModel {
                         for c in 0..nc {
                             v += h[c] * (g[c * np + u] - g[c * np + s]);
                         }
-                        bin |= ((v > 0.0) as usize) << d;
+                        bin |= ((v > 0.0) as u16) << d;
                     }
-                    let out = &st.bins[(f * nbins + bin) * p..(f * nbins + bin + 1) * p];
-                    for (sv, &o) in state.iter_mut().zip(out) {
+                    *bo = bin;
+                }
+            }
+            // bin outputs, fern by fern across the batch
+            for f in 0..self.ferns {
+                let block = &st.bins[f * nbins * p..(f + 1) * nbins * p];
+                for (r, state) in states.iter_mut().enumerate() {
+                    let bin = work.bins[r * self.ferns + f] as usize;
+                    for (sv, &o) in state.iter_mut().zip(&block[bin * p..(bin + 1) * p]) {
                         *sv += o;
                     }
                 }
+            }
+            for state in states.iter_mut() {
                 normalize_quat(state);
             }
         }
     }
+}
+
+#[inline(always)]
+fn load8(s: &[f32]) -> f32x8 {
+    f32x8::new(s[..8].try_into().unwrap_or([0.0; 8]))
 }
 
 /// Transforms, projects (with distortion, at the pyramid level) and bilinearly samples `np`
