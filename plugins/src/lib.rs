@@ -7,11 +7,15 @@
 use gst::glib;
 
 pub mod common;
+mod multicamsync;
 mod oscsink;
+mod undistort;
 
 fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     common::register_truth_meta();
+    multicamsync::register(plugin)?;
     oscsink::register(plugin)?;
+    undistort::register(plugin)?;
     Ok(())
 }
 
