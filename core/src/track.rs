@@ -38,6 +38,10 @@ pub struct TrackSettings {
     pub min_confidence: f32,
     /// Rotation/translation beyond this multiple of the trained ranges loses tracking.
     pub range_factor: f32,
+    /// The frames were undistorted upstream (the `undistort` element): sample them through
+    /// the cameras' pinhole models instead of the calibrated lens distortion the model was
+    /// trained with.
+    pub undistorted_input: bool,
 }
 
 impl Default for TrackSettings {
@@ -48,6 +52,7 @@ impl Default for TrackSettings {
             spread_scale_mm: 3.0,
             min_confidence: 0.15,
             range_factor: 3.0,
+            undistorted_input: false,
         }
     }
 }
@@ -159,7 +164,15 @@ impl Tracker {
         if settings.le + settings.lt == 0 {
             return Err(Error::invalid("tracking", "le + lT must be at least 1"));
         }
-        let fast = FastModel::new(&model);
+        let fast = if settings.undistorted_input {
+            let mut pinhole = (*model).clone();
+            for c in &mut pinhole.cameras.cameras {
+                c.intrinsics.distortion = [0.0; 5];
+            }
+            FastModel::new(&pinhole)
+        } else {
+            FastModel::new(&model)
+        };
         let n = settings.le.min(model.expressions.len()) + settings.lt.min(model.transforms.len());
         let dim = model.dim();
         let threads = rayon::current_num_threads().max(1);

@@ -24,9 +24,6 @@ pub struct ExperimentArgs {
     /// Frames per test performance.
     #[arg(long, default_value_t = 830)]
     frames: usize,
-    /// Light of the test performances.
-    #[arg(long, default_value = "studio")]
-    light: String,
     #[command(flatten)]
     design: DesignArgs,
     #[command(flatten)]
@@ -46,7 +43,7 @@ pub fn run(a: ExperimentArgs) -> CliResult {
         .unwrap_or_else(|| PathBuf::from(format!("experiments/{}", a.name)));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let pb = ProgressBar::new_spinner();
-    let runs = run_experiment(&exp, &rig, &a.seeds, a.frames, &a.light, &|p| match p {
+    let runs = run_experiment(&exp, &rig, &a.seeds, a.frames, &a.design.light, &|p| match p {
         ExperimentProgress::Training { variant, seed } => {
             pb.set_message(format!("training {variant} (seed {seed})"))
         }
