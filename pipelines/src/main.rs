@@ -1,6 +1,7 @@
 //! `ferncap`: the command line of ferncap.
 
 mod cmd;
+mod launch;
 
 use std::process::ExitCode;
 
@@ -32,6 +33,8 @@ enum Command {
     Bench(cmd::bench::BenchArgs),
     /// Reproduce the paper's experiments (mono-vs-stereo, baselines, features).
     Experiment(cmd::experiment::ExperimentArgs),
+    /// Fill a launch template (pipelines/*.launch) and run it.
+    Run(cmd::run::RunArgs),
 }
 
 fn main() -> ExitCode {
@@ -43,6 +46,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Experiment(a) => cmd::experiment::run(a),
+        Command::Run(a) => cmd::run::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

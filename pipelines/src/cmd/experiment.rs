@@ -43,20 +43,27 @@ pub fn run(a: ExperimentArgs) -> CliResult {
         .unwrap_or_else(|| PathBuf::from(format!("experiments/{}", a.name)));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let pb = ProgressBar::new_spinner();
-    let runs = run_experiment(&exp, &rig, &a.seeds, a.frames, &a.design.light, &|p| match p {
-        ExperimentProgress::Training { variant, seed } => {
-            pb.set_message(format!("training {variant} (seed {seed})"))
-        }
-        ExperimentProgress::Evaluating {
-            variant,
-            seed,
-            performance,
-            frame,
-            frames,
-        } => pb.set_message(format!(
-            "evaluating {variant} (seed {seed}) on {performance}: {frame}/{frames}"
-        )),
-    })?;
+    let runs = run_experiment(
+        &exp,
+        &rig,
+        &a.seeds,
+        a.frames,
+        &a.design.light,
+        &|p| match p {
+            ExperimentProgress::Training { variant, seed } => {
+                pb.set_message(format!("training {variant} (seed {seed})"))
+            }
+            ExperimentProgress::Evaluating {
+                variant,
+                seed,
+                performance,
+                frame,
+                frames,
+            } => pb.set_message(format!(
+                "evaluating {variant} (seed {seed}) on {performance}: {frame}/{frames}"
+            )),
+        },
+    )?;
     pb.finish_and_clear();
     let summary = summarize(&exp, &runs);
     let json = serde_json::json!({

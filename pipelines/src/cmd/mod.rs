@@ -6,6 +6,7 @@ pub mod experiment;
 mod plot;
 pub mod render;
 pub mod rig;
+pub mod run;
 pub mod train;
 
 /// Errors of the command line: a message for stderr.
