@@ -1,0 +1,309 @@
+//! End-to-end tests of the built `libgstferncap.so` under real `gst-launch-1.0` /
+//! `gst-inspect-1.0` processes and the `ferncap` command, and a real OSC client.
+
+use std::collections::BTreeMap;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use ferncap_core::dataset::design::{Design, DesignKind};
+use ferncap_core::dataset::performance::{Performance, PerformanceSpec};
+use ferncap_core::regress::model_file;
+use ferncap_core::rig::Rig;
+use ferncap_core::state::StateRecord;
+use ferncap_tests::*;
+
+const ELEMENTS: [&str; 7] = [
+    "multicamsync",
+    "undistort",
+    "fernregress",
+    "facefilter",
+    "oscsink",
+    "rigrender",
+    "ferntrain",
+];
+
+#[test]
+fn gst_inspect_lists_the_seven_elements_with_descriptions() {
+    let mut c = gst_command("gst-inspect-1.0");
+    c.arg(plugin_path());
+    let out = run_ok(c, "gst-inspect-1.0 libgstferncap.so");
+    let text = String::from_utf8_lossy(&out.stdout);
+    for e in ELEMENTS {
+        assert!(text.contains(e), "gst-inspect does not list {e}:\n{text}");
+    }
+    for e in ELEMENTS {
+        let mut c = gst_command("gst-inspect-1.0");
+        c.arg(e);
+        let out = run_ok(c, &format!("gst-inspect-1.0 {e}"));
+        let text = String::from_utf8_lossy(&out.stdout);
+        let field = |name: &str| {
+            text.lines()
+                .find(|l| l.trim_start().starts_with(name))
+                .map(|l| {
+                    l.split_once(name)
+                        .map(|p| p.1.trim())
+                        .unwrap_or("")
+                        .to_string()
+                })
+        };
+        let desc = field("Description").unwrap_or_default();
+        assert!(desc.len() > 20, "{e} has no real description: {desc:?}");
+        // every property line ("  name : blurb") has a blurb of some words
+        let mut in_props = false;
+        for l in text.lines() {
+            if l.starts_with("Element Properties") {
+                in_props = true;
+                continue;
+            }
+            if in_props
+                && (l.starts_with("Element Signals")
+                    || l.starts_with("Element Actions")
+                    || l.starts_with("Pad Templates"))
+            {
+                in_props = false;
+            }
+            if in_props && l.starts_with("  ") && !l.starts_with("   ") && l.contains(" : ") {
+                let blurb = l.split_once(" : ").map(|p| p.1.trim()).unwrap_or("");
+                assert!(
+                    blurb.split_whitespace().count() >= 3,
+                    "{e}: property without a real description: {l:?}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_train_graph_writes_a_model() {
+    let dir = scratch("train");
+    let out = dir.join("graph.ferns");
+    gst_launch(&format!(
+        "rigrender design=basic viewpoints=4 ! ferntrain location={} stages=2 ferns=10 points=200",
+        out.display()
+    ));
+    let m = model_file::load(&out).unwrap();
+    assert_eq!(m.cameras.len(), 2);
+    assert_eq!(m.blendshapes, Rig::default_actor().blendshape_names());
+    assert_eq!(m.stages.len(), 2);
+    assert_eq!(
+        m.report.pairs,
+        Rig::default_actor().blendshape_count() + 1 + 4
+    );
+}
+
+#[test]
+fn the_demo_graph_runs_to_eos() {
+    let model = small_model();
+    let dir = scratch("demo");
+    let take = dir.join("take.jsonl");
+    gst_launch(&format!(
+        "rigrender performance=seed=1 frames=40 is-live=true ! fernregress model={} ! facefilter ! tee name=t t. ! queue ! oscsink port=9 t. ! queue ! filesink location={}",
+        model.display(),
+        take.display()
+    ));
+    let lines: Vec<StateRecord> = std::fs::read_to_string(&take)
+        .unwrap()
+        .lines()
+        .map(|l| StateRecord::from_line(l).unwrap())
+        .collect();
+    assert!(
+        lines.len() >= 36,
+        "only {} states for 40 frames",
+        lines.len()
+    );
+    assert!(lines.windows(2).all(|w| w[1].pts_ns > w[0].pts_ns));
+}
+
+fn perfect_sync(name: &str) -> String {
+    let mut s: String = name
+        .chars()
+        .take(1)
+        .flat_map(char::to_uppercase)
+        .chain(name.chars().skip(1))
+        .collect();
+    if let Some(b) = s.strip_suffix("_L") {
+        s = format!("{b}Left");
+    } else if let Some(b) = s.strip_suffix("_R") {
+        s = format!("{b}Right");
+    }
+    s
+}
+
+#[test]
+fn a_real_osc_client_receives_the_demo_feed() {
+    let Some(py) = python_osc() else { return };
+    let model = small_model();
+    let dir = scratch("osc");
+    let portfile = dir.join("port");
+    let msgs = dir.join("msgs.jsonl");
+    let mut server = Command::new(py)
+        .arg(scripts_dir().join("osc_server.py"))
+        .arg(&portfile)
+        .arg(&msgs)
+        .arg("3")
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("python osc server");
+    let t0 = Instant::now();
+    while !portfile.exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the OSC server did not start"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let port: u16 = std::fs::read_to_string(&portfile)
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    let frames = 90;
+    gst_launch(&format!(
+        "rigrender performance=seed=1 frames={frames} is-live=true ! fernregress model={} ! facefilter ! oscsink host=127.0.0.1 port={port} protocol=vmc",
+        model.display()
+    ));
+    let status = server.wait().unwrap();
+    assert!(status.success());
+    let rows: Vec<serde_json::Value> = std::fs::read_to_string(&msgs)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(!rows.is_empty(), "no OSC messages arrived");
+    // bundles of at most 1,200 bytes
+    assert!(
+        rows.iter()
+            .all(|r| r["bundle"] == true && r["size"].as_u64().unwrap() <= 1200),
+        "every datagram is a bundle ≤ 1200 bytes"
+    );
+    // addresses and argument types
+    let by_addr = |a: &str| {
+        rows.iter()
+            .filter(|r| r["address"] == a)
+            .collect::<Vec<_>>()
+    };
+    let vals = by_addr("/VMC/Ext/Blend/Val");
+    assert!(vals.iter().all(|r| r["types"] == "sf"));
+    assert!(
+        by_addr("/VMC/Ext/Blend/Apply")
+            .iter()
+            .all(|r| r["types"] == "")
+    );
+    let pos = by_addr("/VMC/Ext/Bone/Pos");
+    assert!(
+        !pos.is_empty()
+            && pos
+                .iter()
+                .all(|r| r["types"] == "sfffffff" && r["args"][0] == "Head")
+    );
+    assert!(by_addr("/VMC/Ext/OK").iter().all(|r| r["types"] == "i"));
+    let times = by_addr("/VMC/Ext/T");
+    assert!(
+        times.len() >= frames * 9 / 10,
+        "{} of {frames} frames arrived",
+        times.len()
+    );
+    assert!(times.iter().all(|r| r["types"] == "f"));
+    // every blendshape name, in PerfectSync form
+    let rig = Rig::default_actor();
+    let names: Vec<String> = rig.blendshape_names();
+    for n in &names {
+        let ps = perfect_sync(n);
+        assert!(
+            vals.iter().any(|r| r["args"][0] == ps.as_str()),
+            "no /VMC/Ext/Blend/Val for {ps}"
+        );
+    }
+    // values against the truth: group each frame's values by its /VMC/Ext/T time
+    let mut spec = PerformanceSpec::parse("seed=1").unwrap();
+    spec.frames = frames;
+    let cams = ferncap_core::camera::CameraRig::load("helmet-wide", rig.face_center()).unwrap();
+    let perf = Performance::generate(
+        &spec,
+        &names,
+        &Design::new(DesignKind::Basic),
+        cams.depth_axis(),
+    );
+    let mut frame_vals: BTreeMap<usize, BTreeMap<String, f64>> = BTreeMap::new();
+    let mut pending: BTreeMap<String, f64> = BTreeMap::new();
+    for r in &rows {
+        match r["address"].as_str().unwrap_or("") {
+            "/VMC/Ext/Blend/Val" => {
+                pending.insert(
+                    r["args"][0].as_str().unwrap().to_string(),
+                    r["args"][1].as_f64().unwrap(),
+                );
+            }
+            "/VMC/Ext/T" => {
+                let f = (r["args"][0].as_f64().unwrap() * perf.fps as f64).round() as usize;
+                frame_vals.insert(f, std::mem::take(&mut pending));
+            }
+            _ => {}
+        }
+    }
+    let (mut err, mut n) = (0.0, 0);
+    for (f, v) in &frame_vals {
+        if *f >= perf.len() || v.is_empty() {
+            continue;
+        }
+        let truth = perf.state(*f);
+        for (j, name) in names.iter().enumerate() {
+            if let Some(x) = v.get(&perfect_sync(name)) {
+                err += (x - truth.weights[j] as f64).abs();
+                n += 1;
+            }
+        }
+    }
+    assert!(n > 0, "no frames could be matched to the truth");
+    let mae = err / n as f64;
+    println!("OSC weights: mean absolute error {mae:.4} over {n} values");
+    assert!(
+        mae < 0.1,
+        "OSC weights differ from the truth by {mae:.3} on average"
+    );
+}
+
+#[test]
+fn recording_then_retracking_gives_the_live_states() {
+    let model = small_model();
+    let dir = scratch("record");
+    let mkv = dir.join("take.mkv");
+    let live = dir.join("live.jsonl");
+    let re = dir.join("retrack.jsonl");
+    let mut c = Command::new(ferncap_bin());
+    c.args(["run", "record", "frames=60", "live=false"])
+        .arg(format!("model={}", model.display()))
+        .arg(format!("out={}", mkv.display()))
+        .arg(format!("take={}", live.display()));
+    run_ok(c, "ferncap run record");
+    let mut c = Command::new(ferncap_bin());
+    c.args(["run", "retrack"])
+        .arg(format!("model={}", model.display()))
+        .arg(format!("in={}", mkv.display()))
+        .arg(format!("out={}", re.display()));
+    run_ok(c, "ferncap run retrack");
+    let read = |p: &std::path::Path| -> Vec<StateRecord> {
+        std::fs::read_to_string(p)
+            .unwrap()
+            .lines()
+            .map(|l| StateRecord::from_line(l).unwrap())
+            .collect()
+    };
+    let (a, b) = (read(&live), read(&re));
+    assert_eq!(a.len(), 60, "live take");
+    assert_eq!(b.len(), 60, "retracked take");
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.pts_ns, y.pts_ns, "timestamps survive the recording");
+        for ((n1, v1), (n2, v2)) in x.weights.iter().zip(&y.weights) {
+            assert_eq!(n1, n2);
+            assert!(
+                (v1 - v2).abs() < 1e-4,
+                "frame {}: {n1} {v1} vs {v2}",
+                x.frame
+            );
+        }
+        for k in 0..3 {
+            assert!((x.translation_mm[k] - y.translation_mm[k]).abs() < 1e-3);
+        }
+    }
+}
