@@ -35,6 +35,8 @@ enum Command {
     Experiment(cmd::experiment::ExperimentArgs),
     /// Fill a launch template (pipelines/*.launch) and run it.
     Run(cmd::run::RunArgs),
+    /// Train the built-in actor (cached) and run the live demo for about 20 s.
+    Demo(cmd::demo::DemoArgs),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +49,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => cmd::bench::run(a),
         Command::Experiment(a) => cmd::experiment::run(a),
         Command::Run(a) => cmd::run::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

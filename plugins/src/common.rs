@@ -1,7 +1,11 @@
-//! What the elements share: caps names, the ground-truth meta and state buffers.
+//! What the elements share: caps names, the ground-truth meta and state buffers, the
+//! `ferncap-rig` event and ferntrain's messages.
 
+use ferncap_core::camera::CameraRig;
+use ferncap_core::regress::ShakeRange;
 use ferncap_core::state::StateRecord;
 use gst::glib;
+use gst::prelude::*;
 
 /// Caps media type of the face-state stream: one JSON object and a newline per buffer.
 pub const STATE_CAPS: &str = "application/x-ferncap-state";
@@ -59,4 +63,310 @@ pub fn views_from_caps(s: &gst::StructureRef) -> Option<u32> {
         .ok()
         .and_then(|v| u32::try_from(v).ok())
         .filter(|&v| v > 0)
+}
+
+// ---------------------------------------------------------------------------------------------
+// The `ferncap-rig` event: what a source of rendered frames tells downstream trainers.
+// ---------------------------------------------------------------------------------------------
+
+/// Structure name of the sticky custom downstream event that rigrender sends before its first
+/// buffer. It carries what a trainer needs besides the frames: the rig, the camera rig and the
+/// shake ranges the frames were sampled with. See [`RigInfo`].
+pub const RIG_EVENT: &str = "ferncap-rig";
+/// `ferncap-rig` field (string): how the rig is loaded, `default` or a glTF path
+/// ([`ferncap_core::rig::Rig::load`]).
+pub const RIG_FIELD_RIG: &str = "rig";
+/// `ferncap-rig` field (string): the camera rig as camera-rig JSON
+/// ([`ferncap_core::camera::CameraRig::to_json`]).
+pub const RIG_FIELD_CAMERAS: &str = "cameras";
+/// `ferncap-rig` field (array of strings): the rig's blendshape names, in rig order.
+pub const RIG_FIELD_BLENDSHAPES: &str = "blendshapes";
+/// `ferncap-rig` field (double): rotation shake range, ± degrees.
+pub const RIG_FIELD_ROTATION_DEG: &str = "rotation-deg";
+/// `ferncap-rig` field (double): lateral translation shake range, ± mm.
+pub const RIG_FIELD_LATERAL_MM: &str = "lateral-mm";
+/// `ferncap-rig` field (double): depth translation range along the rig's depth axis, ± mm.
+pub const RIG_FIELD_DEPTH_MM: &str = "depth-mm";
+/// `ferncap-rig` field (string): what is rendered: `design=basic`, `performance=seed=1`,
+/// `weights=jawOpen=0.5`…
+pub const RIG_FIELD_SOURCE: &str = "source";
+/// `ferncap-rig` field (uint64): how many frames the stream will have; 0 when unbounded
+/// (weights mode without num-buffers).
+pub const RIG_FIELD_FRAMES: &str = "frames";
+
+/// The content of a `ferncap-rig` event.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RigInfo {
+    /// Rig spec: `default` or a glTF path.
+    pub rig: String,
+    /// Camera-rig JSON.
+    pub cameras: String,
+    pub blendshapes: Vec<String>,
+    pub shake: ShakeRange,
+    /// What is rendered (informative).
+    pub source: String,
+    /// Frames the stream will have, when known.
+    pub frames: Option<u64>,
+}
+
+impl RigInfo {
+    pub fn to_structure(&self) -> gst::Structure {
+        gst::Structure::builder(RIG_EVENT)
+            .field(RIG_FIELD_RIG, &self.rig)
+            .field(RIG_FIELD_CAMERAS, &self.cameras)
+            .field(
+                RIG_FIELD_BLENDSHAPES,
+                gst::Array::new(self.blendshapes.iter().map(|s| s.to_send_value())),
+            )
+            .field(RIG_FIELD_ROTATION_DEG, f64::from(self.shake.rotation_deg))
+            .field(RIG_FIELD_LATERAL_MM, f64::from(self.shake.lateral_mm))
+            .field(RIG_FIELD_DEPTH_MM, f64::from(self.shake.depth_mm))
+            .field(RIG_FIELD_SOURCE, &self.source)
+            .field(RIG_FIELD_FRAMES, self.frames.unwrap_or(0))
+            .build()
+    }
+
+    /// The sticky custom downstream event carrying this.
+    pub fn to_event(&self) -> gst::Event {
+        gst::event::CustomDownstreamSticky::new(self.to_structure())
+    }
+
+    /// Reads a `ferncap-rig` structure; the error names the missing or mistyped field.
+    pub fn from_structure(s: &gst::StructureRef) -> Result<Self, String> {
+        if s.name() != RIG_EVENT {
+            return Err(format!("structure {:?} is not {RIG_EVENT:?}", s.name()));
+        }
+        let field = |name: &str| format!("{RIG_EVENT} event has no usable {name:?} field");
+        let string = |name: &str| {
+            s.get::<String>(name)
+                .map_err(|e| format!("{}: {e}", field(name)))
+        };
+        let double = |name: &str| -> Result<f32, String> {
+            let v = s
+                .get::<f64>(name)
+                .map_err(|e| format!("{}: {e}", field(name)))?;
+            if v.is_finite() && v >= 0.0 {
+                Ok(v as f32)
+            } else {
+                Err(format!("{}: {v} is not a range ≥ 0", field(name)))
+            }
+        };
+        let rig = string(RIG_FIELD_RIG)?;
+        let cameras = string(RIG_FIELD_CAMERAS)?;
+        let names = s
+            .get::<gst::Array>(RIG_FIELD_BLENDSHAPES)
+            .map_err(|e| format!("{}: {e}", field(RIG_FIELD_BLENDSHAPES)))?;
+        let blendshapes = names
+            .iter()
+            .map(|v| v.get::<String>())
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| format!("{}: {e}", field(RIG_FIELD_BLENDSHAPES)))?;
+        Ok(RigInfo {
+            rig,
+            cameras,
+            blendshapes,
+            shake: ShakeRange {
+                rotation_deg: double(RIG_FIELD_ROTATION_DEG)?,
+                lateral_mm: double(RIG_FIELD_LATERAL_MM)?,
+                depth_mm: double(RIG_FIELD_DEPTH_MM)?,
+            },
+            source: s.get::<String>(RIG_FIELD_SOURCE).unwrap_or_default(),
+            frames: s.get::<u64>(RIG_FIELD_FRAMES).ok().filter(|&n| n > 0),
+        })
+    }
+
+    /// `None` when `event` is not a `ferncap-rig` event; `Some(Err)` when it is one but
+    /// unreadable.
+    pub fn from_event(event: &gst::EventRef) -> Option<Result<Self, String>> {
+        if event.type_() != gst::EventType::CustomDownstreamSticky {
+            return None;
+        }
+        let s = event.structure()?;
+        if s.name() != RIG_EVENT {
+            return None;
+        }
+        Some(Self::from_structure(s))
+    }
+
+    /// The camera rig of the event.
+    pub fn camera_rig(&self) -> Result<CameraRig, String> {
+        CameraRig::from_json(&self.cameras, "of the ferncap-rig event", None)
+            .map_err(|e| e.to_string())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// ferntrain's element messages.
+// ---------------------------------------------------------------------------------------------
+
+/// Element message posted by ferntrain while it trains, at most about ten times a second
+/// (always at the start and at the end). See [`TrainProgressInfo`].
+pub const TRAIN_PROGRESS_MSG: &str = "ferntrain-progress";
+/// Progress field (uint): the stage being trained, 0-based.
+pub const PROGRESS_FIELD_STAGE: &str = "stage";
+/// Progress field (uint): stages in all (T).
+pub const PROGRESS_FIELD_STAGES: &str = "stages";
+/// Progress field (uint): ferns done in this stage.
+pub const PROGRESS_FIELD_FERN: &str = "fern";
+/// Progress field (uint): ferns per stage (F).
+pub const PROGRESS_FIELD_FERNS: &str = "ferns";
+/// Progress field (double): fraction of all ferns done, 0..1.
+pub const PROGRESS_FIELD_FRACTION: &str = "fraction";
+
+/// Element message posted by ferntrain once the model is written, before EOS reaches the bus.
+/// See [`TrainDoneInfo`].
+pub const TRAIN_DONE_MSG: &str = "ferntrain-done";
+/// Done field (string): the model file written.
+pub const DONE_FIELD_LOCATION: &str = "location";
+/// Done field (uint64): training pairs N (frames collected).
+pub const DONE_FIELD_PAIRS: &str = "pairs";
+/// Done field (uint64): augmented training samples M.
+pub const DONE_FIELD_SAMPLES: &str = "samples";
+/// Done field (double): seconds spent training and writing the model.
+pub const DONE_FIELD_SECONDS: &str = "seconds";
+/// Done field (double): mean sparse-point error on the training samples after the last stage,
+/// mm.
+pub const DONE_FIELD_ERROR_MM: &str = "error-mm";
+
+/// The content of a `ferntrain-progress` message.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrainProgressInfo {
+    pub stage: u32,
+    pub stages: u32,
+    pub fern: u32,
+    pub ferns: u32,
+    pub fraction: f64,
+}
+
+impl TrainProgressInfo {
+    pub fn to_structure(&self) -> gst::Structure {
+        gst::Structure::builder(TRAIN_PROGRESS_MSG)
+            .field(PROGRESS_FIELD_STAGE, self.stage)
+            .field(PROGRESS_FIELD_STAGES, self.stages)
+            .field(PROGRESS_FIELD_FERN, self.fern)
+            .field(PROGRESS_FIELD_FERNS, self.ferns)
+            .field(PROGRESS_FIELD_FRACTION, self.fraction)
+            .build()
+    }
+
+    /// `None` unless `s` is a readable `ferntrain-progress` structure.
+    pub fn from_structure(s: &gst::StructureRef) -> Option<Self> {
+        if s.name() != TRAIN_PROGRESS_MSG {
+            return None;
+        }
+        Some(TrainProgressInfo {
+            stage: s.get(PROGRESS_FIELD_STAGE).ok()?,
+            stages: s.get(PROGRESS_FIELD_STAGES).ok()?,
+            fern: s.get(PROGRESS_FIELD_FERN).ok()?,
+            ferns: s.get(PROGRESS_FIELD_FERNS).ok()?,
+            fraction: s.get(PROGRESS_FIELD_FRACTION).ok()?,
+        })
+    }
+}
+
+/// The content of a `ferntrain-done` message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainDoneInfo {
+    pub location: String,
+    pub pairs: u64,
+    pub samples: u64,
+    pub seconds: f64,
+    pub error_mm: f64,
+}
+
+impl TrainDoneInfo {
+    pub fn to_structure(&self) -> gst::Structure {
+        gst::Structure::builder(TRAIN_DONE_MSG)
+            .field(DONE_FIELD_LOCATION, &self.location)
+            .field(DONE_FIELD_PAIRS, self.pairs)
+            .field(DONE_FIELD_SAMPLES, self.samples)
+            .field(DONE_FIELD_SECONDS, self.seconds)
+            .field(DONE_FIELD_ERROR_MM, self.error_mm)
+            .build()
+    }
+
+    /// `None` unless `s` is a readable `ferntrain-done` structure.
+    pub fn from_structure(s: &gst::StructureRef) -> Option<Self> {
+        if s.name() != TRAIN_DONE_MSG {
+            return None;
+        }
+        Some(TrainDoneInfo {
+            location: s.get(DONE_FIELD_LOCATION).ok()?,
+            pairs: s.get(DONE_FIELD_PAIRS).ok()?,
+            samples: s.get(DONE_FIELD_SAMPLES).ok()?,
+            seconds: s.get(DONE_FIELD_SECONDS).ok()?,
+            error_mm: s.get(DONE_FIELD_ERROR_MM).unwrap_or(f64::NAN),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rig_info_round_trips_through_its_event() {
+        gst::init().unwrap();
+        let info = RigInfo {
+            rig: "default".into(),
+            cameras: "{\"name\": \"x\", \"cameras\": []}".into(),
+            blendshapes: vec!["jawOpen".into(), "eyeBlink_L".into()],
+            shake: ShakeRange {
+                rotation_deg: 3.0,
+                lateral_mm: 4.0,
+                depth_mm: 8.0,
+            },
+            source: "design=basic".into(),
+            frames: Some(42),
+        };
+        let ev = info.to_event();
+        assert!(ev.is_sticky());
+        assert_eq!(RigInfo::from_event(&ev), Some(Ok(info.clone())));
+        // through the string form too (as gst-launch and logs see it)
+        let text = info.to_structure().to_string();
+        let back: gst::Structure = text.parse().unwrap();
+        assert_eq!(RigInfo::from_structure(&back), Ok(info.clone()));
+        let unbounded = RigInfo {
+            frames: None,
+            ..info
+        };
+        assert_eq!(
+            RigInfo::from_structure(&unbounded.to_structure()),
+            Ok(unbounded)
+        );
+        // other events are not ours; a broken one says which field is wrong
+        assert!(RigInfo::from_event(&gst::event::Eos::new()).is_none());
+        let bad = gst::Structure::builder(RIG_EVENT)
+            .field(RIG_FIELD_RIG, "default")
+            .build();
+        let err = RigInfo::from_event(&gst::event::CustomDownstreamSticky::new(bad))
+            .unwrap()
+            .unwrap_err();
+        assert!(err.contains("cameras"), "{err}");
+    }
+
+    #[test]
+    fn train_messages_round_trip() {
+        gst::init().unwrap();
+        let p = TrainProgressInfo {
+            stage: 1,
+            stages: 7,
+            fern: 30,
+            ferns: 200,
+            fraction: 0.25,
+        };
+        assert_eq!(
+            TrainProgressInfo::from_structure(&p.to_structure()),
+            Some(p)
+        );
+        let d = TrainDoneInfo {
+            location: "/tmp/a.ferns".into(),
+            pairs: 42,
+            samples: 1000,
+            seconds: 1.5,
+            error_mm: 0.7,
+        };
+        assert_eq!(TrainDoneInfo::from_structure(&d.to_structure()), Some(d));
+        assert!(TrainDoneInfo::from_structure(&p.to_structure()).is_none());
+    }
 }

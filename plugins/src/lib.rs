@@ -7,8 +7,10 @@
 use gst::glib;
 
 pub mod common;
+mod ferntrain;
 mod multicamsync;
 mod oscsink;
+mod rigrender;
 mod undistort;
 
 fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
@@ -16,6 +18,8 @@ fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     multicamsync::register(plugin)?;
     oscsink::register(plugin)?;
     undistort::register(plugin)?;
+    rigrender::register(plugin)?;
+    ferntrain::register(plugin)?;
     Ok(())
 }
 

@@ -428,14 +428,12 @@ impl CameraRig {
     }
 
     /// The rig's depth axis in rig space: the mean viewing direction of its cameras, pointing
-    /// away from the cameras (unit vector). For the helmet presets this is −Z.
+    /// away from the cameras (unit vector). For the helmet presets this is −Z. When the
+    /// cameras face each other (the ±90° oblique rig) the mean vanishes and the axis is −Z,
+    /// the viewing direction of a frontal camera.
     pub fn depth_axis(&self) -> Vec3 {
-        let s: Vec3 = self
-            .cameras
-            .iter()
-            .map(|c| c.pose.rotation.transpose() * Vec3::Z)
-            .sum();
-        s.normalize_or(Vec3::NEG_Z)
+        let s: Vec3 = self.cameras.iter().map(|c| c.pose.rotation.transpose() * Vec3::Z).sum();
+        if s.length() < 0.1 * self.cameras.len().max(1) as f32 { Vec3::NEG_Z } else { s.normalize() }
     }
 
     /// Parses camera-rig JSON. A camera may give `"calibration": "file"` (an OpenCV

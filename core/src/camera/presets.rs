@@ -125,6 +125,8 @@ mod tests {
         let wide = CameraRig::load("helmet-wide", c).unwrap();
         assert_eq!(wide.len(), 2);
         assert!(wide.depth_axis().z < -0.6);
+        let oblique = CameraRig::load("helmet-oblique", c).unwrap();
+        assert_eq!(oblique.depth_axis(), Vec3::NEG_Z);
         let d = (wide.cameras[0].center() - c).length();
         assert!((d - 200.0).abs() < 1e-2);
     }

@@ -1,6 +1,7 @@
 //! Subcommands.
 
 pub mod bench;
+pub mod demo;
 pub mod eval;
 pub mod experiment;
 mod plot;

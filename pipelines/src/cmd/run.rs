@@ -30,19 +30,14 @@ pub fn init_gst() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// What a bus message means to the runner.
-pub enum Control {
-    Continue,
-    Stop,
-}
-
 /// Runs `pipeline` until EOS, an error, or Ctrl-C (which sends EOS and waits up to
-/// `eos_grace` for it). `on_message` sees every message first (progress, monitoring) and may
-/// stop the run. Returns an error for a bus error.
+/// `eos_grace` for it). `on_message` sees every message first (progress, monitoring), and is
+/// also called with `None` at least every 50 ms.
+/// Returns an error for a bus error.
 pub fn run_pipeline(
     pipeline: &gst::Pipeline,
     eos_grace: Duration,
-    mut on_message: impl FnMut(&gst::Message) -> Control,
+    mut on_message: impl FnMut(Option<&gst::Message>),
 ) -> Result<(), Box<dyn std::error::Error>> {
     let bus = pipeline.bus().ok_or("the pipeline has no bus")?;
     let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -68,12 +63,11 @@ pub fn run_pipeline(
         {
             break Err("the pipeline did not finish within the EOS grace period".into());
         }
-        let Some(msg) = bus.timed_pop(gst::ClockTime::from_mseconds(100)) else {
+        let Some(msg) = bus.timed_pop(gst::ClockTime::from_mseconds(50)) else {
+            on_message(None);
             continue;
         };
-        if let Control::Stop = on_message(&msg) {
-            break Ok(());
-        }
+        on_message(Some(&msg));
         match msg.view() {
             gst::MessageView::Eos(_) => break Ok(()),
             gst::MessageView::Error(e) => {
@@ -110,7 +104,8 @@ fn first_error(bus: &gst::Bus) -> Option<String> {
 
 /// Installs the Ctrl-C (SIGINT/SIGTERM) handler once; later calls replace what it does.
 fn ctrl_c(f: impl Fn() + Send + Sync + 'static) -> Result<(), String> {
-    static HANDLER: std::sync::OnceLock<std::sync::Mutex<Option<Box<dyn Fn() + Send + Sync>>>> =
+    type Handler = Box<dyn Fn() + Send + Sync>;
+    static HANDLER: std::sync::OnceLock<std::sync::Mutex<Option<Handler>>> =
         std::sync::OnceLock::new();
     let slot = HANDLER.get_or_init(|| std::sync::Mutex::new(None));
     if let Ok(mut h) = slot.lock() {
@@ -147,5 +142,5 @@ pub fn run(a: RunArgs) -> CliResult {
     }
     init_gst()?;
     let pipeline = parse(&filled)?;
-    run_pipeline(&pipeline, Duration::from_secs(10), |_| Control::Continue)
+    run_pipeline(&pipeline, Duration::from_secs(10), |_| {})
 }

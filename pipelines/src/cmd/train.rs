@@ -179,6 +179,9 @@ pub struct TrainArgs {
     /// Print a JSON report instead of text.
     #[arg(long)]
     json: bool,
+    /// Train in-process without the element graph (same result; for profiling).
+    #[arg(long)]
+    direct: bool,
 }
 
 pub fn bar(len: u64, msg: &str) -> ProgressBar {
@@ -194,12 +197,203 @@ pub fn bar(len: u64, msg: &str) -> ProgressBar {
     pb
 }
 
+/// A training job: the element graph `rigrender design=… ! ferntrain location=…`.
+pub struct TrainJob<'a> {
+    pub rig: &'a str,
+    pub cameras: &'a str,
+    pub design: Design,
+    pub settings: TrainSettings,
+    pub out: &'a std::path::Path,
+}
+
+/// What the training graph reported.
+pub struct TrainOutcome {
+    pub pairs: u64,
+    pub samples: u64,
+    pub train_seconds: f64,
+    pub total_seconds: f64,
+}
+
+/// Runs the offline element graph (rigrender ! ferntrain) with progress bars: rendering from
+/// ferntrain's frame count, training from its `ferntrain-progress` messages.
+pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error::Error>> {
+    use gst::prelude::*;
+    use gstferncap::common::{TrainDoneInfo, TrainProgressInfo};
+    super::run::init_gst()?;
+    let d = &job.design;
+    let s = &job.settings;
+    let src = gst::ElementFactory::make("rigrender").build()?;
+    let kind = match d.kind {
+        DesignKind::Basic => "basic",
+        DesignKind::Lit => "lit",
+        DesignKind::Extended => "extended",
+    };
+    let steps: Vec<String> = d.steps.iter().map(|(n, k)| format!("{n}:{k}")).collect();
+    let lights = if d.kind == DesignKind::Lit && !d.light_pool.is_empty() {
+        d.light_pool.join(",")
+    } else {
+        d.light.clone()
+    };
+    for (k, v) in [
+        ("rig", job.rig.to_string()),
+        ("cameras", job.cameras.to_string()),
+        ("design", kind.to_string()),
+        ("viewpoints", d.viewpoints.to_string()),
+        ("seed", d.seed.to_string()),
+        ("rotation-deg", d.rotation_deg.to_string()),
+        ("lateral-mm", d.lateral_mm.to_string()),
+        ("depth-mm", d.depth_mm.to_string()),
+    ] {
+        src.set_property_from_str(k, &v);
+    }
+    if d.kind == DesignKind::Lit {
+        src.set_property_from_str("illuminations", &d.illuminations.to_string());
+    }
+    if d.kind == DesignKind::Extended {
+        src.set_property_from_str("combinations", &d.combinations.to_string());
+    }
+    if !steps.is_empty() {
+        src.set_property_from_str("steps", &steps.join(","));
+    }
+    if !(d.kind != DesignKind::Lit && d.light == "studio"
+        || d.kind == DesignKind::Lit && d.light_pool.is_empty())
+    {
+        src.set_property_from_str("lights", &lights);
+    }
+    let sink = gst::ElementFactory::make("ferntrain").build()?;
+    let a = &s.augmentation;
+    for (k, v) in [
+        ("location", job.out.display().to_string()),
+        ("stages", s.stages.to_string()),
+        ("ferns", s.ferns.to_string()),
+        ("depth", s.depth.to_string()),
+        ("points", s.points.to_string()),
+        ("level", s.sample_level.to_string()),
+        (
+            "features",
+            match s.features {
+                FeatureKind::Multiview => "multiview".to_string(),
+                FeatureKind::Stacked => "stacked".to_string(),
+            },
+        ),
+        ("me", a.me.to_string()),
+        ("mr", a.mr.to_string()),
+        ("mt", a.mt.to_string()),
+        ("sr", a.sr_deg.to_string()),
+        ("st", a.st_mm.to_string()),
+        ("pair-radius", s.pair_radius_mm.to_string()),
+        ("seed", s.seed.to_string()),
+    ] {
+        sink.set_property_from_str(k, &v);
+    }
+    let pipeline = gst::Pipeline::new();
+    pipeline.add_many([&src, &sink])?;
+    src.link(&sink)?;
+    let rig = Rig::load(job.rig)?;
+    let cams = CameraRig::load(job.cameras, rig.face_center())?;
+    let pairs = d.pairs(&rig, &cams)?.len() as u64;
+    let render_bar = bar(pairs, "render");
+    let train_bar = bar((s.stages * s.ferns) as u64, "train");
+    train_bar.set_position(0);
+    let t0 = Instant::now();
+    let mut done: Option<TrainDoneInfo> = None;
+    let mut rendering = true;
+    super::run::run_pipeline(&pipeline, std::time::Duration::from_secs(3600), |msg| {
+        if rendering {
+            render_bar.set_position(sink.property::<u64>("frames").min(pairs));
+        }
+        if let Some(msg) = msg
+            && let gst::MessageView::Element(e) = msg.view()
+            && let Some(st) = e.structure()
+        {
+            if let Some(p) = TrainProgressInfo::from_structure(st) {
+                if rendering {
+                    rendering = false;
+                    render_bar.finish();
+                }
+                train_bar.set_position((p.fraction * (s.stages * s.ferns) as f64).round() as u64);
+            } else if let Some(d) = TrainDoneInfo::from_structure(st) {
+                done = Some(d);
+            }
+        }
+    })?;
+    train_bar.finish();
+    let d = done.ok_or("ferntrain finished without reporting a model")?;
+    Ok(TrainOutcome {
+        pairs: d.pairs,
+        samples: d.samples,
+        train_seconds: d.seconds,
+        total_seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// Trains with the defaults (basic design, the paper's settings): used by `ferncap demo`.
+pub fn train_graph(
+    rig: &str,
+    cameras: &str,
+    design: Option<Design>,
+    out: &std::path::Path,
+) -> Result<TrainOutcome, Box<dyn std::error::Error>> {
+    let job = TrainJob {
+        rig,
+        cameras,
+        design: design.unwrap_or_else(|| Design::new(DesignKind::Basic)),
+        settings: TrainSettings::default(),
+        out,
+    };
+    train_job(&job)
+}
+
 pub fn run(a: TrainArgs) -> CliResult {
-    let rig = Rig::load(&a.rig)?;
-    let cams = CameraRig::load(&a.cameras, rig.face_center())?;
     let design = a.design.design(a.seed)?;
     let settings = a.regressor.settings(a.seed);
     settings.validate()?;
+    if a.direct {
+        return run_direct(a, design, settings);
+    }
+    let job = TrainJob {
+        rig: &a.rig,
+        cameras: &a.cameras,
+        design,
+        settings,
+        out: &a.out,
+    };
+    let o = train_job(&job)?;
+    let size = std::fs::metadata(&a.out).map(|m| m.len()).unwrap_or(0);
+    let report = serde_json::json!({
+        "model": a.out.display().to_string(),
+        "rig": a.rig,
+        "cameras": a.cameras,
+        "design": job.design.kind,
+        "pairs": o.pairs,
+        "samples": o.samples,
+        "render_seconds": o.total_seconds - o.train_seconds,
+        "train_seconds": o.train_seconds,
+        "total_seconds": o.total_seconds,
+        "bytes": size,
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "trained {} on {}: N = {} pairs, M = {} samples; {:.1} s in all ({:.1} s training); wrote {} ({:.1} MB)",
+            a.rig,
+            a.cameras,
+            o.pairs,
+            o.samples,
+            o.total_seconds,
+            o.train_seconds,
+            a.out.display(),
+            size as f64 / 1e6
+        );
+    }
+    Ok(())
+}
+
+/// `--direct`: the same in-process, without GStreamer (render, then train).
+fn run_direct(a: TrainArgs, design: Design, settings: TrainSettings) -> CliResult {
+    let rig = Rig::load(&a.rig)?;
+    let cams = CameraRig::load(&a.cameras, rig.face_center())?;
     let t0 = Instant::now();
     let pairs = design.pairs(&rig, &cams)?.len();
     let pb = bar(pairs as u64, "render");

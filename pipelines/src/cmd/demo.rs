@@ -1,0 +1,262 @@
+//! `ferncap demo` (what `make demo` runs): train the built-in actor if needed (cached under
+//! `~/.cache/ferncap`), then run the live demo pipeline for about 20 s: a synthetic stereo
+//! helmet performing, into fernregress ! facefilter ! oscsink (127.0.0.1:39539, VMC), while
+//! printing live fps, latency and accuracy against the truth, then a summary.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use ferncap_core::eval::RegionDeformer;
+use ferncap_core::regress::model_file;
+use ferncap_core::rig::Rig;
+use ferncap_core::state::{FaceState, StateRecord};
+use gst::prelude::*;
+
+use super::CliResult;
+use super::run::{init_gst, parse, run_pipeline};
+use crate::launch;
+
+#[derive(Args)]
+pub struct DemoArgs {
+    /// Seconds of live performance.
+    #[arg(long, default_value_t = 20.0)]
+    seconds: f32,
+    /// Camera rig of the synthetic helmet.
+    #[arg(long, default_value = "helmet-wide")]
+    cameras: String,
+    /// OSC receiver.
+    #[arg(long, default_value = "127.0.0.1")]
+    host: String,
+    #[arg(long, default_value_t = 39539)]
+    port: u16,
+    /// OSC protocol: vmc or raw.
+    #[arg(long, default_value = "vmc")]
+    protocol: String,
+    /// Use this model instead of the cached one.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Retrain even when a cached model exists.
+    #[arg(long)]
+    retrain: bool,
+}
+
+/// The cache folder: `$XDG_CACHE_HOME/ferncap` or `~/.cache/ferncap`.
+fn cache_dir() -> PathBuf {
+    std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .unwrap_or_else(std::env::temp_dir)
+        .join("ferncap")
+}
+
+/// The cached model for the built-in actor on `cameras`: its name changes with anything that
+/// changes training (ferncap's version, the model format, the camera rig and the design), so
+/// a stale file is never reused.
+fn cached_model_path(cameras: &str) -> PathBuf {
+    let key = format!(
+        "{}-{}-{cameras}-basic-paper",
+        env!("CARGO_PKG_VERSION"),
+        model_file::FORMAT_VERSION
+    );
+    let hash = crc32(key.as_bytes());
+    cache_dir().join(format!("default-{cameras}-{hash:08x}.ferns"))
+}
+
+fn crc32(b: &[u8]) -> u32 {
+    let mut c = 0xffff_ffffu32;
+    for &x in b {
+        c ^= x as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 {
+                (c >> 1) ^ 0xedb8_8320
+            } else {
+                c >> 1
+            };
+        }
+    }
+    !c
+}
+
+pub fn run(a: DemoArgs) -> CliResult {
+    init_gst()?;
+    let model_path = match &a.model {
+        Some(p) => p.clone(),
+        None => {
+            let p = cached_model_path(&a.cameras);
+            let usable = !a.retrain && model_file::load(&p).is_ok();
+            if usable {
+                println!("ferncap demo: using the cached model {}", p.display());
+            } else {
+                std::fs::create_dir_all(cache_dir())
+                    .map_err(|e| format!("{}: {e}", cache_dir().display()))?;
+                println!(
+                    "ferncap demo: training the built-in actor on {} (once; cached in {})",
+                    a.cameras,
+                    p.display()
+                );
+                super::train::train_graph("default", &a.cameras, None, &p)?;
+            }
+            p
+        }
+    };
+    let model = model_file::load(&model_path)?;
+    let rig = Rig::load("default")?;
+    if model.blendshapes != rig.blendshape_names() {
+        return Err(format!(
+            "{} was not trained on the built-in actor",
+            model_path.display()
+        )
+        .into());
+    }
+    let fps = 60.0f32;
+    let frames = (a.seconds * fps).round().max(1.0) as usize;
+    let mut values = std::collections::BTreeMap::new();
+    values.insert("model".to_string(), model_path.display().to_string());
+    values.insert("cameras".to_string(), a.cameras.clone());
+    values.insert("frames".to_string(), frames.to_string());
+    values.insert("host".to_string(), a.host.clone());
+    values.insert("port".to_string(), a.port.to_string());
+    values.insert("protocol".to_string(), a.protocol.clone());
+    let filled = launch::fill(&launch::template("demo")?, &values)?;
+    let pipeline = parse(&filled)?;
+    let sink = pipeline
+        .by_name("monitor")
+        .and_then(|e| e.downcast::<gst_app::AppSink>().ok())
+        .ok_or("the demo pipeline has no appsink named monitor")?;
+    let region = RegionDeformer::new(&rig);
+    let names = rig.blendshape_names();
+    let rest = FaceState::neutral(rig.blendshape_count());
+    let (mut p_true, mut p_est, mut p_rest) = (Vec::new(), Vec::new(), Vec::new());
+    let mut stats = Stats::default();
+    let start = Instant::now();
+    let mut last_print = Instant::now();
+    println!(
+        "ferncap demo: {} views of {}×{} live at {fps} fps for {:.0} s → OSC {} to {}:{}",
+        model.cameras.len(),
+        model.cameras.view_size().0,
+        model.cameras.view_size().1,
+        a.seconds,
+        a.protocol,
+        a.host,
+        a.port
+    );
+    let mut on_msg = |_: Option<&gst::Message>| {
+        while let Some(sample) = sink.try_pull_sample(gst::ClockTime::ZERO) {
+            let Some(buf) = sample.buffer() else { continue };
+            let Ok(map) = buf.map_readable() else {
+                continue;
+            };
+            let Ok(rec) = StateRecord::from_line(&String::from_utf8_lossy(&map)) else {
+                continue;
+            };
+            let Ok(est) = rec.state(&names) else { continue };
+            stats.frames += 1;
+            if !rec.tracking {
+                stats.lost += 1;
+            }
+            // latency: the buffer's running time against the pipeline clock now
+            if let (Some(clock), Some(pts)) = (pipeline.clock(), buf.pts()) {
+                let base = pipeline.base_time().unwrap_or(gst::ClockTime::ZERO);
+                if let Some(now) = clock.time().checked_sub(base) {
+                    stats
+                        .latency_ms
+                        .push(now.saturating_sub(pts).nseconds() as f64 / 1e6);
+                }
+            }
+            if let Some(Ok(truth)) = gstferncap::common::truth(buf)
+                && let Ok(t) = truth.state(&names)
+            {
+                region.positions(&t, &mut p_true);
+                region.positions(&est, &mut p_est);
+                region.positions(&rest, &mut p_rest);
+                let err = |a: &[glam::Vec3]| {
+                    a.iter()
+                        .zip(&p_true)
+                        .map(|(x, y)| (*x - *y).length())
+                        .sum::<f32>()
+                        / a.len().max(1) as f32
+                };
+                stats.err.push(err(&p_est) as f64);
+                stats.rest.push(err(&p_rest) as f64);
+            }
+        }
+        if last_print.elapsed() > Duration::from_secs(1) {
+            last_print = Instant::now();
+            let secs = start.elapsed().as_secs_f64();
+            println!(
+                "  {:5.1} s  {:5.1} fps  latency {:5.1} ms  error {:.2} mm (rest pose {:.2} mm)  confidence-lost frames {}",
+                secs,
+                stats.frames as f64 / secs,
+                stats.recent_latency(),
+                stats.recent(&stats.err),
+                stats.recent(&stats.rest),
+                stats.lost
+            );
+        }
+    };
+    let result = run_pipeline(&pipeline, Duration::from_secs(10), &mut on_msg);
+    let secs = start.elapsed().as_secs_f64();
+    let reported = {
+        let mut q = gst::query::Latency::new();
+        if pipeline.query(&mut q) {
+            q.result().1.mseconds() as f64
+        } else {
+            f64::NAN
+        }
+    };
+    result?;
+    stats.summary(secs, reported);
+    Ok(())
+}
+
+#[derive(Default)]
+struct Stats {
+    frames: usize,
+    lost: usize,
+    latency_ms: Vec<f64>,
+    err: Vec<f64>,
+    rest: Vec<f64>,
+}
+
+impl Stats {
+    fn recent(&self, v: &[f64]) -> f64 {
+        let tail = &v[v.len().saturating_sub(60)..];
+        tail.iter().sum::<f64>() / tail.len().max(1) as f64
+    }
+    fn recent_latency(&self) -> f64 {
+        self.recent(&self.latency_ms)
+    }
+    fn summary(&self, secs: f64, reported: f64) {
+        let mut l = self.latency_ms.clone();
+        l.sort_by(f64::total_cmp);
+        let pct = |p: f64| {
+            if l.is_empty() {
+                f64::NAN
+            } else {
+                l[((l.len() - 1) as f64 * p).round() as usize]
+            }
+        };
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        println!("ferncap demo summary:");
+        println!(
+            "  frames tracked   {} in {:.1} s ({:.1} fps), lost {}",
+            self.frames,
+            secs,
+            self.frames as f64 / secs.max(1e-9),
+            self.lost
+        );
+        println!(
+            "  latency          median {:.1} ms, p95 {:.1} ms (capture to tracked state); pipeline reports {:.1} ms",
+            pct(0.5),
+            pct(0.95),
+            reported
+        );
+        println!(
+            "  accuracy         mean vertex error {:.3} mm vs rest pose {:.3} mm (ratio {:.3}), after the temporal filter",
+            mean(&self.err),
+            mean(&self.rest),
+            mean(&self.err) / mean(&self.rest).max(1e-9)
+        );
+    }
+}

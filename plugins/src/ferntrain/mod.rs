@@ -1,0 +1,78 @@
+//! `ferntrain`: trains an actor's multi-view fern regressor from a stream of rendered frames
+//! with their true states, and writes the model file.
+//!
+//! A BaseSink on stacked GRAY8 frames (`video/x-raw, format=GRAY8, width=W, height=views·H`).
+//! Each frame must carry the ground-truth meta ([`crate::common::truth`]); it is downsampled on
+//! arrival to the sampling pyramid `level` ([`TrainingSet::push_frame`]), so memory stays at a
+//! sixteenth of the frames' at the default level. At EOS the regressor is trained (in the
+//! streaming thread, so EOS reaches the bus only after the model is written) and saved to
+//! `location`. A frame without truth, a frame whose size does not match the camera rig, an
+//! EOS without frames, and training or write failures are element errors.
+//!
+//! The rig, the camera rig and the shake ranges come from the sticky `ferncap-rig` event that
+//! rigrender sends ([`crate::common::RigInfo`]); without one, from the `rig`, `cameras` and
+//! shake-range properties.
+//!
+//! While training it posts element messages `ferntrain-progress` (`stage`, `stages`, `fern`,
+//! `ferns`, `fraction`), at most about ten a second, then one `ferntrain-done` (`location`,
+//! `pairs`, `samples`, `seconds`, `error-mm`); see [`crate::common::TrainProgressInfo`] and
+//! [`crate::common::TrainDoneInfo`].
+//!
+//! ```text
+//! gst-launch-1.0 rigrender design=basic ! ferntrain location=actor.ferns
+//! gst-launch-1.0 rigrender design=lit cameras=static-stereo ! ferntrain location=stage.ferns stages=5
+//! ```
+//!
+//! [`TrainingSet::push_frame`]: ferncap_core::dataset::design::TrainingSet::push_frame
+
+use ferncap_core::regress::FeatureKind;
+use gst::glib;
+use gst::prelude::*;
+
+mod imp;
+
+/// Which features the ferns read.
+#[derive(Debug, Default, Eq, PartialEq, Ord, PartialOrd, Hash, Clone, Copy, glib::Enum)]
+#[repr(u32)]
+#[enum_type(name = "GstFerncapFeatures")]
+pub enum Features {
+    /// The paper's multi-dimensional features.
+    #[default]
+    #[enum_value(
+        name = "Multi-view: a point pair's intensity differences in every camera that sees both, split by a hyperplane (the paper's)",
+        nick = "multiview"
+    )]
+    Multiview = 0,
+    /// The 1-D baseline.
+    #[enum_value(
+        name = "Stacked: one-dimensional pixel differences from single cameras, pooled over the cameras (the baseline)",
+        nick = "stacked"
+    )]
+    Stacked = 1,
+}
+
+impl From<Features> for FeatureKind {
+    fn from(f: Features) -> Self {
+        match f {
+            Features::Multiview => FeatureKind::Multiview,
+            Features::Stacked => FeatureKind::Stacked,
+        }
+    }
+}
+
+glib::wrapper! {
+    /// The `ferntrain` element.
+    pub struct FernTrain(ObjectSubclass<imp::FernTrain>)
+        @extends gst_base::BaseSink, gst::Element, gst::Object;
+}
+
+/// Registers `ferntrain` with the plugin.
+pub fn register(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
+    Features::static_type().mark_as_plugin_api(gst::PluginAPIFlags::empty());
+    gst::Element::register(
+        Some(plugin),
+        "ferntrain",
+        gst::Rank::NONE,
+        FernTrain::static_type(),
+    )
+}
