@@ -81,7 +81,8 @@ pub fn half(src: &[u8], w: usize, h: usize, dst: &mut [u8]) {
     }
 }
 
-/// Level `level` (≥ 1) of one view into `dst`.
+/// Level `level` (≥ 1) of one view into `dst`. Intermediate levels ping-pong between the two
+/// halves of `scratch`, which is grown once and then reused (no allocation per frame).
 fn pyramid_level(
     src: &[u8],
     w: usize,
@@ -90,30 +91,36 @@ fn pyramid_level(
     dst: &mut [u8],
     scratch: &mut Vec<u8>,
 ) {
-    let (mut cw, mut ch) = (w, h);
-    let mut cur: Vec<u8> = Vec::new();
-    std::mem::swap(&mut cur, scratch);
-    for l in 0..level {
+    if level == 1 {
+        half(src, w, h, dst);
+        return;
+    }
+    let (w1, h1) = ((w / 2).max(1), (h / 2).max(1));
+    let need = w1 * h1 + ((w1 / 2).max(1) * (h1 / 2).max(1));
+    if scratch.len() < need {
+        scratch.resize(need, 0);
+    }
+    let (a, b) = scratch.split_at_mut(w1 * h1);
+    half(src, w, h, a);
+    let (mut cw, mut ch) = (w1, h1);
+    let mut in_a = true;
+    for l in 1..level {
         let (nw, nh) = ((cw / 2).max(1), (ch / 2).max(1));
-        if l + 1 == level {
-            if l == 0 {
-                half(src, cw, ch, dst);
-            } else {
-                half(&cur, cw, ch, dst);
+        let last = l + 1 == level;
+        match (in_a, last) {
+            (true, true) => half(&a[..cw * ch], cw, ch, dst),
+            (false, true) => half(&b[..cw * ch], cw, ch, dst),
+            (true, false) => half(&a[..cw * ch], cw, ch, &mut b[..nw * nh]),
+            (false, false) => {
+                // b → a: a is large enough for every smaller level
+                let (bb, aa) = (&b[..cw * ch], &mut a[..nw * nh]);
+                half(bb, cw, ch, aa)
             }
-        } else {
-            let mut next = vec![0u8; nw * nh];
-            if l == 0 {
-                half(src, cw, ch, &mut next);
-            } else {
-                half(&cur, cw, ch, &mut next);
-            }
-            cur = next;
         }
+        in_a = !in_a;
         cw = nw;
         ch = nh;
     }
-    *scratch = cur;
 }
 
 /// Bilinear sample of a GRAY8 image at (x, y), clamped to the border.
@@ -154,6 +161,20 @@ mod tests {
         v.downsample_from(&img, w, h, 1, 2, &mut scratch);
         assert_eq!((v.width, v.height), (2, 1));
         assert_eq!(v.data[0], 15);
+        // deeper levels agree with repeated halving
+        let (bw, bh) = (64, 32);
+        let big: Vec<u8> = (0..bw * bh).map(|i| ((i * 37) % 251) as u8).collect();
+        let mut chain = big.clone();
+        let (mut cw, mut ch) = (bw, bh);
+        for level in 1..=4u32 {
+            let mut next = vec![0u8; (cw / 2) * (ch / 2)];
+            half(&chain, cw, ch, &mut next);
+            chain = next;
+            cw /= 2;
+            ch /= 2;
+            v.downsample_from(&big, bw, bh, 1, level, &mut scratch);
+            assert_eq!(v.data, chain, "level {level}");
+        }
         // bilinear halfway between columns 1 and 2 of the original
         assert!((sample(&img, w, h, 1.5, 0.0) - 15.0).abs() < 1e-4);
         // clamped outside

@@ -432,8 +432,16 @@ impl CameraRig {
     /// cameras face each other (the ±90° oblique rig) the mean vanishes and the axis is −Z,
     /// the viewing direction of a frontal camera.
     pub fn depth_axis(&self) -> Vec3 {
-        let s: Vec3 = self.cameras.iter().map(|c| c.pose.rotation.transpose() * Vec3::Z).sum();
-        if s.length() < 0.1 * self.cameras.len().max(1) as f32 { Vec3::NEG_Z } else { s.normalize() }
+        let s: Vec3 = self
+            .cameras
+            .iter()
+            .map(|c| c.pose.rotation.transpose() * Vec3::Z)
+            .sum();
+        if s.length() < 0.1 * self.cameras.len().max(1) as f32 {
+            Vec3::NEG_Z
+        } else {
+            s.normalize()
+        }
     }
 
     /// Parses camera-rig JSON. A camera may give `"calibration": "file"` (an OpenCV

@@ -257,7 +257,13 @@ impl Lighting {
     /// Total irradiance at a rig-space unit normal.
     #[inline]
     pub fn irradiance(&self, n: Vec3) -> f32 {
-        let mut e = self.intensity * self.environment.irradiance(self.rotation.inverse() * n);
+        self.irradiance_with(glam::Mat3::from_quat(self.rotation.inverse()), n)
+    }
+
+    /// [`Self::irradiance`] with the environment's inverse rotation precomputed.
+    #[inline]
+    pub fn irradiance_with(&self, inv_rotation: glam::Mat3, n: Vec3) -> f32 {
+        let mut e = self.intensity * self.environment.irradiance(inv_rotation * n);
         if let Some(k) = self.key {
             e += k.intensity * n.dot(k.direction).max(0.0);
         }

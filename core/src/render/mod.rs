@@ -51,11 +51,13 @@ pub fn shade_vertices(
     out: &mut Vec<f32>,
 ) {
     out.resize(mesh.normals.len(), 0.0);
+    // normals go head → rig (head_rotation), then rig → environment (inverse light rotation)
+    let inv = Mat3::from_quat(lighting.rotation.inverse());
     out.par_chunks_mut(4096)
         .zip(mesh.normals.par_chunks(4096))
         .for_each(|(o, n)| {
             for (s, n) in o.iter_mut().zip(n) {
-                *s = lighting.irradiance(head_rotation * *n);
+                *s = lighting.irradiance_with(inv, head_rotation * *n);
             }
         });
 }

@@ -6,6 +6,8 @@
 //! deviation `noise × gain` DN is added and the result rounded and clamped. Noise is a
 //! deterministic function of the seed and the pixel index, so renders are reproducible.
 
+use wide::f32x8;
+
 /// Sensor settings. The defaults are a clean but realistic helmet camera.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sensor {
@@ -238,8 +240,31 @@ impl Sensor {
                 *o = (dn + sigma * z + 0.5).clamp(0.0, 255.0) as u8;
             }
         };
+        // 8 pixels at a time: table indices in SIMD, the table read per lane.
         let mapped = |o: &mut [u8], r: &[f32], z: &[f32]| {
-            for ((o, &l), &z) in o.iter_mut().zip(r).zip(z) {
+            let n8 = o.len() / 8 * 8;
+            let (sc, hi, half, top) = (
+                f32x8::splat(scale),
+                f32x8::splat(4096.0),
+                f32x8::splat(0.5),
+                f32x8::splat(255.0),
+            );
+            let (zero, sg) = (f32x8::splat(0.0), f32x8::splat(sigma));
+            for k in (0..n8).step_by(8) {
+                let l = f32x8::new(r[k..k + 8].try_into().unwrap_or([0.0; 8]));
+                let idx = (l * sc).max(zero).min(hi).trunc_int().to_array();
+                let mut e = [0f32; 8];
+                for (ev, &i) in e.iter_mut().zip(&idx) {
+                    *ev = enc[(i as usize).min(4096)];
+                }
+                let zz = f32x8::new(z[k..k + 8].try_into().unwrap_or([0.0; 8]));
+                let v = sg.mul_add(zz, f32x8::new(e)) + half;
+                let v = v.max(zero).min(top).trunc_int().to_array();
+                for (ov, &x) in o[k..k + 8].iter_mut().zip(&v) {
+                    *ov = x as u8;
+                }
+            }
+            for ((o, &l), &z) in o[n8..].iter_mut().zip(&r[n8..]).zip(&z[n8..]) {
                 *o = (lookup(l) + sigma * z + 0.5).clamp(0.0, 255.0) as u8;
             }
         };
