@@ -1,4 +1,4 @@
 # The offline graph that trains an actor: render the training-set design, train at EOS.
 rigrender rig={rig=default} cameras={cameras=helmet-wide} design={design=basic} seed={seed=1}
   ! ferntrain location={out=actor.ferns} stages={stages=7} ferns={ferns=200} depth={depth=5}
-    points={points=1200} level={level=2} seed={seed=1}
+    points={points=1200} level={level=3} seed={seed=1}

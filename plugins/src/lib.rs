@@ -7,6 +7,8 @@
 use gst::glib;
 
 pub mod common;
+mod facefilter;
+mod fernregress;
 mod ferntrain;
 mod multicamsync;
 mod oscsink;
@@ -20,6 +22,8 @@ fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     undistort::register(plugin)?;
     rigrender::register(plugin)?;
     ferntrain::register(plugin)?;
+    fernregress::register(plugin)?;
+    facefilter::register(plugin)?;
     Ok(())
 }
 

@@ -57,7 +57,7 @@ impl std::str::FromStr for FeatureKind {
 }
 
 /// Training settings. Defaults are the paper's: T = 7, F = 200, D = 5, U = 1200, me = 20,
-/// mr = mt = 2, sr = 1°, st = 1.5 mm, 10 mm pair radius.
+/// mr = mt = 2, sr = 1°, st = 1.5 mm, 10 mm pair radius; the sampling level is ferncap's own.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainSettings {
     /// T: cascade stages.
@@ -72,7 +72,9 @@ pub struct TrainSettings {
     pub pair_radius_mm: f32,
     pub augmentation: Augmentation,
     /// Pyramid level at which intensities are sampled (0 = full resolution; each level halves
-    /// it). Features are more stable on the smoothed, smaller images.
+    /// it). Features are more stable on the smoothed, smaller images: on ict-generic,
+    /// helmet-wide, basic, the mean error over the rest pose measured 0.33 (level 0), 0.29 (1),
+    /// 0.22 (2), 0.17 (3) and 0.17 (4), so the default is 3.
     pub sample_level: u32,
     pub features: FeatureKind,
     /// ω = shrinkage · M / 2^D (Eq. 6 uses 1).
@@ -94,7 +96,7 @@ impl Default for TrainSettings {
             points: 1200,
             pair_radius_mm: 10.0,
             augmentation: Augmentation::default(),
-            sample_level: 2,
+            sample_level: 3,
             features: FeatureKind::Multiview,
             shrinkage: 1.0,
             min_foreshortening: 0.1,

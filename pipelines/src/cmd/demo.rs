@@ -141,7 +141,14 @@ pub fn run(a: DemoArgs) -> CliResult {
         a.host,
         a.port
     );
+    let mut reported = f64::NAN;
     let mut on_msg = |_: Option<&gst::Message>| {
+        if reported.is_nan() && stats.frames > 0 {
+            let mut q = gst::query::Latency::new();
+            if pipeline.query(&mut q) {
+                reported = q.result().1.nseconds() as f64 / 1e6;
+            }
+        }
         while let Some(sample) = sink.try_pull_sample(gst::ClockTime::ZERO) {
             let Some(buf) = sample.buffer() else { continue };
             let Ok(map) = buf.map_readable() else {

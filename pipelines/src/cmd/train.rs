@@ -111,7 +111,7 @@ pub struct RegressorArgs {
     #[arg(long, default_value_t = 1200)]
     pub points: usize,
     /// Pyramid level at which intensities are sampled (0 = full resolution).
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 3)]
     pub level: u32,
     /// Features: multiview (the paper's) or stacked (the 1-D baseline).
     #[arg(long, default_value = "multiview")]

@@ -1,0 +1,383 @@
+//! `facefilter` implementation: an in-place BaseTransform around [`TemporalFilter`].
+
+use std::sync::{LazyLock, Mutex, MutexGuard};
+
+use ferncap_core::filter::{FilterSettings, TemporalFilter};
+use ferncap_core::state::StateRecord;
+use gst::glib;
+use gst::prelude::*;
+use gst::subclass::prelude::*;
+use gst_base::subclass::prelude::*;
+
+use crate::common::STATE_CAPS;
+
+static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
+    gst::DebugCategory::new(
+        "facefilter",
+        gst::DebugColorFlags::empty(),
+        Some("ferncap temporal face state filter"),
+    )
+});
+
+/// The paper's σt = 3.5 frames and σv = 0.05.
+const DEFAULT_SIGMA_T: f32 = 3.5;
+const DEFAULT_SIGMA_V: f32 = 0.05;
+/// σt = 30 frames already averages ⌈3σt⌉ = 90 frames (3 s at 30 fps).
+const MAX_SIGMA_T: f32 = 30.0;
+const MAX_SIGMA_V: f32 = 10.0;
+
+/// Locks a mutex, recovering the data if a panicking thread poisoned it.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Settings {
+    sigma_t: f32,
+    sigma_v: f32,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            sigma_t: DEFAULT_SIGMA_T,
+            sigma_v: DEFAULT_SIGMA_V,
+        }
+    }
+}
+
+impl Settings {
+    fn filter_settings(self) -> FilterSettings {
+        FilterSettings {
+            sigma_t: self.sigma_t,
+            sigma_v: self.sigma_v,
+        }
+    }
+}
+
+/// The filter and what its history belongs to.
+struct State {
+    filter: TemporalFilter,
+    /// Blendshape names of the frames in the history, in record order.
+    names: Vec<String>,
+    /// Frames pushed since the last reset.
+    history: u64,
+}
+
+impl State {
+    fn new(settings: FilterSettings) -> Self {
+        State {
+            filter: TemporalFilter::new(settings),
+            names: Vec::new(),
+            history: 0,
+        }
+    }
+}
+
+#[derive(Default)]
+pub struct FaceFilter {
+    settings: Mutex<Settings>,
+    state: Mutex<Option<State>>,
+}
+
+#[glib::object_subclass]
+impl ObjectSubclass for FaceFilter {
+    const NAME: &'static str = "GstFerncapFaceFilter";
+    type Type = super::FaceFilter;
+    type ParentType = gst_base::BaseTransform;
+}
+
+impl ObjectImpl for FaceFilter {
+    fn properties() -> &'static [glib::ParamSpec] {
+        static PROPERTIES: LazyLock<Vec<glib::ParamSpec>> = LazyLock::new(|| {
+            vec![
+                glib::ParamSpecFloat::builder("sigma-t")
+                    .nick("Temporal sigma (frames)")
+                    .blurb(
+                        "Standard deviation in frames of the causal half-Gaussian over past \
+                         frames (the last ceil(3 sigma-t) are used), for the head pose and, \
+                         with sigma-v, the blend weights; the paper's 3.5. 0 turns the filter \
+                         off. A change restarts the filter",
+                    )
+                    .minimum(0.0)
+                    .maximum(MAX_SIGMA_T)
+                    .default_value(DEFAULT_SIGMA_T)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecFloat::builder("sigma-v")
+                    .nick("Weight range sigma")
+                    .blurb(
+                        "Range standard deviation of the bilateral filter on each blend \
+                         weight: past values that differ from the current one by much more \
+                         than this are ignored, so jitter is smoothed while real expression \
+                         changes pass within a frame; the paper's 0.05. A change restarts the \
+                         filter",
+                    )
+                    .minimum(0.0)
+                    .maximum(MAX_SIGMA_V)
+                    .default_value(DEFAULT_SIGMA_V)
+                    .mutable_playing()
+                    .build(),
+            ]
+        });
+        PROPERTIES.as_ref()
+    }
+
+    fn set_property(&self, _id: usize, value: &glib::Value, pspec: &glib::ParamSpec) {
+        let mut settings = lock(&self.settings);
+        // The values are type-checked by GObject before they reach here.
+        match pspec.name() {
+            "sigma-t" => {
+                settings.sigma_t = value.get().unwrap_or(DEFAULT_SIGMA_T);
+                gst::info!(CAT, imp = self, "sigma-t: {} frames", settings.sigma_t);
+            }
+            "sigma-v" => {
+                settings.sigma_v = value.get().unwrap_or(DEFAULT_SIGMA_V);
+                gst::info!(CAT, imp = self, "sigma-v: {}", settings.sigma_v);
+            }
+            other => {
+                gst::warning!(CAT, imp = self, "no writable property {other:?}");
+            }
+        }
+    }
+
+    fn property(&self, _id: usize, pspec: &glib::ParamSpec) -> glib::Value {
+        let settings = lock(&self.settings);
+        match pspec.name() {
+            "sigma-t" => settings.sigma_t.to_value(),
+            "sigma-v" => settings.sigma_v.to_value(),
+            other => {
+                gst::warning!(CAT, imp = self, "no readable property {other:?}");
+                pspec.default_value().clone()
+            }
+        }
+    }
+}
+
+impl GstObjectImpl for FaceFilter {}
+
+impl ElementImpl for FaceFilter {
+    fn metadata() -> Option<&'static gst::subclass::ElementMetadata> {
+        static ELEMENT_METADATA: LazyLock<gst::subclass::ElementMetadata> = LazyLock::new(|| {
+            gst::subclass::ElementMetadata::new(
+                "ferncap face state filter",
+                "Filter/Analyzer",
+                "Smooths the tracked face state over time without adding latency: a causal \
+                 half-Gaussian on the head pose and a bilateral filter on the blend weights \
+                 (jitter is smoothed, real expression changes pass). Restarts after a loss of \
+                 tracking, a flush or a discontinuity",
+                "ferncap developers",
+            )
+        });
+        Some(&*ELEMENT_METADATA)
+    }
+
+    fn pad_templates() -> &'static [gst::PadTemplate] {
+        static PAD_TEMPLATES: LazyLock<Vec<gst::PadTemplate>> = LazyLock::new(|| {
+            let caps = gst::Caps::builder(STATE_CAPS).build();
+            let mut templates = Vec::new();
+            for (name, dir) in [
+                ("sink", gst::PadDirection::Sink),
+                ("src", gst::PadDirection::Src),
+            ] {
+                match gst::PadTemplate::new(name, dir, gst::PadPresence::Always, &caps) {
+                    Ok(t) => templates.push(t),
+                    Err(e) => gst::error!(CAT, "cannot create the {name} pad template: {e}"),
+                }
+            }
+            templates
+        });
+        PAD_TEMPLATES.as_ref()
+    }
+}
+
+/// Why a buffer is not a state line.
+fn parse_record(data: &[u8]) -> Result<StateRecord, String> {
+    let text = std::str::from_utf8(data).map_err(|e| {
+        format!(
+            "not UTF-8 text (invalid byte at offset {})",
+            e.valid_up_to()
+        )
+    })?;
+    let line = text.trim();
+    if line.is_empty() {
+        return Err("empty (no JSON state line)".to_string());
+    }
+    if line.lines().filter(|l| !l.trim().is_empty()).count() > 1 {
+        return Err(format!(
+            "holds several lines; each {STATE_CAPS} buffer must hold one JSON state line"
+        ));
+    }
+    let rec = StateRecord::from_line(line).map_err(|e| e.to_string())?;
+    let norm2: f32 = rec.rotation.iter().map(|v| v * v).sum();
+    if norm2 < 1e-12 {
+        return Err(format!(
+            "frame {} has a zero rotation quaternion {:?}",
+            rec.frame, rec.rotation
+        ));
+    }
+    Ok(rec)
+}
+
+/// The first characters of a buffer's text, escaped, for an error message.
+fn summarize(data: &[u8]) -> String {
+    const MAX: usize = 120;
+    let text = String::from_utf8_lossy(data);
+    let short: String = text.chars().take(MAX).collect();
+    let more = if text.chars().nth(MAX).is_some() {
+        "…"
+    } else {
+        ""
+    };
+    format!("{} bytes: \"{}{more}\"", data.len(), short.escape_debug())
+}
+
+impl FaceFilter {
+    fn reset(&self, why: &str) {
+        if let Some(st) = lock(&self.state).as_mut() {
+            gst::debug!(
+                CAT,
+                imp = self,
+                "{why}: restarting after {} frames",
+                st.history
+            );
+            st.filter.reset();
+            st.history = 0;
+        }
+    }
+}
+
+impl BaseTransformImpl for FaceFilter {
+    const MODE: gst_base::subclass::BaseTransformMode =
+        gst_base::subclass::BaseTransformMode::AlwaysInPlace;
+    const PASSTHROUGH_ON_SAME_CAPS: bool = false;
+    const TRANSFORM_IP_ON_PASSTHROUGH: bool = false;
+
+    fn start(&self) -> Result<(), gst::ErrorMessage> {
+        *lock(&self.state) = None;
+        Ok(())
+    }
+
+    fn stop(&self) -> Result<(), gst::ErrorMessage> {
+        *lock(&self.state) = None;
+        Ok(())
+    }
+
+    fn sink_event(&self, event: gst::Event) -> bool {
+        if let gst::EventView::FlushStop(_) = event.view() {
+            self.reset("flush");
+        }
+        self.parent_sink_event(event)
+    }
+
+    fn transform_ip(&self, buf: &mut gst::BufferRef) -> Result<gst::FlowSuccess, gst::FlowError> {
+        if buf.size() == 0 && buf.flags().contains(gst::BufferFlags::GAP) {
+            gst::trace!(CAT, imp = self, "passing an empty gap buffer");
+            return Ok(gst::FlowSuccess::Ok);
+        }
+        let rec = {
+            let map = buf.map_readable().map_err(|_| {
+                gst::element_imp_error!(self, gst::CoreError::Failed, ("Failed to map buffer"));
+                gst::FlowError::Error
+            })?;
+            match parse_record(map.as_slice()) {
+                Ok(r) => r,
+                Err(why) => {
+                    let summary = summarize(map.as_slice());
+                    gst::element_imp_error!(
+                        self,
+                        gst::StreamError::Decode,
+                        ("Buffer is not a valid face state line: {}", why),
+                        ["buffer with PTS {}, {}", buf.pts().display(), summary]
+                    );
+                    return Err(gst::FlowError::Error);
+                }
+            }
+        };
+        let settings = lock(&self.settings).filter_settings();
+        let discont = buf.flags().contains(gst::BufferFlags::DISCONT);
+
+        let line = {
+            let mut guard = lock(&self.state);
+            let st = guard.get_or_insert_with(|| State::new(settings));
+            if st.filter.settings() != settings {
+                gst::debug!(CAT, imp = self, "new settings {settings:?}: restarting");
+                st.filter = TemporalFilter::new(settings);
+                st.history = 0;
+            }
+            let same_names = rec.weights.len() == st.names.len()
+                && rec.weights.iter().zip(&st.names).all(|((n, _), m)| n == m);
+            let why = if !rec.tracking {
+                Some("tracking lost")
+            } else if discont {
+                Some("discontinuity")
+            } else if !same_names {
+                Some("blendshape names changed")
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                if st.history > 0 {
+                    gst::debug!(
+                        CAT,
+                        imp = self,
+                        "frame {}: {why}: restarting after {} frames",
+                        rec.frame,
+                        st.history
+                    );
+                }
+                st.filter.reset();
+                st.history = 0;
+            }
+            if !same_names {
+                st.names = rec.names();
+            }
+            let filtered = st.filter.push(&rec.state_in_record_order());
+            st.history += 1;
+            StateRecord::new(
+                rec.frame,
+                rec.pts_ns,
+                &st.names,
+                filtered,
+                rec.confidence,
+                rec.tracking,
+            )
+            .to_line()
+        };
+        buf.replace_all_memory(gst::Memory::from_mut_slice(line.into_bytes()));
+        Ok(gst::FlowSuccess::Ok)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parse_record_explains_bad_buffers() {
+        let good = StateRecord {
+            frame: 3,
+            pts_ns: Some(5),
+            weights: vec![("jawOpen".into(), 0.5)],
+            rotation: [0.0, 0.0, 0.0, 1.0],
+            translation_mm: [0.0; 3],
+            confidence: 1.0,
+            tracking: true,
+        };
+        assert_eq!(parse_record(good.to_line().as_bytes()).unwrap(), good);
+        let two = format!("{}{}", good.to_line(), good.to_line());
+        assert!(parse_record(two.as_bytes()).unwrap_err().contains("lines"));
+        assert!(parse_record(b"").unwrap_err().contains("empty"));
+        assert!(parse_record(b"{\"a\xff\"}").unwrap_err().contains("UTF-8"));
+        assert!(parse_record(b"hello").is_err());
+        let zero = StateRecord {
+            rotation: [0.0; 4],
+            ..good
+        };
+        assert!(
+            parse_record(zero.to_line().as_bytes())
+                .unwrap_err()
+                .contains("zero rotation")
+        );
+    }
+}

@@ -1,0 +1,1355 @@
+//! `fernregress` implementation: the model, the tracker in the sink pad's chain function, and
+//! the bounded, leaky hand-over to the source pad's streaming thread.
+//!
+//! Threads and locks:
+//!
+//! * the upstream streaming thread runs `sink_chain` and the serialized sink events; it alone
+//!   takes the `stream` lock (the tracker, the negotiated video info) for a whole frame;
+//! * the source pad task (`src_loop`) pops items from `queue` and pushes them downstream;
+//! * the application thread sets properties, reads the statistics (atomics) and emits
+//!   `reset` (an atomic flag read by the next frame, so the signal never waits for tracking).
+//!
+//! The queue holds states (buffers) and serialized events in stream order. Only buffers count
+//! towards `queue-size` and only buffers are ever dropped, so caps, segments and EOS are never
+//! lost. A flush (FLUSH_START from any thread, deactivation of the pads) sets `flushing`,
+//! empties the queue and wakes every waiter; FLUSH_STOP and the activation of the source pad
+//! clear it and (re)start the task. A downstream flow error is kept in `flow` and returned to
+//! upstream by the next chain call, as a queue does.
+
+use std::collections::VecDeque;
+use std::io;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, LazyLock, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use ferncap_core::regress::{Model, model_file};
+use ferncap_core::state::{FaceState, StateRecord};
+use ferncap_core::track::{TrackSettings, Tracker};
+use gst::glib;
+use gst::prelude::*;
+use gst::subclass::prelude::*;
+use gst_video::prelude::*;
+
+use super::Leaky;
+use crate::common;
+
+static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
+    gst::DebugCategory::new(
+        "fernregress",
+        gst::DebugColorFlags::empty(),
+        Some("ferncap real-time fern regression tracker"),
+    )
+});
+
+/// The paper's le = lT = 10.
+const DEFAULT_SEEDS: u32 = 10;
+const MAX_SEEDS: u32 = 1000;
+const DEFAULT_MIN_CONFIDENCE: f32 = 0.15;
+/// 5 ms: the tracker's own time is about 2 ms per frame on a workstation.
+const DEFAULT_PROCESSING_LATENCY: u64 = 5_000_000;
+const DEFAULT_LEAKY: Leaky = Leaky::Auto;
+const DEFAULT_QUEUE_SIZE: u32 = 2;
+const MAX_QUEUE_SIZE: u32 = 64;
+/// At most one drop warning in the debug log per this interval.
+const DROP_WARNING_INTERVAL: Duration = Duration::from_secs(1);
+
+/// Locks a mutex, recovering the data if a panicking thread poisoned it.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[derive(Debug, Clone)]
+struct Settings {
+    model: Option<PathBuf>,
+    expression_seeds: u32,
+    transform_seeds: u32,
+    min_confidence: f32,
+    processing_latency: u64,
+    leaky: Leaky,
+    queue_size: u32,
+    undistorted: bool,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            model: None,
+            expression_seeds: DEFAULT_SEEDS,
+            transform_seeds: DEFAULT_SEEDS,
+            min_confidence: DEFAULT_MIN_CONFIDENCE,
+            processing_latency: DEFAULT_PROCESSING_LATENCY,
+            leaky: DEFAULT_LEAKY,
+            queue_size: DEFAULT_QUEUE_SIZE,
+            undistorted: false,
+        }
+    }
+}
+
+impl Settings {
+    fn track_settings(&self) -> TrackSettings {
+        TrackSettings {
+            le: self.expression_seeds as usize,
+            lt: self.transform_seeds as usize,
+            min_confidence: self.min_confidence,
+            undistorted_input: self.undistorted,
+            ..TrackSettings::default()
+        }
+    }
+}
+
+/// Everything that exists between `start()` and `stop()`.
+struct Stream {
+    path: PathBuf,
+    model: Arc<Model>,
+    tracker: Tracker,
+    /// The negotiated input; `None` until the first valid caps.
+    info: Option<gst_video::VideoInfo>,
+    /// Tightly packed rows, used only when the input's stride is wider than a view.
+    scratch: Vec<u8>,
+    /// Frames tracked so far: the `frame` field of the next record.
+    frame: u64,
+    /// The last caps refused: a sticky caps event is retried with every later event or
+    /// buffer, and its error is posted once.
+    refused: Option<gst::Caps>,
+}
+
+/// What travels from the chain function to the source pad task, in stream order.
+enum Item {
+    Buffer(gst::Buffer),
+    Event(gst::Event),
+}
+
+struct Queue {
+    items: VecDeque<Item>,
+    /// Buffers among `items`.
+    buffers: usize,
+    flushing: bool,
+    /// The last downstream flow result, returned to upstream by the chain function.
+    flow: Result<gst::FlowSuccess, gst::FlowError>,
+    /// Drops not yet reported in the debug log, and when the log last reported drops.
+    unreported_drops: u64,
+    last_drop_log: Option<Instant>,
+    /// A drop warning was posted on the bus since the element started.
+    drop_warning_posted: bool,
+}
+
+impl Default for Queue {
+    fn default() -> Self {
+        Queue {
+            items: VecDeque::new(),
+            buffers: 0,
+            flushing: true,
+            flow: Ok(gst::FlowSuccess::Ok),
+            unreported_drops: 0,
+            last_drop_log: None,
+            drop_warning_posted: false,
+        }
+    }
+}
+
+impl Queue {
+    fn clear(&mut self) {
+        self.items.clear();
+        self.buffers = 0;
+    }
+}
+
+/// What to report about drops once the queue lock is released.
+struct DropReport {
+    /// Drops since the last report.
+    since: u64,
+    total: u64,
+    post_warning: bool,
+}
+
+pub struct FernRegress {
+    sinkpad: gst::Pad,
+    srcpad: gst::Pad,
+    settings: Mutex<Settings>,
+    stream: Mutex<Option<Stream>>,
+    queue: Mutex<Queue>,
+    /// Signalled whenever `queue` changes.
+    cond: Condvar,
+    reset_pending: AtomicBool,
+    /// Upstream is live (from the last latency query): decides `leaky=auto`.
+    live: AtomicBool,
+    frames: AtomicU64,
+    lost: AtomicU64,
+    dropped: AtomicU64,
+    track_ns: AtomicU64,
+}
+
+#[glib::object_subclass]
+impl ObjectSubclass for FernRegress {
+    const NAME: &'static str = "GstFerncapFernRegress";
+    type Type = super::FernRegress;
+    type ParentType = gst::Element;
+
+    fn with_class(klass: &Self::Class) -> Self {
+        let sinkpad = match klass.pad_template("sink") {
+            Some(t) => gst::Pad::builder_from_template(&t),
+            None => gst::Pad::builder(gst::PadDirection::Sink).name("sink"),
+        }
+        .chain_function(|pad, parent, buffer| {
+            FernRegress::catch_panic_pad_function(
+                parent,
+                || Err(gst::FlowError::Error),
+                |imp| imp.sink_chain(pad, buffer),
+            )
+        })
+        .event_function(|pad, parent, event| {
+            FernRegress::catch_panic_pad_function(
+                parent,
+                || false,
+                |imp| imp.sink_event(pad, event),
+            )
+        })
+        .query_function(|pad, parent, query| {
+            FernRegress::catch_panic_pad_function(
+                parent,
+                || false,
+                |imp| imp.sink_query(pad, query),
+            )
+        })
+        .activatemode_function(|pad, parent, mode, active| {
+            FernRegress::catch_panic_pad_function(
+                parent,
+                || Err(gst::loggable_error!(CAT, "panic activating the sink pad")),
+                |imp| imp.sink_activatemode(pad, mode, active),
+            )
+        })
+        .build();
+
+        let srcpad = match klass.pad_template("src") {
+            Some(t) => gst::Pad::builder_from_template(&t),
+            None => gst::Pad::builder(gst::PadDirection::Src).name("src"),
+        }
+        .query_function(|pad, parent, query| {
+            FernRegress::catch_panic_pad_function(parent, || false, |imp| imp.src_query(pad, query))
+        })
+        .activatemode_function(|pad, parent, mode, active| {
+            FernRegress::catch_panic_pad_function(
+                parent,
+                || Err(gst::loggable_error!(CAT, "panic activating the source pad")),
+                |imp| imp.src_activatemode(pad, mode, active),
+            )
+        })
+        .build();
+
+        FernRegress {
+            sinkpad,
+            srcpad,
+            settings: Mutex::new(Settings::default()),
+            stream: Mutex::new(None),
+            queue: Mutex::new(Queue::default()),
+            cond: Condvar::new(),
+            reset_pending: AtomicBool::new(false),
+            live: AtomicBool::new(false),
+            frames: AtomicU64::new(0),
+            lost: AtomicU64::new(0),
+            dropped: AtomicU64::new(0),
+            track_ns: AtomicU64::new(0),
+        }
+    }
+}
+
+impl ObjectImpl for FernRegress {
+    fn properties() -> &'static [glib::ParamSpec] {
+        static PROPERTIES: LazyLock<Vec<glib::ParamSpec>> = LazyLock::new(|| {
+            vec![
+                glib::ParamSpecString::builder("model")
+                    .nick("Model file")
+                    .blurb(
+                        "Path of the actor's regressor model (.ferns, written by ferntrain or \
+                         `ferncap train`); required. Loaded when the element starts: a missing, \
+                         foreign or corrupt file fails the start. The model fixes the camera \
+                         rig: frames must hold its views, stacked top to bottom in camera \
+                         order, each at its view size",
+                    )
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecBoolean::builder("undistorted")
+                    .nick("Undistorted input")
+                    .blurb(
+                        "The frames were undistorted upstream (by the undistort element): sample \
+                         them through the cameras' pinhole models instead of the lens distortion \
+                         the model was trained with. Leave false for raw camera or rigrender \
+                         frames",
+                    )
+                    .default_value(false)
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecUInt::builder("expression-seeds")
+                    .nick("Expression seeds (le)")
+                    .blurb(
+                        "Regressions started each frame from the training expressions nearest \
+                         the previous solution (the paper's le = 10); more is steadier and \
+                         slower. A change applies from the next frame and restarts tracking \
+                         from neutral",
+                    )
+                    .maximum(MAX_SEEDS)
+                    .default_value(DEFAULT_SEEDS)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecUInt::builder("transform-seeds")
+                    .nick("Transform seeds (lT)")
+                    .blurb(
+                        "Regressions started each frame from the training head poses nearest \
+                         the previous solution (the paper's lT = 10); more is steadier and \
+                         slower. A change applies from the next frame and restarts tracking \
+                         from neutral",
+                    )
+                    .maximum(MAX_SEEDS)
+                    .default_value(DEFAULT_SEEDS)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecFloat::builder("min-confidence")
+                    .nick("Minimum confidence")
+                    .blurb(
+                        "Tracking is lost on a frame whose confidence (how well the parallel \
+                         regressions agree, exp(-spread / 3 mm)) is below this: the frame is \
+                         reported with tracking=false and the next one starts again from \
+                         neutral at identity",
+                    )
+                    .minimum(0.0)
+                    .maximum(1.0)
+                    .default_value(DEFAULT_MIN_CONFIDENCE)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecUInt64::builder("processing-latency")
+                    .nick("Processing latency")
+                    .blurb(
+                        "Per-frame processing budget in nanoseconds, added to upstream's \
+                         latency in LATENCY queries so that synchronised sinks allow for the \
+                         tracking time; keep it above mean-ms on this machine (the tracker \
+                         takes about 2 ms per frame on a workstation)",
+                    )
+                    .default_value(DEFAULT_PROCESSING_LATENCY)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecEnum::builder_with_default("leaky", DEFAULT_LEAKY)
+                    .nick("Leaky")
+                    .blurb(
+                        "What to do when queue-size states wait for a slow downstream: \
+                         drop-oldest drops the oldest undelivered state (counted in dropped) \
+                         so that the cameras are never stalled; block makes upstream wait, so \
+                         every frame is delivered; auto drops when upstream is live and blocks \
+                         otherwise (retracking a file)",
+                    )
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecUInt::builder("queue-size")
+                    .nick("Queue size")
+                    .blurb(
+                        "Most states waiting for downstream, tracked but not yet delivered; a \
+                         small queue keeps the delay behind a slow consumer short",
+                    )
+                    .minimum(1)
+                    .maximum(MAX_QUEUE_SIZE)
+                    .default_value(DEFAULT_QUEUE_SIZE)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecUInt64::builder("frames")
+                    .nick("Frames tracked")
+                    .blurb("Number of frames tracked since the element started")
+                    .read_only()
+                    .build(),
+                glib::ParamSpecUInt64::builder("lost")
+                    .nick("Frames lost")
+                    .blurb(
+                        "Number of frames since the element started on which tracking was \
+                         lost (reported with tracking=false; the next frame re-initialises)",
+                    )
+                    .read_only()
+                    .build(),
+                glib::ParamSpecUInt64::builder("dropped")
+                    .nick("States dropped")
+                    .blurb(
+                        "Number of tracked states dropped since the element started because \
+                         downstream was too slow to take them (leaky=drop-oldest, or auto with \
+                         a live upstream)",
+                    )
+                    .read_only()
+                    .build(),
+                glib::ParamSpecDouble::builder("mean-ms")
+                    .nick("Mean tracking time")
+                    .blurb(
+                        "Mean tracking time per frame since the element started, in \
+                         milliseconds (image pyramid and all regressions); use it to size \
+                         processing-latency",
+                    )
+                    .minimum(0.0)
+                    .read_only()
+                    .build(),
+            ]
+        });
+        PROPERTIES.as_ref()
+    }
+
+    fn signals() -> &'static [glib::subclass::Signal] {
+        static SIGNALS: LazyLock<Vec<glib::subclass::Signal>> = LazyLock::new(|| {
+            vec![
+                // Action signal: `g_signal_emit_by_name (fernregress, "reset")`.
+                glib::subclass::Signal::builder("reset")
+                    .action()
+                    .class_handler(|args| {
+                        match args.first().map(|v| v.get::<super::FernRegress>()) {
+                            Some(Ok(el)) => el.imp().request_reset(),
+                            _ => gst::warning!(CAT, "reset emitted without an element"),
+                        }
+                        None
+                    })
+                    .build(),
+            ]
+        });
+        SIGNALS.as_ref()
+    }
+
+    fn set_property(&self, _id: usize, value: &glib::Value, pspec: &glib::ParamSpec) {
+        let mut settings = lock(&self.settings);
+        // The values are type-checked by GObject before they reach here.
+        match pspec.name() {
+            "model" => {
+                settings.model = value
+                    .get::<Option<String>>()
+                    .ok()
+                    .flatten()
+                    .filter(|s| !s.is_empty())
+                    .map(PathBuf::from);
+                gst::info!(CAT, imp = self, "model: {:?}", settings.model);
+            }
+            "undistorted" => {
+                settings.undistorted = value.get().unwrap_or(false);
+                gst::info!(CAT, imp = self, "undistorted: {}", settings.undistorted);
+            }
+            "expression-seeds" => {
+                settings.expression_seeds = value.get().unwrap_or(DEFAULT_SEEDS);
+                gst::info!(CAT, imp = self, "le: {}", settings.expression_seeds);
+            }
+            "transform-seeds" => {
+                settings.transform_seeds = value.get().unwrap_or(DEFAULT_SEEDS);
+                gst::info!(CAT, imp = self, "lT: {}", settings.transform_seeds);
+            }
+            "min-confidence" => {
+                settings.min_confidence = value.get().unwrap_or(DEFAULT_MIN_CONFIDENCE);
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "min-confidence: {}",
+                    settings.min_confidence
+                );
+            }
+            "processing-latency" => {
+                let old = settings.processing_latency;
+                settings.processing_latency = value.get().unwrap_or(DEFAULT_PROCESSING_LATENCY);
+                let changed = old != settings.processing_latency;
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "processing-latency: {} ns",
+                    settings.processing_latency
+                );
+                drop(settings);
+                if changed {
+                    // Lets a running pipeline recompute its latency.
+                    let obj = self.obj();
+                    let _ = obj.post_message(gst::message::Latency::builder().src(&*obj).build());
+                }
+            }
+            "leaky" => {
+                settings.leaky = value.get().unwrap_or(DEFAULT_LEAKY);
+                gst::info!(CAT, imp = self, "leaky: {:?}", settings.leaky);
+            }
+            "queue-size" => {
+                settings.queue_size = value.get().unwrap_or(DEFAULT_QUEUE_SIZE);
+                gst::info!(CAT, imp = self, "queue-size: {}", settings.queue_size);
+            }
+            other => {
+                gst::warning!(CAT, imp = self, "no writable property {other:?}");
+            }
+        }
+    }
+
+    fn property(&self, _id: usize, pspec: &glib::ParamSpec) -> glib::Value {
+        match pspec.name() {
+            "frames" => return self.frames.load(Ordering::Relaxed).to_value(),
+            "lost" => return self.lost.load(Ordering::Relaxed).to_value(),
+            "dropped" => return self.dropped.load(Ordering::Relaxed).to_value(),
+            "mean-ms" => return self.mean_ms().to_value(),
+            _ => {}
+        }
+        let settings = lock(&self.settings);
+        match pspec.name() {
+            "model" => settings
+                .model
+                .as_ref()
+                .map(|p| p.to_string_lossy().into_owned())
+                .to_value(),
+            "undistorted" => settings.undistorted.to_value(),
+            "expression-seeds" => settings.expression_seeds.to_value(),
+            "transform-seeds" => settings.transform_seeds.to_value(),
+            "min-confidence" => settings.min_confidence.to_value(),
+            "processing-latency" => settings.processing_latency.to_value(),
+            "leaky" => settings.leaky.to_value(),
+            "queue-size" => settings.queue_size.to_value(),
+            other => {
+                gst::warning!(CAT, imp = self, "no readable property {other:?}");
+                pspec.default_value().clone()
+            }
+        }
+    }
+
+    fn constructed(&self) {
+        self.parent_constructed();
+        let obj = self.obj();
+        for pad in [&self.sinkpad, &self.srcpad] {
+            if let Err(e) = obj.add_pad(pad) {
+                gst::error!(CAT, imp = self, "cannot add pad {}: {e}", pad.name());
+            }
+        }
+    }
+}
+
+impl GstObjectImpl for FernRegress {}
+
+impl ElementImpl for FernRegress {
+    fn metadata() -> Option<&'static gst::subclass::ElementMetadata> {
+        static ELEMENT_METADATA: LazyLock<gst::subclass::ElementMetadata> = LazyLock::new(|| {
+            gst::subclass::ElementMetadata::new(
+                "ferncap fern regression tracker",
+                "Filter/Analyzer/Video",
+                "Tracks the actor's face in stacked multi-view GRAY8 camera frames with the \
+                 actor's multi-view fern regressor (model property) and outputs one face state \
+                 per frame (blend weights by name, head pose, confidence, tracking flag) as \
+                 application/x-ferncap-state JSON lines. A slow downstream never stalls the \
+                 cameras (see leaky); the reset action signal restarts tracking from neutral",
+                "ferncap developers",
+            )
+        });
+        Some(&*ELEMENT_METADATA)
+    }
+
+    fn pad_templates() -> &'static [gst::PadTemplate] {
+        static PAD_TEMPLATES: LazyLock<Vec<gst::PadTemplate>> = LazyLock::new(|| {
+            let sink = gst_video::VideoCapsBuilder::new()
+                .format(gst_video::VideoFormat::Gray8)
+                .build();
+            let src = gst::Caps::builder(common::STATE_CAPS).build();
+            let mut templates = Vec::new();
+            for (name, dir, caps) in [
+                ("sink", gst::PadDirection::Sink, sink),
+                ("src", gst::PadDirection::Src, src),
+            ] {
+                match gst::PadTemplate::new(name, dir, gst::PadPresence::Always, &caps) {
+                    Ok(t) => templates.push(t),
+                    Err(e) => gst::error!(CAT, "cannot create the {name} pad template: {e}"),
+                }
+            }
+            templates
+        });
+        PAD_TEMPLATES.as_ref()
+    }
+
+    fn change_state(
+        &self,
+        transition: gst::StateChange,
+    ) -> Result<gst::StateChangeSuccess, gst::StateChangeError> {
+        gst::trace!(CAT, imp = self, "changing state: {transition:?}");
+        if transition == gst::StateChange::ReadyToPaused
+            && let Err(e) = self.start()
+        {
+            self.post_error_message(e);
+            return Err(gst::StateChangeError);
+        }
+        let ret = self.parent_change_state(transition)?;
+        if transition == gst::StateChange::PausedToReady {
+            self.stop();
+        }
+        Ok(ret)
+    }
+}
+
+/// The element error for a model that cannot be loaded: names the file and the reason.
+fn load_error(path: &Path, e: ferncap_core::Error) -> gst::ErrorMessage {
+    match e {
+        ferncap_core::Error::Io { source, .. } if source.kind() == io::ErrorKind::NotFound => {
+            gst::error_msg!(
+                gst::ResourceError::NotFound,
+                ("Model file {} not found: {}", path.display(), source)
+            )
+        }
+        ferncap_core::Error::Io { source, .. } => gst::error_msg!(
+            gst::ResourceError::OpenRead,
+            ("Cannot read model file {}: {}", path.display(), source)
+        ),
+        // "is corrupt (checksum mismatch)", "is not a ferncap model file …", …
+        ferncap_core::Error::Model { msg, .. } => gst::error_msg!(
+            gst::ResourceError::OpenRead,
+            ("Model file {} {}", path.display(), msg)
+        ),
+        other => gst::error_msg!(
+            gst::ResourceError::OpenRead,
+            ("Cannot load model file {}: {}", path.display(), other)
+        ),
+    }
+}
+
+/// `n` views of `w`×`h`, for messages.
+fn expectation(n: usize, w: u32, h: u32) -> String {
+    let plural = if n == 1 { "" } else { "s" };
+    format!(
+        "{n} view{plural} of {w}×{h}, stacked as {w}×{}",
+        h as usize * n
+    )
+}
+
+impl FernRegress {
+    fn mean_ms(&self) -> f64 {
+        let n = self.frames.load(Ordering::Relaxed);
+        if n == 0 {
+            0.0
+        } else {
+            self.track_ns.load(Ordering::Relaxed) as f64 / n as f64 / 1e6
+        }
+    }
+
+    fn request_reset(&self) {
+        gst::info!(CAT, imp = self, "reset: the next frame starts from neutral");
+        self.reset_pending.store(true, Ordering::Release);
+    }
+
+    /// Loads the model and sets up the tracker (READY → PAUSED).
+    fn start(&self) -> Result<(), gst::ErrorMessage> {
+        let settings = lock(&self.settings).clone();
+        let Some(path) = settings.model.clone() else {
+            return Err(gst::error_msg!(
+                gst::ResourceError::NotFound,
+                ("No model file: set the model property to the actor's .ferns file"),
+                ["fernregress needs a regressor trained for this actor and camera rig"]
+            ));
+        };
+        let t0 = Instant::now();
+        let model = Arc::new(model_file::load(&path).map_err(|e| load_error(&path, e))?);
+        let tracker = Tracker::new(model.clone(), settings.track_settings()).map_err(|e| {
+            gst::error_msg!(
+                gst::ResourceError::Settings,
+                ("Cannot track with model {}: {}", path.display(), e)
+            )
+        })?;
+        let (w, h) = model.cameras.view_size();
+        gst::info!(
+            CAT,
+            imp = self,
+            "loaded {} in {:.0} ms: rig {:?}, {} blendshapes, cameras {:?} ({}), {} regressions per frame",
+            path.display(),
+            t0.elapsed().as_secs_f64() * 1e3,
+            model.rig_name,
+            model.blendshapes.len(),
+            model.cameras.name,
+            expectation(model.views(), w, h),
+            tracker.regressions()
+        );
+        self.frames.store(0, Ordering::Relaxed);
+        self.lost.store(0, Ordering::Relaxed);
+        self.dropped.store(0, Ordering::Relaxed);
+        self.track_ns.store(0, Ordering::Relaxed);
+        self.reset_pending.store(false, Ordering::Relaxed);
+        self.live.store(false, Ordering::Relaxed);
+        {
+            let mut q = lock(&self.queue);
+            q.unreported_drops = 0;
+            q.last_drop_log = None;
+            q.drop_warning_posted = false;
+        }
+        *lock(&self.stream) = Some(Stream {
+            path,
+            model,
+            tracker,
+            info: None,
+            scratch: Vec::new(),
+            frame: 0,
+            refused: None,
+        });
+        Ok(())
+    }
+
+    fn stop(&self) {
+        if let Some(st) = lock(&self.stream).take() {
+            gst::info!(
+                CAT,
+                imp = self,
+                "stopped after {} frames ({} lost, {} states dropped), {:.2} ms per frame, model {}",
+                self.frames.load(Ordering::Relaxed),
+                self.lost.load(Ordering::Relaxed),
+                self.dropped.load(Ordering::Relaxed),
+                self.mean_ms(),
+                st.path.display()
+            );
+        }
+    }
+
+    /// Whether a full queue drops its oldest state rather than waiting.
+    fn leaks(&self) -> bool {
+        match lock(&self.settings).leaky {
+            Leaky::Auto => self.live.load(Ordering::Relaxed),
+            Leaky::DropOldest => true,
+            Leaky::Block => false,
+        }
+    }
+
+    /// Asks upstream whether it is live, for `leaky=auto`.
+    fn query_upstream_live(&self) {
+        let mut q = gst::query::Latency::new();
+        if self.sinkpad.peer_query(&mut q) {
+            let (live, _, _) = q.result();
+            if self.live.swap(live, Ordering::Relaxed) != live {
+                gst::debug!(CAT, imp = self, "upstream is live: {live}");
+            }
+        }
+    }
+
+    // ---- sink pad -------------------------------------------------------------------------
+
+    fn sink_activatemode(
+        &self,
+        _pad: &gst::Pad,
+        mode: gst::PadMode,
+        active: bool,
+    ) -> Result<(), gst::LoggableError> {
+        if mode != gst::PadMode::Push {
+            return Err(gst::loggable_error!(
+                CAT,
+                "fernregress's sink pad works in push mode only"
+            ));
+        }
+        if !active {
+            // Wakes a chain function waiting for room (leaky=block).
+            let mut q = lock(&self.queue);
+            q.flushing = true;
+            q.clear();
+            self.cond.notify_all();
+        }
+        Ok(())
+    }
+
+    fn sink_chain(
+        &self,
+        _pad: &gst::Pad,
+        buffer: gst::Buffer,
+    ) -> Result<gst::FlowSuccess, gst::FlowError> {
+        {
+            let q = lock(&self.queue);
+            if q.flushing {
+                return Err(gst::FlowError::Flushing);
+            }
+            q.flow?;
+        }
+        if buffer.flags().contains(gst::BufferFlags::GAP) && buffer.size() == 0 {
+            // No frame: tell downstream there is no state for this time.
+            if let Some(pts) = buffer.pts() {
+                let gap = gst::event::Gap::builder(pts)
+                    .duration(buffer.duration())
+                    .build();
+                self.enqueue_event(gap);
+            }
+            return Ok(gst::FlowSuccess::Ok);
+        }
+        let out = self.track(&buffer)?;
+        self.enqueue_buffer(out)
+    }
+
+    /// Tracks one stacked frame into a state buffer.
+    fn track(&self, buffer: &gst::Buffer) -> Result<gst::Buffer, gst::FlowError> {
+        let wanted = lock(&self.settings).track_settings();
+        let reset = self.reset_pending.swap(false, Ordering::AcqRel);
+        let mut guard = lock(&self.stream);
+        let Some(st) = guard.as_mut() else {
+            drop(guard);
+            gst::element_imp_error!(self, gst::CoreError::Failed, ("Not started"));
+            return Err(gst::FlowError::Error);
+        };
+        let Some(info) = st.info.as_ref() else {
+            drop(guard);
+            gst::element_imp_error!(
+                self,
+                gst::CoreError::Negotiation,
+                ("Received a frame before its caps")
+            );
+            return Err(gst::FlowError::NotNegotiated);
+        };
+        if st.tracker.settings() != wanted {
+            match Tracker::new(st.model.clone(), wanted) {
+                Ok(t) => {
+                    gst::info!(
+                        CAT,
+                        imp = self,
+                        "tracking settings changed: {} regressions per frame, from neutral",
+                        t.regressions()
+                    );
+                    st.tracker = t;
+                }
+                Err(e) => {
+                    drop(guard);
+                    gst::element_imp_error!(
+                        self,
+                        gst::ResourceError::Settings,
+                        ("Invalid tracking settings: {}", e)
+                    );
+                    return Err(gst::FlowError::Error);
+                }
+            }
+        }
+        if reset {
+            gst::debug!(CAT, imp = self, "frame {}: starting from neutral", st.frame);
+            st.tracker.reset();
+        }
+
+        let (vw, vh) = st.model.cameras.view_size();
+        let (row, rows) = (vw as usize, vh as usize * st.model.views());
+        let frame = match gst_video::VideoFrameRef::from_buffer_ref_readable(buffer, info) {
+            Ok(f) => f,
+            Err(e) => {
+                let size = buffer.size();
+                drop(guard);
+                gst::element_imp_error!(
+                    self,
+                    gst::StreamError::Format,
+                    ("Cannot map the frame: {}", e),
+                    [
+                        "buffer of {} bytes with PTS {}",
+                        size,
+                        buffer.pts().display()
+                    ]
+                );
+                return Err(gst::FlowError::Error);
+            }
+        };
+        let stride = usize::try_from(frame.plane_stride()[0]).unwrap_or(0);
+        let plane = frame.plane_data(0).unwrap_or(&[]);
+        let pixels: &[u8] = if stride == row {
+            plane.get(..row * rows).unwrap_or(&[])
+        } else if stride > row && plane.len() >= stride * rows.saturating_sub(1) + row {
+            // Padded rows (a video meta with a wider stride): repack once into the scratch.
+            st.scratch.clear();
+            for r in 0..rows {
+                st.scratch
+                    .extend_from_slice(&plane[r * stride..r * stride + row]);
+            }
+            &st.scratch
+        } else {
+            &[]
+        };
+        if pixels.len() < row * rows {
+            let (len, path) = (plane.len(), st.path.display().to_string());
+            drop(frame);
+            drop(guard);
+            gst::element_imp_error!(
+                self,
+                gst::StreamError::Format,
+                ("Frame too small for model {}", path),
+                [
+                    "plane of {} bytes with stride {}; the model needs {} rows of {} pixels",
+                    len,
+                    stride,
+                    rows,
+                    row
+                ]
+            );
+            return Err(gst::FlowError::Error);
+        }
+
+        let t0 = Instant::now();
+        let result = st.tracker.track_frame(pixels);
+        let elapsed = t0.elapsed();
+        drop(frame);
+        let mut res = match result {
+            Ok(r) => r,
+            Err(e) => {
+                drop(guard);
+                gst::element_imp_error!(
+                    self,
+                    gst::StreamError::Format,
+                    ("Cannot track the frame: {}", e)
+                );
+                return Err(gst::FlowError::Error);
+            }
+        };
+        let finite = res.confidence.is_finite()
+            && res.state.weights.iter().all(|v| v.is_finite())
+            && res.state.rotation.is_finite()
+            && res.state.translation.is_finite();
+        if !finite {
+            gst::warning!(
+                CAT,
+                imp = self,
+                "frame {}: the regressions diverged; reporting neutral, tracking lost",
+                st.frame
+            );
+            st.tracker.reset();
+            res.state = FaceState::neutral(st.model.blendshapes.len());
+            res.confidence = 0.0;
+            res.tracking = false;
+        }
+        let frame_no = st.frame;
+        st.frame += 1;
+        let record = StateRecord::new(
+            frame_no,
+            buffer.pts().map(|t| t.nseconds()),
+            &st.model.blendshapes,
+            &res.state,
+            res.confidence,
+            res.tracking,
+        );
+        drop(guard);
+
+        self.frames.fetch_add(1, Ordering::Relaxed);
+        self.track_ns.fetch_add(
+            u64::try_from(elapsed.as_nanos()).unwrap_or(u64::MAX),
+            Ordering::Relaxed,
+        );
+        if !res.tracking {
+            self.lost.fetch_add(1, Ordering::Relaxed);
+            gst::debug!(
+                CAT,
+                imp = self,
+                "frame {frame_no}: tracking lost (confidence {:.3})",
+                res.confidence
+            );
+        }
+        gst::trace!(
+            CAT,
+            imp = self,
+            "frame {frame_no}: {:.2} ms, confidence {:.3}",
+            elapsed.as_secs_f64() * 1e3,
+            res.confidence
+        );
+
+        let mut out = gst::Buffer::from_mut_slice(record.to_line().into_bytes());
+        {
+            let o = out.make_mut();
+            o.set_pts(buffer.pts());
+            o.set_duration(buffer.duration());
+            o.set_offset(frame_no);
+            o.set_offset_end(frame_no + 1);
+            if buffer.flags().contains(gst::BufferFlags::DISCONT) {
+                o.set_flags(gst::BufferFlags::DISCONT);
+            }
+            common::copy_truth(buffer, o);
+        }
+        Ok(out)
+    }
+
+    /// Hands a state to the source pad task, dropping the oldest waiting state or waiting for
+    /// room when the queue is full.
+    fn enqueue_buffer(&self, buffer: gst::Buffer) -> Result<gst::FlowSuccess, gst::FlowError> {
+        let leaks = self.leaks();
+        let size = lock(&self.settings).queue_size.max(1) as usize;
+        let mut report = None;
+        let mut q = lock(&self.queue);
+        loop {
+            if q.flushing {
+                return Err(gst::FlowError::Flushing);
+            }
+            q.flow?;
+            if q.buffers < size {
+                break;
+            }
+            if leaks {
+                let Some(i) = q.items.iter().position(|i| matches!(i, Item::Buffer(_))) else {
+                    break;
+                };
+                q.items.remove(i);
+                q.buffers -= 1;
+                let total = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
+                q.unreported_drops += 1;
+                let due = q
+                    .last_drop_log
+                    .is_none_or(|t| t.elapsed() >= DROP_WARNING_INTERVAL);
+                if due {
+                    report = Some(DropReport {
+                        since: q.unreported_drops,
+                        total,
+                        post_warning: !q.drop_warning_posted,
+                    });
+                    q.unreported_drops = 0;
+                    q.last_drop_log = Some(Instant::now());
+                    q.drop_warning_posted = true;
+                }
+            } else {
+                q = self.cond.wait(q).unwrap_or_else(|e| e.into_inner());
+            }
+        }
+        q.items.push_back(Item::Buffer(buffer));
+        q.buffers += 1;
+        self.cond.notify_all();
+        drop(q);
+
+        if let Some(r) = report {
+            gst::warning!(
+                CAT,
+                imp = self,
+                "downstream is too slow: dropped {} states ({} in all)",
+                r.since,
+                r.total
+            );
+            if r.post_warning {
+                gst::element_imp_warning!(
+                    self,
+                    gst::CoreError::TooLazy,
+                    ("Downstream is slower than the cameras: dropping the oldest face states"),
+                    [
+                        "The tracker keeps up with upstream and delivers the newest states; \
+                         drops are counted in the dropped property and not posted again. Set \
+                         leaky=block to deliver every state and slow upstream down instead."
+                    ]
+                );
+            }
+        }
+        Ok(gst::FlowSuccess::Ok)
+    }
+
+    /// Queues a serialized event behind the states before it.
+    fn enqueue_event(&self, event: gst::Event) -> bool {
+        let mut q = lock(&self.queue);
+        if q.flushing {
+            gst::debug!(CAT, imp = self, "flushing: dropping {:?}", event.type_());
+            return false;
+        }
+        if let Err(e) = q.flow {
+            gst::debug!(
+                CAT,
+                imp = self,
+                "downstream returned {e:?}: dropping {:?}",
+                event.type_()
+            );
+            return false;
+        }
+        q.items.push_back(Item::Event(event));
+        self.cond.notify_all();
+        true
+    }
+
+    fn sink_event(&self, pad: &gst::Pad, event: gst::Event) -> bool {
+        gst::log!(CAT, obj = pad, "event {:?}", event.type_());
+        match event.view() {
+            gst::EventView::FlushStart(_) => {
+                {
+                    let mut q = lock(&self.queue);
+                    q.flushing = true;
+                    q.clear();
+                    self.cond.notify_all();
+                }
+                let ret = self.srcpad.push_event(event);
+                if let Err(e) = self.srcpad.pause_task() {
+                    gst::warning!(CAT, imp = self, "cannot pause the task: {e}");
+                }
+                ret
+            }
+            gst::EventView::FlushStop(_) => {
+                let ret = self.srcpad.push_event(event);
+                {
+                    let mut q = lock(&self.queue);
+                    q.flushing = false;
+                    q.flow = Ok(gst::FlowSuccess::Ok);
+                    q.clear();
+                }
+                // A new position: the previous solution says nothing about the next frame.
+                self.reset_pending.store(true, Ordering::Release);
+                if self.srcpad.is_active() && !self.start_task() {
+                    return false;
+                }
+                ret
+            }
+            gst::EventView::Caps(c) => {
+                let caps = c.caps_owned();
+                if !self.set_caps(&caps) {
+                    return false;
+                }
+                self.query_upstream_live();
+                let out = self.srcpad.pad_template_caps();
+                self.enqueue_event(gst::event::Caps::new(&out))
+            }
+            _ if event.is_serialized() => self.enqueue_event(event),
+            _ => gst::Pad::event_default(pad, Some(&*self.obj()), event),
+        }
+    }
+
+    /// Checks the caps against the model; posts an error saying what differs.
+    fn set_caps(&self, caps: &gst::Caps) -> bool {
+        let info = match gst_video::VideoInfo::from_caps(caps) {
+            Ok(i) => i,
+            Err(e) => {
+                gst::element_imp_error!(
+                    self,
+                    gst::CoreError::Negotiation,
+                    ("Invalid video caps: {}", e),
+                    ["caps {}", caps]
+                );
+                return false;
+            }
+        };
+        let views_field = caps.structure(0).and_then(common::views_from_caps);
+        let mut guard = lock(&self.stream);
+        let Some(st) = guard.as_mut() else {
+            drop(guard);
+            gst::element_imp_error!(self, gst::CoreError::Negotiation, ("Caps before start"));
+            return false;
+        };
+        let (vw, vh) = st.model.cameras.view_size();
+        let n = st.model.views();
+        let ok = info.width() == vw
+            && info.height() as usize == vh as usize * n
+            && views_field.is_none_or(|v| v as usize == n);
+        if !ok && st.refused.as_ref() == Some(caps) {
+            gst::debug!(CAT, imp = self, "refusing {} again", caps);
+            return false;
+        }
+        if !ok {
+            st.refused = Some(caps.clone());
+            let arrived = match views_field {
+                Some(v) => format!(
+                    "{}×{} frames with {} views ({}={v})",
+                    info.width(),
+                    info.height(),
+                    v,
+                    common::VIEWS_FIELD
+                ),
+                None => format!("{}×{} frames", info.width(), info.height()),
+            };
+            let path = st.path.display().to_string();
+            let cameras = st.model.cameras.name.clone();
+            drop(guard);
+            gst::element_imp_error!(
+                self,
+                gst::StreamError::Format,
+                (
+                    "Stacked frames do not match model {}: it expects {}, got {}",
+                    path,
+                    expectation(n, vw, vh),
+                    arrived
+                ),
+                [
+                    "The model was trained for camera rig {:?}; frames must hold its views \
+                     stacked top to bottom in camera order. Caps: {}",
+                    cameras,
+                    caps
+                ]
+            );
+            return false;
+        }
+        gst::debug!(CAT, imp = self, "input {}", caps);
+        st.info = Some(info);
+        st.refused = None;
+        true
+    }
+
+    /// Caps for a sink caps query: the model's frame size first (so that upstream negotiates
+    /// it where it can), then any GRAY8 size, so that mismatching caps still reach the caps
+    /// event and its clear error instead of failing as a bare not-negotiated.
+    fn sink_caps(&self, filter: Option<&gst::Caps>) -> gst::Caps {
+        let template = self.sinkpad.pad_template_caps();
+        let exact = lock(&self.stream).as_ref().map(|st| {
+            let (w, h) = st.model.cameras.view_size();
+            let height = h as usize * st.model.views();
+            gst_video::VideoCapsBuilder::new()
+                .format(gst_video::VideoFormat::Gray8)
+                .width(i32::try_from(w).unwrap_or(i32::MAX))
+                .height(i32::try_from(height).unwrap_or(i32::MAX))
+                .build()
+        });
+        let caps = match exact {
+            Some(mut e) => {
+                e.make_mut().append(template);
+                e
+            }
+            None => template,
+        };
+        match filter {
+            Some(f) => caps.intersect_with_mode(f, gst::CapsIntersectMode::First),
+            None => caps,
+        }
+    }
+
+    fn sink_query(&self, pad: &gst::Pad, query: &mut gst::QueryRef) -> bool {
+        gst::log!(CAT, obj = pad, "query {:?}", query.type_());
+        match query.view_mut() {
+            gst::QueryViewMut::Caps(q) => {
+                let caps = self.sink_caps(q.filter_owned().as_ref());
+                q.set_result(&caps);
+                true
+            }
+            gst::QueryViewMut::Allocation(q) => {
+                // No pool of ours: upstream allocates. Frames may come with padded strides.
+                q.add_allocation_meta::<gst_video::VideoMeta>(None);
+                true
+            }
+            // Nothing upstream gave us is held: each frame is tracked before chain returns.
+            gst::QueryViewMut::Drain(_) => true,
+            _ => gst::Pad::query_default(pad, Some(&*self.obj()), query),
+        }
+    }
+
+    // ---- source pad -----------------------------------------------------------------------
+
+    fn src_activatemode(
+        &self,
+        pad: &gst::Pad,
+        mode: gst::PadMode,
+        active: bool,
+    ) -> Result<(), gst::LoggableError> {
+        if mode != gst::PadMode::Push {
+            return Err(gst::loggable_error!(
+                CAT,
+                "fernregress's source pad works in push mode only"
+            ));
+        }
+        if active {
+            {
+                let mut q = lock(&self.queue);
+                q.flushing = false;
+                q.flow = Ok(gst::FlowSuccess::Ok);
+                q.clear();
+            }
+            if !self.start_task() {
+                return Err(gst::loggable_error!(
+                    CAT,
+                    "cannot start the source pad task"
+                ));
+            }
+        } else {
+            {
+                let mut q = lock(&self.queue);
+                q.flushing = true;
+                q.clear();
+                self.cond.notify_all();
+            }
+            pad.stop_task()
+                .map_err(|e| gst::loggable_error!(CAT, "cannot stop the source pad task: {e}"))?;
+        }
+        Ok(())
+    }
+
+    fn start_task(&self) -> bool {
+        let element = self.obj().downgrade();
+        let pad = self.srcpad.downgrade();
+        let res = self.srcpad.start_task(move || match element.upgrade() {
+            Some(el) => el.imp().src_loop(),
+            None => {
+                if let Some(p) = pad.upgrade() {
+                    let _ = p.pause_task();
+                }
+            }
+        });
+        match res {
+            Ok(()) => true,
+            Err(e) => {
+                gst::error!(CAT, imp = self, "cannot start the source pad task: {e}");
+                false
+            }
+        }
+    }
+
+    /// One iteration of the source pad task: waits for an item and pushes it.
+    fn src_loop(&self) {
+        let item = {
+            let mut q = lock(&self.queue);
+            loop {
+                if q.flushing {
+                    drop(q);
+                    let _ = self.srcpad.pause_task();
+                    return;
+                }
+                if let Some(item) = q.items.pop_front() {
+                    if matches!(item, Item::Buffer(_)) {
+                        q.buffers -= 1;
+                    }
+                    self.cond.notify_all();
+                    break item;
+                }
+                q = self.cond.wait(q).unwrap_or_else(|e| e.into_inner());
+            }
+        };
+        let res = match item {
+            Item::Buffer(b) => self.srcpad.push(b),
+            Item::Event(e) => {
+                let t = e.type_();
+                if !self.srcpad.push_event(e) {
+                    gst::debug!(CAT, imp = self, "downstream refused {t:?}");
+                }
+                Ok(gst::FlowSuccess::Ok)
+            }
+        };
+        let Err(err) = res else {
+            return;
+        };
+        {
+            let mut q = lock(&self.queue);
+            if !q.flushing {
+                q.flow = Err(err);
+            }
+            q.clear();
+            self.cond.notify_all();
+        }
+        let _ = self.srcpad.pause_task();
+        match err {
+            gst::FlowError::Flushing => {
+                gst::debug!(CAT, imp = self, "pausing the task: flushing");
+            }
+            gst::FlowError::Eos => {
+                gst::debug!(CAT, imp = self, "pausing the task: downstream is EOS");
+            }
+            _ => {
+                gst::element_imp_error!(
+                    self,
+                    gst::StreamError::Failed,
+                    ("Internal data stream error."),
+                    ["streaming stopped, reason {:?}", err]
+                );
+                self.srcpad.push_event(gst::event::Eos::new());
+            }
+        }
+    }
+
+    fn src_query(&self, pad: &gst::Pad, query: &mut gst::QueryRef) -> bool {
+        gst::log!(CAT, obj = pad, "query {:?}", query.type_());
+        match query.view_mut() {
+            gst::QueryViewMut::Latency(q) => {
+                let mut upstream = gst::query::Latency::new();
+                if !self.sinkpad.peer_query(&mut upstream) {
+                    return false;
+                }
+                let (live, min, max) = upstream.result();
+                self.live.store(live, Ordering::Relaxed);
+                let ours = gst::ClockTime::from_nseconds(lock(&self.settings).processing_latency);
+                gst::debug!(
+                    CAT,
+                    imp = self,
+                    "latency: upstream {min} (live {live}) + processing {ours}"
+                );
+                q.set(live, min + ours, max.map(|m| m + ours));
+                true
+            }
+            gst::QueryViewMut::Caps(q) => {
+                let template = pad.pad_template_caps();
+                let caps = match q.filter() {
+                    Some(f) => f.intersect_with_mode(&template, gst::CapsIntersectMode::First),
+                    None => template,
+                };
+                q.set_result(&caps);
+                true
+            }
+            gst::QueryViewMut::AcceptCaps(q) => {
+                let ok = q.caps().is_subset(&pad.pad_template_caps());
+                q.set_result(ok);
+                true
+            }
+            // The states are produced by our task: downstream cannot pull them.
+            gst::QueryViewMut::Scheduling(q) => {
+                q.add_scheduling_modes([gst::PadMode::Push]);
+                true
+            }
+            _ => gst::Pad::query_default(pad, Some(&*self.obj()), query),
+        }
+    }
+}
