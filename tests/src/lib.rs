@@ -142,3 +142,10 @@ pub fn python_osc() -> Option<PathBuf> {
 pub fn scripts_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts")
 }
+
+/// Serialises the heavy tests (each renders and tracks on every core), so that live
+/// pipelines get the CPU they need and tests do not time each other out.
+pub fn heavy() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
