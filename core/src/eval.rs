@@ -73,6 +73,8 @@ impl RegionDeformer {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct FrameError {
     pub vertex_mm: f32,
+    /// Mean absolute blend-weight error.
+    pub weight_mae: f32,
     pub rotation_deg: f32,
     pub depth_mm: f32,
     pub lateral_mm: f32,
@@ -93,8 +95,17 @@ pub fn frame_error(
         / est.len().max(1) as f32;
     let dt = e.translation - t.translation;
     let depth = dt.dot(depth_axis);
+    let nb = e.weights.len().max(1) as f32;
+    let weight_mae = e
+        .weights
+        .iter()
+        .zip(&t.weights)
+        .map(|(a, b)| (a - b).abs())
+        .sum::<f32>()
+        / nb;
     FrameError {
         vertex_mm,
+        weight_mae,
         rotation_deg: e.rotation.angle_between(t.rotation).to_degrees(),
         depth_mm: depth.abs(),
         lateral_mm: (dt - depth * depth_axis).length(),
@@ -116,6 +127,9 @@ pub struct Summary {
     pub lateral_mm: f32,
     /// Mean |second temporal difference| of the per-vertex error, mm.
     pub jitter_mm: f32,
+    /// Mean absolute blend-weight error (what an animation tool receives).
+    #[serde(default)]
+    pub weight_mae: f32,
 }
 
 fn percentile(sorted: &[f32], p: f32) -> f32 {
@@ -183,6 +197,7 @@ impl Accumulator {
             } else {
                 0.0
             },
+            weight_mae: mean(|e| e.weight_mae),
         }
     }
 

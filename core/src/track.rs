@@ -42,6 +42,9 @@ pub struct TrackSettings {
     /// the cameras' pinhole models instead of the calibrated lens distortion the model was
     /// trained with.
     pub undistorted_input: bool,
+    /// Clamp the fused blend weights to [0, 1] (the range of the training expressions and of
+    /// ARKit-style consumers). Never applied mid-cascade, only to the final fused state.
+    pub clamp_weights: bool,
 }
 
 impl Default for TrackSettings {
@@ -53,6 +56,7 @@ impl Default for TrackSettings {
             min_confidence: 0.15,
             range_factor: 3.0,
             undistorted_input: false,
+            clamp_weights: true,
         }
     }
 }
@@ -334,6 +338,11 @@ impl Tracker {
             }
         }
         normalize_quat(&mut self.mean);
+        if self.settings.clamp_weights {
+            self.mean[..b]
+                .iter_mut()
+                .for_each(|w| *w = w.clamp(0.0, 1.0));
+        }
         // Spread: mean distance of each regression's sparse points from the mean's.
         let kp = SPREAD_POINTS.min(nv);
         let st = &mut self.seeds;

@@ -7,9 +7,10 @@ use std::time::{Duration, Instant};
 
 use ferncap_core::dataset::design::{Design, DesignKind};
 use ferncap_core::dataset::performance::{Performance, PerformanceSpec};
+use ferncap_core::eval::RegionDeformer;
 use ferncap_core::regress::model_file;
 use ferncap_core::rig::Rig;
-use ferncap_core::state::StateRecord;
+use ferncap_core::state::{FaceState, StateRecord};
 use ferncap_tests::*;
 use gst::prelude::*;
 
@@ -220,7 +221,10 @@ fn a_real_osc_client_receives_the_demo_feed() {
             "no /VMC/Ext/Blend/Val for {ps}"
         );
     }
-    // values against the truth: group each frame's values by its /VMC/Ext/T time
+    // Values against the truth: rebuild each frame's mesh from what the client received (the
+    // PerfectSync weights, and the head pose converted back from VMC's Unity frame: mirror X,
+    // metres → mm) and measure its vertex error against the true mesh; it must be far
+    // below the rest pose's.
     let mut spec = PerformanceSpec::parse("seed=1").unwrap();
     spec.frames = frames;
     let cams = ferncap_core::camera::CameraRig::load("helmet-wide", rig.face_center()).unwrap();
@@ -230,8 +234,9 @@ fn a_real_osc_client_receives_the_demo_feed() {
         &Design::new(DesignKind::Basic),
         cams.depth_axis(),
     );
-    let mut frame_vals: BTreeMap<usize, BTreeMap<String, f64>> = BTreeMap::new();
     let mut pending: BTreeMap<String, f64> = BTreeMap::new();
+    let mut pose: Option<Vec<f64>> = None;
+    let mut received: Vec<(usize, FaceState)> = Vec::new();
     for r in &rows {
         match r["address"].as_str().unwrap_or("") {
             "/VMC/Ext/Blend/Val" => {
@@ -240,32 +245,61 @@ fn a_real_osc_client_receives_the_demo_feed() {
                     r["args"][1].as_f64().unwrap(),
                 );
             }
+            "/VMC/Ext/Bone/Pos" => {
+                pose = Some((1..8).map(|k| r["args"][k].as_f64().unwrap()).collect())
+            }
             "/VMC/Ext/T" => {
                 let f = (r["args"][0].as_f64().unwrap() * perf.fps as f64).round() as usize;
-                frame_vals.insert(f, std::mem::take(&mut pending));
+                let p = pose.take().expect("a pose before the time");
+                let weights = names
+                    .iter()
+                    .map(|n| *pending.get(&perfect_sync(n)).expect("every weight") as f32)
+                    .collect();
+                let rotation =
+                    glam::Quat::from_xyzw(p[3] as f32, -p[4] as f32, -p[5] as f32, p[6] as f32)
+                        .normalize();
+                let translation = glam::Vec3::new(-p[0] as f32, p[1] as f32, p[2] as f32) * 1000.0;
+                received.push((
+                    f,
+                    FaceState {
+                        weights,
+                        rotation,
+                        translation,
+                    },
+                ));
+                pending.clear();
             }
             _ => {}
         }
     }
-    let (mut err, mut n) = (0.0, 0);
-    for (f, v) in &frame_vals {
-        if *f >= perf.len() || v.is_empty() {
-            continue;
-        }
-        let truth = perf.state(*f);
-        for (j, name) in names.iter().enumerate() {
-            if let Some(x) = v.get(&perfect_sync(name)) {
-                err += (x - truth.weights[j] as f64).abs();
-                n += 1;
-            }
-        }
+    let region = RegionDeformer::new(&rig);
+    let (mut est, mut truth, mut rest) = (Vec::new(), Vec::new(), Vec::new());
+    let rest_state = FaceState::neutral(rig.blendshape_count());
+    let (mut e_sum, mut r_sum) = (0.0f32, 0.0f32);
+    let dist = |a: &[glam::Vec3], b: &[glam::Vec3]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (*x - *y).length())
+            .sum::<f32>()
+            / a.len() as f32
+    };
+    for (f, s) in &received {
+        assert!(*f < perf.len(), "frame {f} out of the performance");
+        region.positions(&perf.state(*f), &mut truth);
+        region.positions(s, &mut est);
+        region.positions(&rest_state, &mut rest);
+        e_sum += dist(&est, &truth);
+        r_sum += dist(&rest, &truth);
     }
-    assert!(n > 0, "no frames could be matched to the truth");
-    let mae = err / n as f64;
-    println!("OSC weights: mean absolute error {mae:.4} over {n} values");
+    let ratio = e_sum / r_sum;
+    println!(
+        "OSC feed: mean vertex error {:.3} mm, rest pose {:.3} mm, ratio {ratio:.3}",
+        e_sum / received.len() as f32,
+        r_sum / received.len() as f32
+    );
     assert!(
-        mae < 0.1,
-        "OSC weights differ from the truth by {mae:.3} on average"
+        ratio < 0.7,
+        "the streamed state is not close to the truth: ratio {ratio}"
     );
 }
 

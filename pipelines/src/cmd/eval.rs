@@ -143,8 +143,15 @@ pub fn run(a: EvalArgs) -> CliResult {
         r.raw.jitter_mm
     );
     println!(
-        "filtered (σt {}, σv {}): mean {:.3} mm, jitter {:.3} mm; lost {} frames; tracking {:.2} ms/frame",
-        a.sigma_t, a.sigma_v, r.filtered.mean_mm, r.filtered.jitter_mm, r.lost_frames, r.track_ms
+        "filtered (σt {}, σv {}): mean {:.3} mm, jitter {:.3} mm; lost {} frames; tracking {:.2} ms/frame; weight error {:.3} (rest {:.3})",
+        a.sigma_t,
+        a.sigma_v,
+        r.filtered.mean_mm,
+        r.filtered.jitter_mm,
+        r.lost_frames,
+        r.track_ms,
+        r.raw.weight_mae,
+        r.rest.weight_mae
     );
     Ok(())
 }
