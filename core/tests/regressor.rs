@@ -185,13 +185,15 @@ fn fast_runtime_matches_the_reference_cascade() {
     }
     let mut work = fast.work_for(states.len());
     fast.run_batch(&views, &mut states, &mut work);
+    // The fast runtime stores bin outputs as i16 (1/65534 of each fern's largest output), and
+    // a fern compares features to thresholds, so a last-digit difference can flip one bin:
+    // results agree closely, not bitwise.
     for (a, b) in states.iter().zip(&reference) {
-        let d = a
-            .iter()
-            .zip(b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f32::max);
-        assert!(d < 2e-3, "fast and reference cascades differ by {d}");
+        let diffs: Vec<f32> = a.iter().zip(b).map(|(x, y)| (x - y).abs()).collect();
+        let max = diffs.iter().cloned().fold(0.0, f32::max);
+        let mean = diffs.iter().sum::<f32>() / diffs.len() as f32;
+        println!("fast vs reference: max {max}, mean {mean}");
+        assert!(max < 1e-3 && mean < 1e-4, "fast and reference cascades differ: max {max}, mean {mean}");
     }
     // the regressions did something
     assert!(

@@ -34,7 +34,13 @@ pub struct FastStage {
     fs: Vec<u32>,
     /// `(C + 1)` coefficients per feature.
     planes: Vec<f32>,
-    bins: Vec<f32>,
+    /// Bin outputs quantised to i16 per state variable (`bins_q[f][bin][k]`, value = q ·
+    /// `scale[k]`): half the bytes of f32, so a frame's random bin reads stay in cache. The
+    /// error is at most half a step, 1/65534 of the stage's largest output for that variable.
+    bins_q: Vec<i16>,
+    scale: Vec<f32>,
+    /// P rounded up to a multiple of 8, the stride of `bins_q` rows.
+    pstride: usize,
 }
 
 /// Camera intrinsics folded with the pyramid level, and the rig → camera pose.
@@ -68,6 +74,8 @@ pub struct Work {
     g: Vec<f32>,
     /// Bin index per regression and fern.
     bins: Vec<u16>,
+    /// Per regression, the sum of its bin outputs in a stage (P padded to 8).
+    acc: Vec<f32>,
 }
 
 impl FastModel {
@@ -169,6 +177,25 @@ impl FastModel {
                     }
                     planes.push(f.plane[k]);
                 }
+                let p = model.dim();
+                let nbins = 1usize << model.settings.depth;
+                let pstride = p.div_ceil(8) * 8;
+                let mut bins_q = vec![0i16; st.features.len() / model.settings.depth.max(1) * nbins * pstride];
+                let mut scale = vec![1f32; pstride];
+                for (k, sc) in scale.iter_mut().enumerate().take(p) {
+                    let max = st.bins.iter().skip(k).step_by(p).fold(0f32, |m, v| m.max(v.abs()));
+                    if max > 0.0 {
+                        *sc = max / 32767.0;
+                    }
+                }
+                for f in 0..model.settings.ferns {
+                    for b in 0..nbins {
+                        for k in 0..p {
+                            let v = st.bins[(f * nbins + b) * p + k] / scale[k];
+                            bins_q[(f * nbins + b) * pstride + k] = v.round().clamp(-32767.0, 32767.0) as i16;
+                        }
+                    }
+                }
                 FastStage {
                     np,
                     pos0,
@@ -178,7 +205,9 @@ impl FastModel {
                     fu: st.features.iter().map(|f| local[f.u as usize]).collect(),
                     fs: st.features.iter().map(|f| local[f.s as usize]).collect(),
                     planes,
-                    bins: st.bins.clone(),
+                    bins_q,
+                    scale,
+                    pstride,
                 }
             })
             .collect();
@@ -204,6 +233,7 @@ impl FastModel {
             pos: vec![0.0; 3 * self.max_np],
             g: vec![0.0; self.cams.len() * self.max_np],
             bins: vec![0; batch.max(1) * self.ferns],
+            acc: vec![0.0; batch.max(1) * self.dim.div_ceil(8) * 8],
         }
     }
 
@@ -221,6 +251,7 @@ impl FastModel {
         if work.pos.len() < 3 * self.max_np
             || work.g.len() < nc * self.max_np
             || work.bins.len() < n * self.ferns
+            || work.acc.len() < n * self.dim.div_ceil(8) * 8
         {
             *work = self.work_for(n);
         }
@@ -288,14 +319,26 @@ impl FastModel {
                     *bo = bin;
                 }
             }
-            // bin outputs, fern by fern across the batch
-            for f in 0..self.ferns {
-                let block = &st.bins[f * nbins * p..(f + 1) * nbins * p];
-                for (r, state) in states.iter_mut().enumerate() {
-                    let bin = work.bins[r * self.ferns + f] as usize;
-                    for (sv, &o) in state.iter_mut().zip(&block[bin * p..(bin + 1) * p]) {
-                        *sv += o;
+            // bin outputs, fern by fern across the batch, dequantised 8 at a time into an
+            // f32 accumulator per regression
+            let ps = st.pstride;
+            for (r, acc) in work.acc.chunks_mut(ps).take(states.len()).enumerate() {
+                acc.fill(0.0);
+                let bins = &work.bins[r * self.ferns..(r + 1) * self.ferns];
+                for (f, &bin) in bins.iter().enumerate() {
+                    let row = &st.bins_q[(f * nbins + bin as usize) * ps..(f * nbins + bin as usize + 1) * ps];
+                    let _ = f;
+                    for (a, q) in acc.chunks_exact_mut(8).zip(row.chunks_exact(8)) {
+                        let qi = i32x8::new([q[0] as i32, q[1] as i32, q[2] as i32, q[3] as i32, q[4] as i32, q[5] as i32, q[6] as i32, q[7] as i32]);
+                        let v = f32x8::from_i32x8(qi) + load8(a);
+                        a.copy_from_slice(&v.to_array());
                     }
+                }
+            }
+            // the sums are in quantisation steps: scale once per variable
+            for (state, acc) in states.iter_mut().zip(work.acc.chunks(ps)) {
+                for ((s, a), sc) in state.iter_mut().zip(acc).zip(&st.scale) {
+                    *s += a * sc;
                 }
             }
             for state in states.iter_mut() {
