@@ -11,7 +11,7 @@
 //!   loaded into cache once for all of them.
 
 use glam::{Mat3, Quat, Vec3};
-use wide::{f32x8, i32x8};
+use wide::{f32x8, i16x8, i32x8};
 
 use super::Model;
 use super::cascade::normalize_quat;
@@ -76,6 +76,8 @@ pub struct Work {
     bins: Vec<u16>,
     /// Per regression, the sum of its bin outputs in a stage (P padded to 8).
     acc: Vec<f32>,
+    /// Weights of a group of regressions, transposed.
+    wt: Vec<f32>,
 }
 
 impl FastModel {
@@ -230,10 +232,11 @@ impl FastModel {
     /// Scratch for batches of up to `batch` regressions.
     pub fn work_for(&self, batch: usize) -> Work {
         Work {
-            pos: vec![0.0; 3 * self.max_np],
+            pos: vec![0.0; 3 * self.max_np * batch.max(1)],
             g: vec![0.0; self.cams.len() * self.max_np],
             bins: vec![0; batch.max(1) * self.ferns],
             acc: vec![0.0; batch.max(1) * self.dim.div_ceil(8) * 8],
+            wt: vec![0.0; 4 * self.blendshapes],
         }
     }
 
@@ -248,7 +251,7 @@ impl FastModel {
         let nbins = 1usize << self.depth;
         let p = self.dim;
         let n = states.len();
-        if work.pos.len() < 3 * self.max_np
+        if work.pos.len() < 3 * self.max_np * n
             || work.g.len() < nc * self.max_np
             || work.bins.len() < n * self.ferns
             || work.acc.len() < n * self.dim.div_ceil(8) * 8
@@ -257,30 +260,27 @@ impl FastModel {
         }
         for st in &self.stages {
             let np = st.np;
-            for (r, state) in states.iter().enumerate() {
-                // deform: pos = pos0 + Σ_j a_j Δ_j, chunk by chunk over the sparse deltas
-                let pos = &mut work.pos[..3 * np];
-                pos.copy_from_slice(&st.pos0);
-                for k in 0..np / 8 {
-                    let (mut x, mut y, mut z) = (
-                        load8(&pos[k * 8..]),
-                        load8(&pos[np + k * 8..]),
-                        load8(&pos[2 * np + k * 8..]),
-                    );
-                    for e in st.ds[k] as usize..st.ds[k + 1] as usize {
-                        let w = state[st.dj[e] as usize];
-                        if w != 0.0 {
-                            let w = f32x8::splat(w);
-                            let d = &st.dv[e * 24..e * 24 + 24];
-                            x = w.mul_add(load8(d), x);
-                            y = w.mul_add(load8(&d[8..]), y);
-                            z = w.mul_add(load8(&d[16..]), z);
-                        }
-                    }
-                    pos[k * 8..k * 8 + 8].copy_from_slice(&x.to_array());
-                    pos[np + k * 8..np + k * 8 + 8].copy_from_slice(&y.to_array());
-                    pos[2 * np + k * 8..2 * np + k * 8 + 8].copy_from_slice(&z.to_array());
+            // deform every regression's points: pos = pos0 + Σ_j a_j Δ_j, four regressions
+            // at a time so each sparse delta block is loaded once for all four
+            let n = states.len();
+            let mut g0 = 0;
+            while g0 < n {
+                let gn = (n - g0).min(4);
+                let group = &states[g0..g0 + gn];
+                let pos = &mut work.pos[g0 * 3 * np..(g0 + gn) * 3 * np];
+                if work.wt.len() < 4 * b {
+                    work.wt.resize(4 * b, 0.0);
                 }
+                match gn {
+                    4 => deform_group::<4>(st, group, b, &mut work.wt, pos),
+                    3 => deform_group::<3>(st, group, b, &mut work.wt, pos),
+                    2 => deform_group::<2>(st, group, b, &mut work.wt, pos),
+                    _ => deform_group::<1>(st, group, b, &mut work.wt, pos),
+                }
+                g0 += gn;
+            }
+            for (r, state) in states.iter().enumerate() {
+                let pos = &work.pos[r * 3 * np..(r + 1) * 3 * np];
                 // project and sample every camera
                 let q =
                     Quat::from_xyzw(state[b], state[b + 1], state[b + 2], state[b + 3]).normalize();
@@ -329,7 +329,7 @@ impl FastModel {
                     let row = &st.bins_q[(f * nbins + bin as usize) * ps..(f * nbins + bin as usize + 1) * ps];
                     let _ = f;
                     for (a, q) in acc.chunks_exact_mut(8).zip(row.chunks_exact(8)) {
-                        let qi = i32x8::new([q[0] as i32, q[1] as i32, q[2] as i32, q[3] as i32, q[4] as i32, q[5] as i32, q[6] as i32, q[7] as i32]);
+                        let qi = i32x8::from_i16x8(i16x8::new(q.try_into().unwrap_or([0; 8])));
                         let v = f32x8::from_i32x8(qi) + load8(a);
                         a.copy_from_slice(&v.to_array());
                     }
@@ -344,6 +344,40 @@ impl FastModel {
             for state in states.iter_mut() {
                 normalize_quat(state);
             }
+        }
+    }
+}
+
+/// Deforms the stage's points for `G` regressions at once into `pos` (`G` blocks of
+/// `[axis][np]`).
+fn deform_group<const G: usize>(st: &FastStage, group: &[Vec<f32>], b: usize, wt: &mut [f32], pos: &mut [f32]) {
+    let np = st.np;
+    // weights transposed: wt[j·G + r]
+    for (r, s) in group.iter().enumerate().take(G) {
+        for j in 0..b {
+            wt[j * G + r] = s[j];
+        }
+    }
+    for k in 0..np / 8 {
+        let base = [load8(&st.pos0[k * 8..]), load8(&st.pos0[np + k * 8..]), load8(&st.pos0[2 * np + k * 8..])];
+        let mut acc = [base; G];
+        for e in st.ds[k] as usize..st.ds[k + 1] as usize {
+            let d = &st.dv[e * 24..e * 24 + 24];
+            let (dx, dy, dz) = (load8(d), load8(&d[8..]), load8(&d[16..]));
+            let j = st.dj[e] as usize;
+            let wj = &wt[j * G..j * G + G];
+            for r in 0..G {
+                let wr = f32x8::splat(wj[r]);
+                acc[r][0] = wr.mul_add(dx, acc[r][0]);
+                acc[r][1] = wr.mul_add(dy, acc[r][1]);
+                acc[r][2] = wr.mul_add(dz, acc[r][2]);
+            }
+        }
+        for (r, a) in acc.iter().enumerate() {
+            let o = r * 3 * np;
+            pos[o + k * 8..o + k * 8 + 8].copy_from_slice(&a[0].to_array());
+            pos[o + np + k * 8..o + np + k * 8 + 8].copy_from_slice(&a[1].to_array());
+            pos[o + 2 * np + k * 8..o + 2 * np + k * 8 + 8].copy_from_slice(&a[2].to_array());
         }
     }
 }
