@@ -71,7 +71,8 @@ pub struct FastModel {
 #[derive(Clone, Debug, Default)]
 pub struct Work {
     pos: Vec<f32>,
-    g: Vec<f32>,
+    /// Lane-interleaved appearance of a group of eight regressions, `[c][u][lane]`.
+    gt: Vec<f32>,
     /// Bin index per regression and fern.
     bins: Vec<u16>,
     /// Per regression, the sum of its bin outputs in a stage (P padded to 8).
@@ -233,7 +234,7 @@ impl FastModel {
     pub fn work_for(&self, batch: usize) -> Work {
         Work {
             pos: vec![0.0; 3 * self.max_np * batch.max(1)],
-            g: vec![0.0; self.cams.len() * self.max_np],
+            gt: vec![0.0; self.cams.len() * self.max_np * 8],
             bins: vec![0; batch.max(1) * self.ferns],
             acc: vec![0.0; batch.max(1) * self.dim.div_ceil(8) * 8],
             wt: vec![0.0; 4 * self.blendshapes],
@@ -252,7 +253,7 @@ impl FastModel {
         let p = self.dim;
         let n = states.len();
         if work.pos.len() < 3 * self.max_np * n
-            || work.g.len() < nc * self.max_np
+            || work.gt.len() < nc * self.max_np * 8
             || work.bins.len() < n * self.ferns
             || work.acc.len() < n * self.dim.div_ceil(8) * 8
         {
@@ -279,45 +280,47 @@ impl FastModel {
                 }
                 g0 += gn;
             }
-            for (r, state) in states.iter().enumerate() {
-                let pos = &work.pos[r * 3 * np..(r + 1) * 3 * np];
-                // project and sample every camera
-                let q =
-                    Quat::from_xyzw(state[b], state[b + 1], state[b + 2], state[b + 3]).normalize();
-                let t = Vec3::new(state[b + 4], state[b + 5], state[b + 6]);
-                let rot = Mat3::from_quat(q);
-                for (c, cam) in self.cams.iter().enumerate() {
-                    let m = cam.rot * rot;
-                    let tr = cam.rot * t + cam.trans;
-                    project_sample(
-                        pos,
-                        np,
-                        m,
-                        tr,
-                        cam,
-                        views.view(c),
-                        views.width,
-                        views.height,
-                        &mut work.g[c * np..(c + 1) * np],
-                    );
+            // Project and sample, then find every fern's bin, eight regressions at a time: the
+            // appearance is stored lane-interleaved (`gt[c][u][lane]`), so one SIMD pass over
+            // the features evaluates eight regressions.
+            let mut g0 = 0;
+            while g0 < n {
+                let gn = (n - g0).min(8);
+                for lane in 0..gn {
+                    let r = g0 + lane;
+                    let state = &states[r];
+                    let pos = &work.pos[r * 3 * np..(r + 1) * 3 * np];
+                    let q = Quat::from_xyzw(state[b], state[b + 1], state[b + 2], state[b + 3]).normalize();
+                    let t = Vec3::new(state[b + 4], state[b + 5], state[b + 6]);
+                    let rot = Mat3::from_quat(q);
+                    for (c, cam) in self.cams.iter().enumerate() {
+                        let m = cam.rot * rot;
+                        let tr = cam.rot * t + cam.trans;
+                        let out = &mut work.gt[c * np * 8..(c + 1) * np * 8];
+                        project_sample(pos, np, m, tr, cam, views.view(c), views.width, views.height, out, lane);
+                    }
                 }
-                // the bin of every fern
-                let g = &work.g[..nc * np];
-                let bins = &mut work.bins[r * self.ferns..(r + 1) * self.ferns];
-                for (f, bo) in bins.iter_mut().enumerate() {
-                    let mut bin = 0u16;
+                let gt = &work.gt[..nc * np * 8];
+                for f in 0..self.ferns {
+                    let mut bins = i32x8::splat(0);
                     for d in 0..self.depth {
                         let i = f * self.depth + d;
                         let (u, s) = (st.fu[i] as usize, st.fs[i] as usize);
                         let h = &st.planes[i * (nc + 1)..(i + 1) * (nc + 1)];
-                        let mut v = h[nc];
-                        for c in 0..nc {
-                            v += h[c] * (g[c * np + u] - g[c * np + s]);
+                        let mut v = f32x8::splat(h[nc]);
+                        for (c, &hc) in h[..nc].iter().enumerate() {
+                            let gu = load8(&gt[(c * np + u) * 8..]);
+                            let gs = load8(&gt[(c * np + s) * 8..]);
+                            v = f32x8::splat(hc).mul_add(gu - gs, v);
                         }
-                        bin |= ((v > 0.0) as u16) << d;
+                        let bit: i32x8 = bytemuck::cast(v.simd_gt(f32x8::splat(0.0)));
+                        bins |= (bit & i32x8::splat(1)) << d as i32;
                     }
-                    *bo = bin;
+                    for (lane, &bin) in bins.to_array().iter().enumerate().take(gn) {
+                        work.bins[(g0 + lane) * self.ferns + f] = bin as u16;
+                    }
                 }
+                g0 += gn;
             }
             // bin outputs, fern by fern across the batch, dequantised 8 at a time into an
             // f32 accumulator per regression
@@ -388,7 +391,7 @@ fn load8(s: &[f32]) -> f32x8 {
 }
 
 /// Transforms, projects (with distortion, at the pyramid level) and bilinearly samples `np`
-/// SoA points, 8 at a time.
+/// SoA points, 8 at a time, writing point u's value to `out[u * 8 + lane]`.
 #[allow(clippy::too_many_arguments)]
 fn project_sample(
     pos: &[f32],
@@ -400,6 +403,7 @@ fn project_sample(
     w: usize,
     h: usize,
     out: &mut [f32],
+    lane: usize,
 ) {
     let sp = f32x8::splat;
     let (m00, m01, m02) = (sp(m.x_axis.x), sp(m.y_axis.x), sp(m.z_axis.x));
@@ -448,7 +452,9 @@ fn project_sample(
         let (a, b, c, d) = (f32x8::new(a), f32x8::new(b), f32x8::new(c), f32x8::new(d));
         let top = fu.mul_add(b - a, a);
         let bot = fu.mul_add(d - c, c);
-        let val = fv.mul_add(bot - top, top);
-        out[i..i + 8].copy_from_slice(&val.to_array());
+        let val = fv.mul_add(bot - top, top).to_array();
+        for (l, v) in val.iter().enumerate() {
+            out[(i + l) * 8 + lane] = *v;
+        }
     }
 }
