@@ -326,16 +326,22 @@ impl FastModel {
             // f32 accumulator per regression
             let ps = st.pstride;
             for (r, acc) in work.acc.chunks_mut(ps).take(states.len()).enumerate() {
-                acc.fill(0.0);
                 let bins = &work.bins[r * self.ferns..(r + 1) * self.ferns];
-                for (f, &bin) in bins.iter().enumerate() {
-                    let row = &st.bins_q[(f * nbins + bin as usize) * ps..(f * nbins + bin as usize + 1) * ps];
-                    let _ = f;
-                    for (a, q) in acc.chunks_exact_mut(8).zip(row.chunks_exact(8)) {
-                        let qi = i32x8::from_i16x8(i16x8::new(q.try_into().unwrap_or([0; 8])));
-                        let v = f32x8::from_i32x8(qi) + load8(a);
-                        a.copy_from_slice(&v.to_array());
-                    }
+                let rows = bins.iter().enumerate().map(|(f, &bin)| (f * nbins + bin as usize) * ps);
+                match ps / 8 {
+                    1 => accumulate::<1>(&st.bins_q, rows, acc),
+                    2 => accumulate::<2>(&st.bins_q, rows, acc),
+                    3 => accumulate::<3>(&st.bins_q, rows, acc),
+                    4 => accumulate::<4>(&st.bins_q, rows, acc),
+                    5 => accumulate::<5>(&st.bins_q, rows, acc),
+                    6 => accumulate::<6>(&st.bins_q, rows, acc),
+                    7 => accumulate::<7>(&st.bins_q, rows, acc),
+                    8 => accumulate::<8>(&st.bins_q, rows, acc),
+                    9 => accumulate::<9>(&st.bins_q, rows, acc),
+                    10 => accumulate::<10>(&st.bins_q, rows, acc),
+                    11 => accumulate::<11>(&st.bins_q, rows, acc),
+                    12 => accumulate::<12>(&st.bins_q, rows, acc),
+                    _ => accumulate_any(&st.bins_q, rows, acc),
                 }
             }
             // the sums are in quantisation steps: scale once per variable
@@ -347,6 +353,34 @@ impl FastModel {
             for state in states.iter_mut() {
                 normalize_quat(state);
             }
+        }
+    }
+}
+
+/// Sums the i16 bin rows starting at `rows` (each `8·C` long) into `out`, keeping the
+/// running sums in registers.
+#[inline(always)]
+fn accumulate<const C: usize>(bins: &[i16], rows: impl Iterator<Item = usize>, out: &mut [f32]) {
+    let mut acc = [f32x8::splat(0.0); C];
+    for start in rows {
+        let row = &bins[start..start + 8 * C];
+        for (k, a) in acc.iter_mut().enumerate() {
+            let q: [i16; 8] = row[k * 8..k * 8 + 8].try_into().unwrap_or([0; 8]);
+            *a += f32x8::from_i32x8(i32x8::from_i16x8(i16x8::new(q)));
+        }
+    }
+    for (k, a) in acc.iter().enumerate() {
+        out[k * 8..k * 8 + 8].copy_from_slice(&a.to_array());
+    }
+}
+
+/// [`accumulate`] for rows of any length (a multiple of 8), through memory.
+fn accumulate_any(bins: &[i16], rows: impl Iterator<Item = usize>, out: &mut [f32]) {
+    out.fill(0.0);
+    let n = out.len();
+    for start in rows {
+        for (o, &q) in out.iter_mut().zip(&bins[start..start + n]) {
+            *o += q as f32;
         }
     }
 }
