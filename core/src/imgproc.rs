@@ -54,11 +54,18 @@ impl Views {
             self.data.copy_from_slice(&frame[..w * h * count]);
             return;
         }
-        for c in 0..count {
-            let src = &frame[c * width * height..(c + 1) * width * height];
-            let dst = &mut self.data[c * w * h..(c + 1) * w * h];
-            pyramid_level(src, width, height, level, dst, scratch);
+        // Views in parallel, each with its own part of the scratch space.
+        let (w1, h1) = ((width / 2).max(1), (height / 2).max(1));
+        let part = w1 * h1 + (w1 / 2).max(1) * (h1 / 2).max(1);
+        if scratch.len() < part * count {
+            scratch.resize(part * count, 0);
         }
+        use rayon::prelude::*;
+        self.data
+            .par_chunks_mut(w * h)
+            .zip(frame.par_chunks(width * height))
+            .zip(scratch.par_chunks_mut(part))
+            .for_each(|((dst, src), scr)| pyramid_level_in(src, width, height, level, dst, scr));
     }
 }
 
@@ -82,24 +89,13 @@ pub fn half(src: &[u8], w: usize, h: usize, dst: &mut [u8]) {
 }
 
 /// Level `level` (≥ 1) of one view into `dst`. Intermediate levels ping-pong between the two
-/// halves of `scratch`, which is grown once and then reused (no allocation per frame).
-fn pyramid_level(
-    src: &[u8],
-    w: usize,
-    h: usize,
-    level: u32,
-    dst: &mut [u8],
-    scratch: &mut Vec<u8>,
-) {
+/// parts of `scratch` (at least a half plus a quarter level in size).
+fn pyramid_level_in(src: &[u8], w: usize, h: usize, level: u32, dst: &mut [u8], scratch: &mut [u8]) {
     if level == 1 {
         half(src, w, h, dst);
         return;
     }
     let (w1, h1) = ((w / 2).max(1), (h / 2).max(1));
-    let need = w1 * h1 + ((w1 / 2).max(1) * (h1 / 2).max(1));
-    if scratch.len() < need {
-        scratch.resize(need, 0);
-    }
     let (a, b) = scratch.split_at_mut(w1 * h1);
     half(src, w, h, a);
     let (mut cw, mut ch) = (w1, h1);
