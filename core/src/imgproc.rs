@@ -69,28 +69,50 @@ impl Views {
     }
 }
 
-/// 2×2 box average of a GRAY8 image (odd trailing row/column dropped).
+/// 2×2 box average of a GRAY8 image (odd trailing row/column dropped). Large images are
+/// split by rows over the rayon pool.
 pub fn half(src: &[u8], w: usize, h: usize, dst: &mut [u8]) {
     let (hw, hh) = ((w / 2).max(1), (h / 2).max(1));
     if w < 2 || h < 2 {
         dst[..hw * hh].copy_from_slice(&src[..hw * hh]);
         return;
     }
-    for y in 0..hh {
+    let row = |y: usize, out: &mut [u8]| {
         let r0 = &src[2 * y * w..2 * y * w + 2 * hw];
         let r1 = &src[(2 * y + 1) * w..(2 * y + 1) * w + 2 * hw];
-        let out = &mut dst[y * hw..(y + 1) * hw];
         for (x, o) in out.iter_mut().enumerate() {
             let s =
                 r0[2 * x] as u16 + r0[2 * x + 1] as u16 + r1[2 * x] as u16 + r1[2 * x + 1] as u16;
             *o = ((s + 2) >> 2) as u8;
+        }
+    };
+    if hw * hh >= 100_000 {
+        use rayon::prelude::*;
+        dst[..hw * hh]
+            .par_chunks_mut(hw * 45)
+            .enumerate()
+            .for_each(|(k, block)| {
+                for (i, out) in block.chunks_mut(hw).enumerate() {
+                    row(k * 45 + i, out);
+                }
+            });
+    } else {
+        for (y, out) in dst[..hw * hh].chunks_mut(hw).enumerate() {
+            row(y, out);
         }
     }
 }
 
 /// Level `level` (≥ 1) of one view into `dst`. Intermediate levels ping-pong between the two
 /// parts of `scratch` (at least a half plus a quarter level in size).
-fn pyramid_level_in(src: &[u8], w: usize, h: usize, level: u32, dst: &mut [u8], scratch: &mut [u8]) {
+fn pyramid_level_in(
+    src: &[u8],
+    w: usize,
+    h: usize,
+    level: u32,
+    dst: &mut [u8],
+    scratch: &mut [u8],
+) {
     if level == 1 {
         half(src, w, h, dst);
         return;

@@ -108,7 +108,7 @@ struct SeedTables {
 }
 
 /// Metric points used for the spread (confidence).
-const SPREAD_POINTS: usize = 48;
+const SPREAD_POINTS: usize = 24;
 
 impl SeedTables {
     fn new(model: &Model, regressions: usize) -> Self {

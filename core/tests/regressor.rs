@@ -193,7 +193,10 @@ fn fast_runtime_matches_the_reference_cascade() {
         let max = diffs.iter().cloned().fold(0.0, f32::max);
         let mean = diffs.iter().sum::<f32>() / diffs.len() as f32;
         println!("fast vs reference: max {max}, mean {mean}");
-        assert!(max < 1e-3 && mean < 1e-4, "fast and reference cascades differ: max {max}, mean {mean}");
+        assert!(
+            max < 1e-3 && mean < 1e-4,
+            "fast and reference cascades differ: max {max}, mean {mean}"
+        );
     }
     // the regressions did something
     assert!(

@@ -22,6 +22,9 @@ use crate::imgproc::Views;
 pub struct FastStage {
     /// Points used, padded to a multiple of 8.
     np: usize,
+    /// Per camera, the range of points (multiples of 8) read in it: only these are projected
+    /// into that camera (others keep stale values, which meet zero coefficients).
+    ranges: Vec<(usize, usize)>,
     /// `[axis][np]`.
     pos0: Vec<f32>,
     /// Sparse deltas per chunk of 8 points: the blendshapes that move any point of chunk k
@@ -111,6 +114,12 @@ impl FastModel {
                 let u = st.points;
                 let mut local = vec![u32::MAX; u];
                 let mut used = Vec::new();
+                // the cameras each point is read in
+                let mut read_in = vec![0u8; u];
+                for f in &st.features {
+                    read_in[f.u as usize] |= f.cams;
+                    read_in[f.s as usize] |= f.cams;
+                }
                 for f in &st.features {
                     for p in [f.u as usize, f.s as usize] {
                         if local[p] == u32::MAX {
@@ -128,12 +137,37 @@ impl FastModel {
                         .map(|i| (((x >> i) & 1) << (2 * i)) | (((y >> i) & 1) << (2 * i + 1)))
                         .sum()
                 };
-                used.sort_by_key(|&p| (key(p), p));
+                // Grouped by the cameras they are read in, ordered so that every camera's points
+                // are one contiguous range when there are two cameras (only 0, both, only 1):
+                // each camera projects only its range. Then spatially.
+                let class = |m: u8| -> u32 {
+                    if nc == 2 {
+                        [3, 0, 2, 1][m as usize & 3]
+                    } else {
+                        m as u32
+                    }
+                };
+                used.sort_by_key(|&p| (class(read_in[p]), key(p), p));
                 for (l, &p) in used.iter().enumerate() {
                     local[p] = l as u32;
                 }
                 let np = used.len().div_ceil(8) * 8;
                 max_np = max_np.max(np);
+                // each camera's range of points, widened to whole groups of 8
+                let ranges: Vec<(usize, usize)> = (0..nc)
+                    .map(|c| {
+                        let idx: Vec<usize> = used
+                            .iter()
+                            .enumerate()
+                            .filter(|(_, p)| read_in[**p] & (1 << c) != 0)
+                            .map(|(l, _)| l)
+                            .collect();
+                        match (idx.first(), idx.last()) {
+                            (Some(&a), Some(&b)) => (a / 8 * 8, (b / 8 + 1) * 8),
+                            _ => (0, 0),
+                        }
+                    })
+                    .collect();
                 let mut pos0 = vec![0f32; 3 * np];
                 for (l, &p) in used.iter().enumerate() {
                     for a in 0..3 {
@@ -183,10 +217,16 @@ impl FastModel {
                 let p = model.dim();
                 let nbins = 1usize << model.settings.depth;
                 let pstride = p.div_ceil(8) * 8;
-                let mut bins_q = vec![0i16; st.features.len() / model.settings.depth.max(1) * nbins * pstride];
+                let mut bins_q =
+                    vec![0i16; st.features.len() / model.settings.depth.max(1) * nbins * pstride];
                 let mut scale = vec![1f32; pstride];
                 for (k, sc) in scale.iter_mut().enumerate().take(p) {
-                    let max = st.bins.iter().skip(k).step_by(p).fold(0f32, |m, v| m.max(v.abs()));
+                    let max = st
+                        .bins
+                        .iter()
+                        .skip(k)
+                        .step_by(p)
+                        .fold(0f32, |m, v| m.max(v.abs()));
                     if max > 0.0 {
                         *sc = max / 32767.0;
                     }
@@ -195,12 +235,14 @@ impl FastModel {
                     for b in 0..nbins {
                         for k in 0..p {
                             let v = st.bins[(f * nbins + b) * p + k] / scale[k];
-                            bins_q[(f * nbins + b) * pstride + k] = v.round().clamp(-32767.0, 32767.0) as i16;
+                            bins_q[(f * nbins + b) * pstride + k] =
+                                v.round().clamp(-32767.0, 32767.0) as i16;
                         }
                     }
                 }
                 FastStage {
                     np,
+                    ranges,
                     pos0,
                     ds,
                     dj,
@@ -250,7 +292,6 @@ impl FastModel {
         let b = self.blendshapes;
         let nc = self.cams.len();
         let nbins = 1usize << self.depth;
-        let p = self.dim;
         let n = states.len();
         if work.pos.len() < 3 * self.max_np * n
             || work.gt.len() < nc * self.max_np * 8
@@ -290,14 +331,27 @@ impl FastModel {
                     let r = g0 + lane;
                     let state = &states[r];
                     let pos = &work.pos[r * 3 * np..(r + 1) * 3 * np];
-                    let q = Quat::from_xyzw(state[b], state[b + 1], state[b + 2], state[b + 3]).normalize();
+                    let q = Quat::from_xyzw(state[b], state[b + 1], state[b + 2], state[b + 3])
+                        .normalize();
                     let t = Vec3::new(state[b + 4], state[b + 5], state[b + 6]);
                     let rot = Mat3::from_quat(q);
                     for (c, cam) in self.cams.iter().enumerate() {
                         let m = cam.rot * rot;
                         let tr = cam.rot * t + cam.trans;
                         let out = &mut work.gt[c * np * 8..(c + 1) * np * 8];
-                        project_sample(pos, np, m, tr, cam, views.view(c), views.width, views.height, out, lane);
+                        project_sample(
+                            pos,
+                            np,
+                            st.ranges[c],
+                            m,
+                            tr,
+                            cam,
+                            views.view(c),
+                            views.width,
+                            views.height,
+                            out,
+                            lane,
+                        );
                     }
                 }
                 let gt = &work.gt[..nc * np * 8];
@@ -327,7 +381,10 @@ impl FastModel {
             let ps = st.pstride;
             for (r, acc) in work.acc.chunks_mut(ps).take(states.len()).enumerate() {
                 let bins = &work.bins[r * self.ferns..(r + 1) * self.ferns];
-                let rows = bins.iter().enumerate().map(|(f, &bin)| (f * nbins + bin as usize) * ps);
+                let rows = bins
+                    .iter()
+                    .enumerate()
+                    .map(|(f, &bin)| (f * nbins + bin as usize) * ps);
                 match ps / 8 {
                     1 => accumulate::<1>(&st.bins_q, rows, acc),
                     2 => accumulate::<2>(&st.bins_q, rows, acc),
@@ -387,7 +444,13 @@ fn accumulate_any(bins: &[i16], rows: impl Iterator<Item = usize>, out: &mut [f3
 
 /// Deforms the stage's points for `G` regressions at once into `pos` (`G` blocks of
 /// `[axis][np]`).
-fn deform_group<const G: usize>(st: &FastStage, group: &[Vec<f32>], b: usize, wt: &mut [f32], pos: &mut [f32]) {
+fn deform_group<const G: usize>(
+    st: &FastStage,
+    group: &[Vec<f32>],
+    b: usize,
+    wt: &mut [f32],
+    pos: &mut [f32],
+) {
     let np = st.np;
     // weights transposed: wt[j·G + r]
     for (r, s) in group.iter().enumerate().take(G) {
@@ -396,7 +459,11 @@ fn deform_group<const G: usize>(st: &FastStage, group: &[Vec<f32>], b: usize, wt
         }
     }
     for k in 0..np / 8 {
-        let base = [load8(&st.pos0[k * 8..]), load8(&st.pos0[np + k * 8..]), load8(&st.pos0[2 * np + k * 8..])];
+        let base = [
+            load8(&st.pos0[k * 8..]),
+            load8(&st.pos0[np + k * 8..]),
+            load8(&st.pos0[2 * np + k * 8..]),
+        ];
         let mut acc = [base; G];
         for e in st.ds[k] as usize..st.ds[k + 1] as usize {
             let d = &st.dv[e * 24..e * 24 + 24];
@@ -430,6 +497,7 @@ fn load8(s: &[f32]) -> f32x8 {
 fn project_sample(
     pos: &[f32],
     np: usize,
+    range: (usize, usize),
     m: Mat3,
     t: Vec3,
     k: &LevelCam,
@@ -449,7 +517,7 @@ fn project_sample(
     let (xmax, ymax) = (sp(w as f32 - 1.001), sp(h as f32 - 1.001));
     let (zero, one, two, eps) = (sp(0.0), sp(1.0), sp(2.0), sp(1e-3));
     let load = |s: &[f32]| f32x8::new(s[..8].try_into().unwrap_or([0.0; 8]));
-    for i in (0..np).step_by(8) {
+    for i in (range.0..range.1).step_by(8) {
         let (px, py, pz) = (
             load(&pos[i..]),
             load(&pos[np + i..]),
