@@ -84,6 +84,11 @@ pub struct TrainSettings {
     pub min_foreshortening: f32,
     /// |V|: sparse points for expression and transform similarity.
     pub metric_points: usize,
+    /// When > 0, a multi-dimensional split hyperplane (through |C′| random samples, Eq. 5)
+    /// is redrawn until its normal lies within this angle (degrees) of the feature's
+    /// foreshortening vector α_u. 0 accepts any hyperplane.
+    #[serde(default)]
+    pub plane_cone_deg: f32,
     pub seed: u64,
 }
 
@@ -101,6 +106,7 @@ impl Default for TrainSettings {
             shrinkage: 1.0,
             min_foreshortening: 0.1,
             metric_points: 128,
+            plane_cone_deg: 0.0,
             seed: 1,
         }
     }

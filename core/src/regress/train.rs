@@ -386,15 +386,22 @@ pub fn train(
                         values[j * k + i] = gu[j] - gs[j];
                     }
                 }
-                // Eq. 5: a hyperplane through k random samples (retried while degenerate).
+                // Eq. 5: a hyperplane through k random samples (retried while degenerate, and,
+                // with a cone set, while its normal is further than the cone from α_u).
+                let alpha: Vec<f32> = cam_list.iter().map(|&cam| stage.foreshortening[c.u as usize * nc + cam]).collect();
+                let alen = alpha.iter().map(|a| a * a).sum::<f32>().sqrt().max(1e-6);
+                let min_cos = if settings.plane_cone_deg > 0.0 && k > 1 { settings.plane_cone_deg.to_radians().cos() } else { -1.0 };
                 let mut plane = None;
-                for _ in 0..32 {
+                for _ in 0..64 {
                     let picks = srng.distinct(m, k);
                     let pr: Vec<&[f32]> =
                         picks.iter().map(|&p| &values[p * k..(p + 1) * k]).collect();
                     if let Some(h) = hyperplane::through_points(&pr) {
-                        plane = Some(h);
-                        break;
+                        let cos = h[..k].iter().zip(&alpha).map(|(a, b)| a * b).sum::<f32>().abs() / alen;
+                        if cos >= min_cos {
+                            plane = Some(h);
+                            break;
+                        }
                     }
                 }
                 // Degenerate features (e.g. constant): split the first dimension at its mean.

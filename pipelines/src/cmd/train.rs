@@ -134,6 +134,10 @@ pub struct RegressorArgs {
     /// Feature pairs lie within this distance on the neutral, mm.
     #[arg(long, default_value_t = 10.0)]
     pub pair_radius_mm: f32,
+    /// Redraw multi-view split hyperplanes until their normal is within this angle of the
+    /// foreshortening vector (degrees; 0 = any).
+    #[arg(long, default_value_t = 0.0)]
+    pub plane_cone_deg: f32,
 }
 
 impl RegressorArgs {
@@ -146,6 +150,7 @@ impl RegressorArgs {
             sample_level: self.level,
             features: self.features,
             pair_radius_mm: self.pair_radius_mm,
+            plane_cone_deg: self.plane_cone_deg,
             seed,
             ..TrainSettings::default()
         };
