@@ -30,12 +30,15 @@ impl Default for FilterSettings {
     }
 }
 
-/// The causal temporal filter. History is a fixed ring: no allocation per frame once full.
+/// The causal temporal filter. History is a fixed ring of reused states: no allocation per
+/// frame once it has filled, including after a reset.
 #[derive(Clone, Debug)]
 pub struct TemporalFilter {
     settings: FilterSettings,
     /// Most recent first.
     history: std::collections::VecDeque<FaceState>,
+    /// States freed by a reset, reused as the history refills.
+    spare: Vec<FaceState>,
     time_weights: Vec<f32>,
     out: FaceState,
 }
@@ -60,6 +63,7 @@ impl TemporalFilter {
         TemporalFilter {
             settings,
             history: std::collections::VecDeque::with_capacity(k + 2),
+            spare: Vec::with_capacity(k + 2),
             time_weights,
             out: FaceState::neutral(0),
         }
@@ -71,7 +75,7 @@ impl TemporalFilter {
 
     /// Forgets the history (after a loss of tracking, the filter restarts).
     pub fn reset(&mut self) {
-        self.history.clear();
+        self.spare.extend(self.history.drain(..));
     }
 
     /// Filters the next state.
@@ -81,15 +85,23 @@ impl TemporalFilter {
             .front()
             .is_some_and(|h| h.weights.len() != s.weights.len())
         {
-            self.history.clear();
+            self.reset();
+        }
+        if self.history.is_empty() {
+            // First frame (or the first after a reset): make the whole ring at once, so the
+            // frames that refill it allocate nothing.
+            while self.spare.len() < self.time_weights.len() {
+                self.spare.push(s.clone());
+            }
         }
         if self.history.len() == self.time_weights.len() {
             if let Some(mut old) = self.history.pop_back() {
-                old.weights.clone_from(&s.weights);
-                old.rotation = s.rotation;
-                old.translation = s.translation;
+                old.clone_from(s);
                 self.history.push_front(old);
             }
+        } else if let Some(mut old) = self.spare.pop() {
+            old.clone_from(s);
+            self.history.push_front(old);
         } else {
             self.history.push_front(s.clone());
         }

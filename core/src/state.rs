@@ -21,13 +21,30 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use crate::{Error, Result};
 
 /// A face state: blend weights and the rig transform.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Debug, PartialEq)]
 pub struct FaceState {
     pub weights: Vec<f32>,
     /// Unit quaternion, head → rig.
     pub rotation: Quat,
     /// mm.
     pub translation: Vec3,
+}
+
+impl Clone for FaceState {
+    fn clone(&self) -> Self {
+        FaceState {
+            weights: self.weights.clone(),
+            rotation: self.rotation,
+            translation: self.translation,
+        }
+    }
+
+    /// Reuses the weight buffer (the derived `clone_from` would reallocate it).
+    fn clone_from(&mut self, source: &Self) {
+        self.weights.clone_from(&source.weights);
+        self.rotation = source.rotation;
+        self.translation = source.translation;
+    }
 }
 
 impl FaceState {
@@ -67,6 +84,16 @@ impl FaceState {
             rotation: q.normalize(),
             translation: Vec3::new(v[b + 4], v[b + 5], v[b + 6]),
         }
+    }
+
+    /// [`Self::from_flat`] into an existing state, reusing its weight buffer (no allocation
+    /// when the blendshape count is unchanged).
+    pub fn set_from_flat(&mut self, v: &[f32]) {
+        let b = v.len() - 7;
+        self.weights.clear();
+        self.weights.extend_from_slice(&v[..b]);
+        self.rotation = Quat::from_xyzw(v[b], v[b + 1], v[b + 2], v[b + 3]).normalize();
+        self.translation = Vec3::new(v[b + 4], v[b + 5], v[b + 6]);
     }
 }
 

@@ -79,7 +79,13 @@ pub struct Tracker {
     fast: FastModel,
     level: u32,
     settings: TrackSettings,
-    prev: Option<FaceState>,
+    /// The previous solution; meaningful only while `has_prev`.
+    prev: FaceState,
+    has_prev: bool,
+    /// Neutral at identity: the seed of a first frame or a frame after a reset.
+    neutral: FaceState,
+    /// The latest frame's result, overwritten in place by every frame.
+    result: TrackResult,
     views: Views,
     pyr_scratch: Vec<u8>,
     states: Vec<Vec<f32>>,
@@ -187,7 +193,15 @@ impl Tracker {
             fast,
             level: model.settings.sample_level,
             settings,
-            prev: None,
+            prev: FaceState::neutral(model.blendshapes.len()),
+            has_prev: false,
+            neutral: FaceState::neutral(model.blendshapes.len()),
+            result: TrackResult {
+                state: FaceState::neutral(model.blendshapes.len()),
+                confidence: 0.0,
+                tracking: false,
+                spread_mm: 0.0,
+            },
             views: Views::default(),
             pyr_scratch: Vec::new(),
             seeds: SeedTables::new(&model, n.max(1)),
@@ -213,11 +227,14 @@ impl Tracker {
 
     /// Forgets the previous solution: the next frame starts from neutral at identity.
     pub fn reset(&mut self) {
-        self.prev = None;
+        self.has_prev = false;
     }
 
     /// Tracks one full-resolution stacked frame (views × width × height bytes, GRAY8).
-    pub fn track_frame(&mut self, frame: &[u8]) -> Result<TrackResult> {
+    ///
+    /// The result lives in the tracker and is overwritten by the next frame; clone it to
+    /// keep it. In the steady state a frame allocates nothing.
+    pub fn track_frame(&mut self, frame: &[u8]) -> Result<&TrackResult> {
         let (w, h) = self.model.cameras.view_size();
         let (w, h) = (w as usize, h as usize);
         let c = self.model.views();
@@ -232,22 +249,19 @@ impl Tracker {
         }
         let mut views = std::mem::take(&mut self.views);
         views.downsample_from(frame, w, h, c, self.level, &mut self.pyr_scratch);
-        let r = self.track_views(&views);
+        self.track_views(&views);
         self.views = views;
-        Ok(r)
+        Ok(&self.result)
     }
 
-    /// Tracks a frame already at the model's sampling level.
-    pub fn track_views(&mut self, views: &Views) -> TrackResult {
+    /// Tracks a frame already at the model's sampling level (see [`Self::track_frame`]).
+    pub fn track_views(&mut self, views: &Views) -> &TrackResult {
         let model = &*self.model;
         let b = model.blendshapes.len();
-        let neutral;
-        let prev = match &self.prev {
-            Some(p) => p,
-            None => {
-                neutral = FaceState::neutral(b);
-                &neutral
-            }
+        let prev = if self.has_prev {
+            &self.prev
+        } else {
+            &self.neutral
         };
         let nv = model.metric.points.len();
         let st = &mut self.seeds;
@@ -360,20 +374,18 @@ impl Tracker {
                 / kp.max(1) as f32;
         }
         let spread = spread / n as f32;
-        let state = FaceState::from_flat(&self.mean);
+        self.result.state.set_from_flat(&self.mean);
         let confidence = (-spread / self.settings.spread_scale_mm).exp();
-        let tracking = confidence >= self.settings.min_confidence && self.in_range(&state);
-        match (&mut self.prev, tracking) {
-            (Some(p), true) => p.clone_from(&state),
-            (p, true) => *p = Some(state.clone()),
-            (p, false) => *p = None,
+        let tracking =
+            confidence >= self.settings.min_confidence && self.in_range(&self.result.state);
+        self.result.confidence = confidence;
+        self.result.tracking = tracking;
+        self.result.spread_mm = spread;
+        self.has_prev = tracking;
+        if tracking {
+            self.prev.clone_from(&self.result.state);
         }
-        TrackResult {
-            state,
-            confidence,
-            tracking,
-            spread_mm: spread,
-        }
+        &self.result
     }
 
     fn in_range(&self, s: &FaceState) -> bool {

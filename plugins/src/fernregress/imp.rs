@@ -860,7 +860,8 @@ impl FernRegress {
         }
 
         let t0 = Instant::now();
-        let result = st.tracker.track_frame(pixels);
+        // The element owns its copy: the tracker overwrites its result on the next frame.
+        let result = st.tracker.track_frame(pixels).cloned();
         let elapsed = t0.elapsed();
         drop(frame);
         let mut res = match result {
