@@ -38,7 +38,8 @@ pub enum FeatureKind {
     /// dimension per camera that sees both; split by a hyperplane.
     Multiview,
     /// The baseline of §4.1.1: one-dimensional pixel differences from single cameras, the
-    /// pool stacked over all cameras; ordinary 1-D ferns.
+    /// pool stacked over all cameras (the same point pairs as `Multiview`, once per camera
+    /// that sees them); ordinary 1-D ferns.
     Stacked,
 }
 

@@ -50,9 +50,14 @@ impl TrainProgress {
 }
 
 /// The candidate feature pool of a stage (§4.1.2): point pairs within `radius` mm on the
-/// neutral. Multi-view: the two points have the same (non-empty) visibility; one candidate
+/// neutral whose two points have the same (non-empty) visibility. Multi-view: one candidate
 /// per pair using all those cameras (rows are points). Stacked: one candidate per pair and
-/// camera that sees both (rows are `u·C + c`).
+/// camera that sees it (rows are `u·C + c`).
+///
+/// Both kinds draw from the same point pairs, so the features experiment compares only the
+/// feature type (a |C′|-dimensional difference split by a hyperplane, against |C′| separate
+/// 1-D differences), as the paper's comparison in §4.1.1 does. The stacked pool is |C′|
+/// times larger per pair, which is why it trains slower.
 pub fn candidates(
     pos: &[Vec3],
     vis: &[u8],
@@ -80,8 +85,11 @@ pub fn candidates(
                     }
                 }
                 FeatureKind::Stacked => {
+                    if vis[u] != vis[s] {
+                        continue;
+                    }
                     for c in 0..nc {
-                        if vis[u] & vis[s] & (1 << c) != 0 {
+                        if vis[u] & (1 << c) != 0 {
                             out.push(Candidate {
                                 ru: (u * nc + c) as u32,
                                 rs: (s * nc + c) as u32,
@@ -388,16 +396,29 @@ pub fn train(
                 }
                 // Eq. 5: a hyperplane through k random samples (retried while degenerate, and,
                 // with a cone set, while its normal is further than the cone from α_u).
-                let alpha: Vec<f32> = cam_list.iter().map(|&cam| stage.foreshortening[c.u as usize * nc + cam]).collect();
+                let alpha: Vec<f32> = cam_list
+                    .iter()
+                    .map(|&cam| stage.foreshortening[c.u as usize * nc + cam])
+                    .collect();
                 let alen = alpha.iter().map(|a| a * a).sum::<f32>().sqrt().max(1e-6);
-                let min_cos = if settings.plane_cone_deg > 0.0 && k > 1 { settings.plane_cone_deg.to_radians().cos() } else { -1.0 };
+                let min_cos = if settings.plane_cone_deg > 0.0 && k > 1 {
+                    settings.plane_cone_deg.to_radians().cos()
+                } else {
+                    -1.0
+                };
                 let mut plane = None;
                 for _ in 0..64 {
                     let picks = srng.distinct(m, k);
                     let pr: Vec<&[f32]> =
                         picks.iter().map(|&p| &values[p * k..(p + 1) * k]).collect();
                     if let Some(h) = hyperplane::through_points(&pr) {
-                        let cos = h[..k].iter().zip(&alpha).map(|(a, b)| a * b).sum::<f32>().abs() / alen;
+                        let cos = h[..k]
+                            .iter()
+                            .zip(&alpha)
+                            .map(|(a, b)| a * b)
+                            .sum::<f32>()
+                            .abs()
+                            / alen;
                         if cos >= min_cos {
                             plane = Some(h);
                             break;
@@ -527,8 +548,8 @@ mod tests {
         assert_eq!(md.len(), 1);
         assert_eq!((md[0].u, md[0].s, md[0].cams), (0, 1, 0b11));
         let st = candidates(&pos, &vis, FeatureKind::Stacked, 10.0, 2);
-        // (0,1) in both cameras, (0,3) and (1,3) in camera 0
-        assert_eq!(st.len(), 4);
+        // the same pair (0,1), once per camera
+        assert_eq!(st.len(), 2);
         assert!(st.iter().all(|c| c.cams.count_ones() == 1));
         assert!(st.iter().any(|c| c.u == 0
             && c.s == 1
