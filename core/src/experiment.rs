@@ -4,9 +4,10 @@
 //!
 //! - `mono-vs-stereo` (Fig. 5): mono-front against helmet-wide stereo, `basic` design, on a
 //!   shake performance (`seed=N`) and a depth performance (`depth=N`).
-//! - `baselines` (Fig. 8): helmet-narrow, helmet-wide and helmet-oblique.
+//! - `baselines` (Fig. 8): helmet-narrow, helmet-wide and helmet-oblique, on two shake
+//!   performances (`seed=1`, `seed=2`).
 //! - `features` (§4.1.1): multi-dimensional ferns against the stacked 1-D baseline, on
-//!   helmet-wide.
+//!   helmet-wide, on the same two shake performances.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -70,14 +71,14 @@ impl Experiment {
                     v("wide", "helmet-wide", md),
                     v("oblique", "helmet-oblique", md),
                 ],
-                vec!["seed=1".into()],
+                vec!["seed=1".into(), "seed=2".into()],
             ),
             "features" => (
                 vec![
                     v("multiview", "helmet-wide", md),
                     v("stacked", "helmet-wide", FeatureKind::Stacked),
                 ],
-                vec!["seed=1".into()],
+                vec!["seed=1".into(), "seed=2".into()],
             ),
             _ => {
                 return Err(Error::invalid(
