@@ -204,14 +204,7 @@ pub fn run(a: DemoArgs) -> CliResult {
     };
     let result = run_pipeline(&pipeline, Duration::from_secs(10), &mut on_msg);
     let secs = start.elapsed().as_secs_f64();
-    let reported = {
-        let mut q = gst::query::Latency::new();
-        if pipeline.query(&mut q) {
-            q.result().1.mseconds() as f64
-        } else {
-            f64::NAN
-        }
-    };
+    // `reported` was queried while the pipeline played (a stopped pipeline answers 0).
     result?;
     stats.summary(secs, reported);
     Ok(())
