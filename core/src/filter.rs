@@ -94,17 +94,15 @@ impl TemporalFilter {
                 self.spare.push(s.clone());
             }
         }
-        if self.history.len() == self.time_weights.len() {
-            if let Some(mut old) = self.history.pop_back() {
-                old.clone_from(s);
-                self.history.push_front(old);
-            }
-        } else if let Some(mut old) = self.spare.pop() {
-            old.clone_from(s);
-            self.history.push_front(old);
+        // The oldest state once the ring is full, a spare one while it fills.
+        let reused = if self.history.len() == self.time_weights.len() {
+            self.history.pop_back()
         } else {
-            self.history.push_front(s.clone());
-        }
+            self.spare.pop()
+        };
+        let mut slot = reused.unwrap_or_else(|| s.clone());
+        slot.clone_from(s);
+        self.history.push_front(slot);
         let cur = &self.history[0];
         // transform: half-Gaussian
         let (mut q, mut t, mut wsum) = (Quat::from_xyzw(0.0, 0.0, 0.0, 0.0), Vec3::ZERO, 0.0);

@@ -77,13 +77,9 @@ impl FaceState {
 
     /// Reads a flat vector (see [`Self::to_flat`]); the quaternion is normalised.
     pub fn from_flat(v: &[f32]) -> Self {
-        let b = v.len() - 7;
-        let q = Quat::from_xyzw(v[b], v[b + 1], v[b + 2], v[b + 3]);
-        FaceState {
-            weights: v[..b].to_vec(),
-            rotation: q.normalize(),
-            translation: Vec3::new(v[b + 4], v[b + 5], v[b + 6]),
-        }
+        let mut s = FaceState::neutral(0);
+        s.set_from_flat(v);
+        s
     }
 
     /// [`Self::from_flat`] into an existing state, reusing its weight buffer (no allocation
