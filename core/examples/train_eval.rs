@@ -5,7 +5,7 @@ use ferncap_core::dataset::design::{Design, render_training_set};
 use ferncap_core::dataset::performance::{Performance, PerformanceSpec};
 use ferncap_core::eval::evaluate;
 use ferncap_core::filter::FilterSettings;
-use ferncap_core::regress::{ShakeRange, TrainSettings, train::train};
+use ferncap_core::regress::{TrainSettings, train::train};
 use ferncap_core::render::{Lighting, RenderSettings};
 use ferncap_core::rig::Rig;
 use ferncap_core::track::TrackSettings;
@@ -42,11 +42,7 @@ fn main() {
     )
     .unwrap();
     let t_render = t0.elapsed().as_secs_f64();
-    let shake = ShakeRange {
-        rotation_deg: design.rotation_deg,
-        lateral_mm: design.lateral_mm,
-        depth_mm: design.depth_mm,
-    };
+    let shake = design.shake();
     let t1 = Instant::now();
     let model = train(&rig, &cams, &set, &s, shake, &|_| {}).unwrap();
     let t_train = t1.elapsed().as_secs_f64();

@@ -20,7 +20,7 @@ use crate::dataset::performance::{Performance, PerformanceSpec};
 use crate::eval::{EvalReport, evaluate};
 use crate::filter::FilterSettings;
 use crate::regress::train::train;
-use crate::regress::{FeatureKind, ShakeRange, TrainSettings};
+use crate::regress::{FeatureKind, TrainSettings};
 use crate::render::{Lighting, RenderSettings};
 use crate::rig::Rig;
 use crate::track::TrackSettings;
@@ -162,11 +162,7 @@ pub fn run(
                 &|_, _| {},
             )?;
             let render_seconds = t0.elapsed().as_secs_f64();
-            let shake = ShakeRange {
-                rotation_deg: design.rotation_deg,
-                lateral_mm: design.lateral_mm,
-                depth_mm: design.depth_mm,
-            };
+            let shake = design.shake();
             let t1 = Instant::now();
             let model = Arc::new(train(rig, &cams, &set, &settings, shake, &|_| {})?);
             let train_seconds = t1.elapsed().as_secs_f64();

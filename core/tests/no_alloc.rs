@@ -11,8 +11,8 @@ use ferncap_core::camera::CameraRig;
 use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
 use ferncap_core::dataset::performance::{Performance, PerformanceSpec};
 use ferncap_core::filter::{FilterSettings, TemporalFilter};
+use ferncap_core::regress::TrainSettings;
 use ferncap_core::regress::train::train;
-use ferncap_core::regress::{ShakeRange, TrainSettings};
 use ferncap_core::render::{Lighting, RenderSettings, Renderer};
 use ferncap_core::rig::{DeformedMesh, Rig};
 use ferncap_core::track::{TrackSettings, Tracker};
@@ -66,11 +66,7 @@ fn tracking_allocates_nothing_per_frame() {
         &|_, _| {},
     )
     .unwrap();
-    let shake = ShakeRange {
-        rotation_deg: design.rotation_deg,
-        lateral_mm: design.lateral_mm,
-        depth_mm: design.depth_mm,
-    };
+    let shake = design.shake();
     let model = Arc::new(train(&rig, &cams, &set, &settings, shake, &|_| {}).unwrap());
 
     // A short test performance, rendered up front.

@@ -12,7 +12,7 @@ use ferncap_core::imgproc::Views;
 use ferncap_core::regress::cascade::{Compiled, Scratch, run};
 use ferncap_core::regress::runtime::FastModel;
 use ferncap_core::regress::train::train;
-use ferncap_core::regress::{Model, ShakeRange, TrainSettings, model_file};
+use ferncap_core::regress::{Model, TrainSettings, model_file};
 use ferncap_core::render::{Lighting, RenderSettings};
 use ferncap_core::rig::Rig;
 use ferncap_core::state::FaceState;
@@ -56,11 +56,7 @@ fn model() -> Arc<Model> {
                 &|_, _| {},
             )
             .unwrap();
-            let shake = ShakeRange {
-                rotation_deg: d.rotation_deg,
-                lateral_mm: d.lateral_mm,
-                depth_mm: d.depth_mm,
-            };
+            let shake = d.shake();
             Arc::new(train(rig, &cams, &set, &s, shake, &|_| {}).unwrap())
         })
         .clone()

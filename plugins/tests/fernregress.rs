@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use ferncap_core::camera::CameraRig;
 use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
 use ferncap_core::regress::train::train;
-use ferncap_core::regress::{Model, ShakeRange, TrainSettings, model_file};
+use ferncap_core::regress::{Model, TrainSettings, model_file};
 use ferncap_core::render::{Lighting, RenderSettings, Renderer};
 use ferncap_core::rig::Rig;
 use ferncap_core::state::{FaceState, StateRecord};
@@ -60,11 +60,7 @@ fn fixture() -> &'static Fixture {
             &|_, _| {},
         )
         .unwrap();
-        let shake = ShakeRange {
-            rotation_deg: design.rotation_deg,
-            lateral_mm: design.lateral_mm,
-            depth_mm: design.depth_mm,
-        };
+        let shake = design.shake();
         let model = train(rig, &cams, &set, &settings, shake, &|_| {}).unwrap();
         // Cargo's scratch folder for integration tests: overwritten by every run.
         let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("fernregress-test-model.ferns");

@@ -83,6 +83,16 @@ pub struct Design {
 }
 
 impl Design {
+    /// The shake range this design samples its rig transforms in (the trained range that
+    /// tracking checks states against).
+    pub fn shake(&self) -> crate::regress::ShakeRange {
+        crate::regress::ShakeRange {
+            rotation_deg: self.rotation_deg,
+            lateral_mm: self.lateral_mm,
+            depth_mm: self.depth_mm,
+        }
+    }
+
     /// The defaults of a kind: basic NV = 72; lit NI = 20; extended NC = 100.
     pub fn new(kind: DesignKind) -> Self {
         Design {

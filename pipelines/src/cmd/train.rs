@@ -8,7 +8,7 @@ use ferncap_core::camera::CameraRig;
 use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
 use ferncap_core::regress::model_file;
 use ferncap_core::regress::train::train;
-use ferncap_core::regress::{FeatureKind, ShakeRange, TrainSettings};
+use ferncap_core::regress::{FeatureKind, TrainSettings};
 use ferncap_core::render::RenderSettings;
 use ferncap_core::rig::Rig;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -412,11 +412,7 @@ fn run_direct(a: TrainArgs, design: Design, settings: TrainSettings) -> CliResul
     )?;
     pb.finish();
     let render_s = t0.elapsed().as_secs_f64();
-    let shake = ShakeRange {
-        rotation_deg: design.rotation_deg,
-        lateral_mm: design.lateral_mm,
-        depth_mm: design.depth_mm,
-    };
+    let shake = design.shake();
     let total = (settings.stages * settings.ferns) as u64;
     let pb = bar(total, "train");
     let t1 = Instant::now();
