@@ -14,6 +14,14 @@ pub const STATE_CAPS: &str = "application/x-ferncap-state";
 /// bottom (`height` is views × view height).
 pub const VIEWS_FIELD: &str = "ferncap-views";
 
+/// Template caps of camera views and stacked multi-view frames: GRAY8 of any size and
+/// framerate.
+pub fn gray8_caps() -> gst::Caps {
+    gst_video::VideoCapsBuilder::new()
+        .format(gst_video::VideoFormat::Gray8)
+        .build()
+}
+
 /// Name of the custom meta carrying the true face state of a rendered frame.
 pub const TRUTH_META: &str = "FerncapTruthMeta";
 

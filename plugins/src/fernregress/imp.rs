@@ -532,9 +532,7 @@ impl ElementImpl for FernRegress {
 
     fn pad_templates() -> &'static [gst::PadTemplate] {
         static PAD_TEMPLATES: LazyLock<Vec<gst::PadTemplate>> = LazyLock::new(|| {
-            let sink = gst_video::VideoCapsBuilder::new()
-                .format(gst_video::VideoFormat::Gray8)
-                .build();
+            let sink = common::gray8_caps();
             let src = gst::Caps::builder(common::STATE_CAPS).build();
             let mut templates = Vec::new();
             for (name, dir, caps) in [

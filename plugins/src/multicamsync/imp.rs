@@ -510,19 +510,9 @@ impl ElementImpl for MultiCamSync {
 
     fn pad_templates() -> &'static [gst::PadTemplate] {
         static TEMPLATES: LazyLock<Vec<gst::PadTemplate>> = LazyLock::new(|| {
-            let any_fps =
-                gst::FractionRange::new(gst::Fraction::new(0, 1), gst::Fraction::new(i32::MAX, 1));
-            let sink_caps = gst::Caps::builder("video/x-raw")
-                .field("format", "GRAY8")
-                .field("width", gst::IntRange::new(1, i32::MAX))
-                .field("height", gst::IntRange::new(1, i32::MAX))
-                .field("framerate", any_fps)
-                .build();
-            let src_caps = gst::Caps::builder("video/x-raw")
-                .field("format", "GRAY8")
-                .field("width", gst::IntRange::new(1, i32::MAX))
-                .field("height", gst::IntRange::new(1, i32::MAX))
-                .field("framerate", any_fps)
+            let sink_caps = common::gray8_caps();
+            let src_caps = gst_video::VideoCapsBuilder::new()
+                .format(gst_video::VideoFormat::Gray8)
                 .field(common::VIEWS_FIELD, gst::IntRange::new(1, i32::MAX))
                 .build();
             let mut templates = Vec::new();

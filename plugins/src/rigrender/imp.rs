@@ -574,7 +574,7 @@ impl ElementImpl for RigRender {
                 "src",
                 gst::PadDirection::Src,
                 gst::PadPresence::Always,
-                &template_caps(),
+                &common::gray8_caps(),
             ) {
                 Ok(t) => vec![t],
                 Err(e) => {
@@ -585,19 +585,6 @@ impl ElementImpl for RigRender {
         });
         PAD_TEMPLATES.as_ref()
     }
-}
-
-/// Stacked GRAY8 frames of any size.
-fn template_caps() -> gst::Caps {
-    gst::Caps::builder("video/x-raw")
-        .field("format", "GRAY8")
-        .field("width", gst::IntRange::new(1, i32::MAX))
-        .field("height", gst::IntRange::new(1, i32::MAX))
-        .field(
-            "framerate",
-            gst::FractionRange::new(gst::Fraction::new(0, 1), gst::Fraction::new(i32::MAX, 1)),
-        )
-        .build()
 }
 
 /// A state-change error for bad settings.
@@ -998,7 +985,7 @@ impl BaseSrcImpl for RigRender {
     }
 
     fn caps(&self, filter: Option<&gst::Caps>) -> Option<gst::Caps> {
-        let caps = lock(&self.caps).clone().unwrap_or_else(template_caps);
+        let caps = lock(&self.caps).clone().unwrap_or_else(common::gray8_caps);
         Some(match filter {
             Some(f) => f.intersect_with_mode(&caps, gst::CapsIntersectMode::First),
             None => caps,
