@@ -308,9 +308,97 @@ impl TrainDoneInfo {
     }
 }
 
+/// Why a buffer is not a state line.
+pub fn parse_state_buffer(data: &[u8]) -> Result<StateRecord, String> {
+    let text = std::str::from_utf8(data).map_err(|e| {
+        format!(
+            "not UTF-8 text (invalid byte at offset {})",
+            e.valid_up_to()
+        )
+    })?;
+    let line = text.trim();
+    if line.is_empty() {
+        return Err("empty (no JSON state line)".to_string());
+    }
+    let lines = line.lines().filter(|l| !l.trim().is_empty()).count();
+    if lines > 1 {
+        return Err(format!(
+            "holds {lines} lines; each {STATE_CAPS} buffer must hold one JSON state line"
+        ));
+    }
+    let rec = StateRecord::from_line(line).map_err(|e| e.to_string())?;
+    let q = rec.rotation;
+    let norm2: f32 = q.iter().map(|v| v * v).sum();
+    if norm2 < 1e-12 {
+        return Err(format!(
+            "frame {} has a zero rotation quaternion {:?}",
+            rec.frame, rec.rotation
+        ));
+    }
+    Ok(rec)
+}
+
+/// The first characters of a buffer's text, escaped, for an error message.
+pub fn summarize_buffer(data: &[u8]) -> String {
+    const MAX: usize = 120;
+    let text = String::from_utf8_lossy(data);
+    let short: String = text.chars().take(MAX).collect();
+    let more = if text.chars().nth(MAX).is_some() {
+        "…"
+    } else {
+        ""
+    };
+    format!("{} bytes: \"{}{more}\"", data.len(), short.escape_debug())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn summaries_are_short_and_escaped() {
+        assert_eq!(summarize_buffer(b"ab\n"), "3 bytes: \"ab\\n\"");
+        let long = "x".repeat(500);
+        let s = summarize_buffer(long.as_bytes());
+        assert!(s.starts_with("500 bytes: ") && s.ends_with("…\"") && s.len() < 140);
+    }
+
+    #[test]
+    fn parse_state_buffer_explains_bad_buffers() {
+        let good = StateRecord {
+            frame: 3,
+            pts_ns: None,
+            weights: vec![("jawOpen".into(), 0.5)],
+            rotation: [0.0, 0.0, 0.0, 1.0],
+            translation_mm: [0.0; 3],
+            confidence: 1.0,
+            tracking: true,
+        };
+        assert_eq!(parse_state_buffer(good.to_line().as_bytes()).unwrap(), good);
+        let two = format!("{}{}", good.to_line(), good.to_line());
+        assert!(
+            parse_state_buffer(two.as_bytes())
+                .unwrap_err()
+                .contains("2 lines")
+        );
+        assert!(parse_state_buffer(b"").unwrap_err().contains("empty"));
+        assert!(parse_state_buffer(b"  \n").unwrap_err().contains("empty"));
+        assert!(
+            parse_state_buffer(b"{\"a\xff\"}")
+                .unwrap_err()
+                .contains("UTF-8")
+        );
+        assert!(parse_state_buffer(b"hello").is_err());
+        let zero = StateRecord {
+            rotation: [0.0; 4],
+            ..good
+        };
+        assert!(
+            parse_state_buffer(zero.to_line().as_bytes())
+                .unwrap_err()
+                .contains("zero rotation")
+        );
+    }
 
     #[test]
     fn rig_info_round_trips_through_its_event() {

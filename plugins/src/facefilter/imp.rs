@@ -9,7 +9,7 @@ use gst::prelude::*;
 use gst::subclass::prelude::*;
 use gst_base::subclass::prelude::*;
 
-use crate::common::STATE_CAPS;
+use crate::common::{self, STATE_CAPS};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -191,47 +191,6 @@ impl ElementImpl for FaceFilter {
     }
 }
 
-/// Why a buffer is not a state line.
-fn parse_record(data: &[u8]) -> Result<StateRecord, String> {
-    let text = std::str::from_utf8(data).map_err(|e| {
-        format!(
-            "not UTF-8 text (invalid byte at offset {})",
-            e.valid_up_to()
-        )
-    })?;
-    let line = text.trim();
-    if line.is_empty() {
-        return Err("empty (no JSON state line)".to_string());
-    }
-    if line.lines().filter(|l| !l.trim().is_empty()).count() > 1 {
-        return Err(format!(
-            "holds several lines; each {STATE_CAPS} buffer must hold one JSON state line"
-        ));
-    }
-    let rec = StateRecord::from_line(line).map_err(|e| e.to_string())?;
-    let norm2: f32 = rec.rotation.iter().map(|v| v * v).sum();
-    if norm2 < 1e-12 {
-        return Err(format!(
-            "frame {} has a zero rotation quaternion {:?}",
-            rec.frame, rec.rotation
-        ));
-    }
-    Ok(rec)
-}
-
-/// The first characters of a buffer's text, escaped, for an error message.
-fn summarize(data: &[u8]) -> String {
-    const MAX: usize = 120;
-    let text = String::from_utf8_lossy(data);
-    let short: String = text.chars().take(MAX).collect();
-    let more = if text.chars().nth(MAX).is_some() {
-        "…"
-    } else {
-        ""
-    };
-    format!("{} bytes: \"{}{more}\"", data.len(), short.escape_debug())
-}
-
 impl FaceFilter {
     fn reset(&self, why: &str) {
         if let Some(st) = lock(&self.state).as_mut() {
@@ -280,10 +239,10 @@ impl BaseTransformImpl for FaceFilter {
                 gst::element_imp_error!(self, gst::CoreError::Failed, ("Failed to map buffer"));
                 gst::FlowError::Error
             })?;
-            match parse_record(map.as_slice()) {
+            match common::parse_state_buffer(map.as_slice()) {
                 Ok(r) => r,
                 Err(why) => {
-                    let summary = summarize(map.as_slice());
+                    let summary = common::summarize_buffer(map.as_slice());
                     gst::element_imp_error!(
                         self,
                         gst::StreamError::Decode,
@@ -346,38 +305,5 @@ impl BaseTransformImpl for FaceFilter {
         };
         buf.replace_all_memory(gst::Memory::from_mut_slice(line.into_bytes()));
         Ok(gst::FlowSuccess::Ok)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn parse_record_explains_bad_buffers() {
-        let good = StateRecord {
-            frame: 3,
-            pts_ns: Some(5),
-            weights: vec![("jawOpen".into(), 0.5)],
-            rotation: [0.0, 0.0, 0.0, 1.0],
-            translation_mm: [0.0; 3],
-            confidence: 1.0,
-            tracking: true,
-        };
-        assert_eq!(parse_record(good.to_line().as_bytes()).unwrap(), good);
-        let two = format!("{}{}", good.to_line(), good.to_line());
-        assert!(parse_record(two.as_bytes()).unwrap_err().contains("lines"));
-        assert!(parse_record(b"").unwrap_err().contains("empty"));
-        assert!(parse_record(b"{\"a\xff\"}").unwrap_err().contains("UTF-8"));
-        assert!(parse_record(b"hello").is_err());
-        let zero = StateRecord {
-            rotation: [0.0; 4],
-            ..good
-        };
-        assert!(
-            parse_record(zero.to_line().as_bytes())
-                .unwrap_err()
-                .contains("zero rotation")
-        );
     }
 }

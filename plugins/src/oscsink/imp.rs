@@ -16,7 +16,7 @@ use gst_base::subclass::prelude::*;
 use super::Protocol;
 use super::mapping::{Mapping, Rule};
 use super::{packet, raw, vmc};
-use crate::common::STATE_CAPS;
+use crate::common::{self, STATE_CAPS};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -336,49 +336,6 @@ fn resolve(host: &str, port: u16) -> Result<SocketAddr, gst::ErrorMessage> {
         })
 }
 
-/// Why a buffer is not a state line.
-fn parse_record(data: &[u8]) -> Result<StateRecord, String> {
-    let text = std::str::from_utf8(data).map_err(|e| {
-        format!(
-            "not UTF-8 text (invalid byte at offset {})",
-            e.valid_up_to()
-        )
-    })?;
-    let line = text.trim();
-    if line.is_empty() {
-        return Err("empty (no JSON state line)".to_string());
-    }
-    let lines = line.lines().filter(|l| !l.trim().is_empty()).count();
-    if lines > 1 {
-        return Err(format!(
-            "holds {lines} lines; each {STATE_CAPS} buffer must hold one JSON state line"
-        ));
-    }
-    let rec = StateRecord::from_line(line).map_err(|e| e.to_string())?;
-    let q = rec.rotation;
-    let norm2: f32 = q.iter().map(|v| v * v).sum();
-    if norm2 < 1e-12 {
-        return Err(format!(
-            "frame {} has a zero rotation quaternion {:?}",
-            rec.frame, rec.rotation
-        ));
-    }
-    Ok(rec)
-}
-
-/// The first characters of a buffer's text, escaped, for an error message.
-fn summarize(data: &[u8]) -> String {
-    const MAX: usize = 120;
-    let text = String::from_utf8_lossy(data);
-    let short: String = text.chars().take(MAX).collect();
-    let more = if text.chars().nth(MAX).is_some() {
-        "…"
-    } else {
-        ""
-    };
-    format!("{} bytes: \"{}{more}\"", data.len(), short.escape_debug())
-}
-
 /// Sends one datagram. A pending ICMP error (`ECONNREFUSED` for the previous datagram) is
 /// reported by this call without sending; one retry then sends this datagram. Returns the
 /// first error seen, with whether the datagram went out after all.
@@ -647,10 +604,10 @@ impl BaseSinkImpl for OscSink {
             gst::element_imp_error!(self, gst::CoreError::Failed, ("Failed to map buffer"));
             gst::FlowError::Error
         })?;
-        let rec = match parse_record(map.as_slice()) {
+        let rec = match common::parse_state_buffer(map.as_slice()) {
             Ok(r) => r,
             Err(why) => {
-                let summary = summarize(map.as_slice());
+                let summary = common::summarize_buffer(map.as_slice());
                 gst::element_imp_error!(
                     self,
                     gst::StreamError::Decode,
@@ -710,47 +667,6 @@ impl BaseSinkImpl for OscSink {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn parse_record_explains_bad_buffers() {
-        let good = StateRecord {
-            frame: 3,
-            pts_ns: None,
-            weights: vec![("jawOpen".into(), 0.5)],
-            rotation: [0.0, 0.0, 0.0, 1.0],
-            translation_mm: [0.0; 3],
-            confidence: 1.0,
-            tracking: true,
-        };
-        assert_eq!(parse_record(good.to_line().as_bytes()).unwrap(), good);
-        let two = format!("{}{}", good.to_line(), good.to_line());
-        assert!(
-            parse_record(two.as_bytes())
-                .unwrap_err()
-                .contains("2 lines")
-        );
-        assert!(parse_record(b"").unwrap_err().contains("empty"));
-        assert!(parse_record(b"  \n").unwrap_err().contains("empty"));
-        assert!(parse_record(b"{\"a\xff\"}").unwrap_err().contains("UTF-8"));
-        assert!(parse_record(b"hello").is_err());
-        let zero = StateRecord {
-            rotation: [0.0; 4],
-            ..good
-        };
-        assert!(
-            parse_record(zero.to_line().as_bytes())
-                .unwrap_err()
-                .contains("zero rotation")
-        );
-    }
-
-    #[test]
-    fn summaries_are_short_and_escaped() {
-        assert_eq!(summarize(b"ab\n"), "3 bytes: \"ab\\n\"");
-        let long = "x".repeat(500);
-        let s = summarize(long.as_bytes());
-        assert!(s.starts_with("500 bytes: ") && s.ends_with("…\"") && s.len() < 140);
-    }
 
     #[test]
     fn resolve_prefers_ipv4_and_rejects_bad_hosts() {
