@@ -4,8 +4,16 @@
 use ferncap_core::camera::CameraRig;
 use ferncap_core::regress::ShakeRange;
 use ferncap_core::state::StateRecord;
+use std::sync::{Mutex, MutexGuard};
+
 use gst::glib;
 use gst::prelude::*;
+
+/// Locks a mutex, recovering the data if a panicking thread poisoned it (an element keeps
+/// working after a panic elsewhere instead of panicking in turn).
+pub fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// Caps media type of the face-state stream: one JSON object and a newline per buffer.
 pub const STATE_CAPS: &str = "application/x-ferncap-state";

@@ -1,6 +1,6 @@
 //! `facefilter` implementation: an in-place BaseTransform around [`TemporalFilter`].
 
-use std::sync::{LazyLock, Mutex, MutexGuard};
+use std::sync::{LazyLock, Mutex};
 
 use ferncap_core::filter::{FilterSettings, TemporalFilter};
 use ferncap_core::state::StateRecord;
@@ -9,7 +9,7 @@ use gst::prelude::*;
 use gst::subclass::prelude::*;
 use gst_base::subclass::prelude::*;
 
-use crate::common::{self, STATE_CAPS};
+use crate::common::{self, STATE_CAPS, lock};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -25,11 +25,6 @@ const DEFAULT_SIGMA_V: f32 = 0.05;
 /// σt = 30 frames already averages ⌈3σt⌉ = 90 frames (3 s at 30 fps).
 const MAX_SIGMA_T: f32 = 30.0;
 const MAX_SIGMA_V: f32 = 10.0;
-
-/// Locks a mutex, recovering the data if a panicking thread poisoned it.
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 #[derive(Debug, Clone, Copy)]
 struct Settings {

@@ -20,7 +20,7 @@ use std::collections::VecDeque;
 use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, LazyLock, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, LazyLock, Mutex};
 use std::time::{Duration, Instant};
 
 use ferncap_core::regress::{Model, model_file};
@@ -32,7 +32,7 @@ use gst::subclass::prelude::*;
 use gst_video::prelude::*;
 
 use super::Leaky;
-use crate::common;
+use crate::common::{self, lock};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -53,11 +53,6 @@ const DEFAULT_QUEUE_SIZE: u32 = 2;
 const MAX_QUEUE_SIZE: u32 = 64;
 /// At most one drop warning in the debug log per this interval.
 const DROP_WARNING_INTERVAL: Duration = Duration::from_secs(1);
-
-/// Locks a mutex, recovering the data if a panicking thread poisoned it.
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 #[derive(Debug, Clone)]
 struct Settings {

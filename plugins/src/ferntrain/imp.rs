@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{LazyLock, Mutex, MutexGuard};
+use std::sync::{LazyLock, Mutex};
 use std::time::{Duration, Instant};
 
 use ferncap_core::camera::CameraRig;
@@ -18,7 +18,7 @@ use gst_base::subclass::prelude::*;
 use gst_video::prelude::*;
 
 use super::Features;
-use crate::common::{self, RigInfo, TrainDoneInfo, TrainProgressInfo};
+use crate::common::{self, RigInfo, TrainDoneInfo, TrainProgressInfo, lock};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -46,11 +46,6 @@ const DEFAULT_LATERAL_MM: f64 = 4.0;
 const DEFAULT_DEPTH_MM: f64 = 8.0;
 /// Progress messages are at least this far apart (the first and the last always go out).
 const PROGRESS_INTERVAL: Duration = Duration::from_millis(100);
-
-/// Locks a mutex, recovering the data if a panicking thread poisoned it.
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 #[derive(Debug, Clone)]
 struct Settings {

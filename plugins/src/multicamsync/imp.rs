@@ -13,7 +13,7 @@
 //!   is posted once per stall, and the repetition is counted.
 
 use std::collections::BTreeMap;
-use std::sync::{LazyLock, Mutex, MutexGuard};
+use std::sync::{LazyLock, Mutex};
 
 use ferncap_core::state::StateRecord;
 use gst::glib;
@@ -23,7 +23,7 @@ use gst_base::prelude::*;
 use gst_base::subclass::prelude::*;
 use gst_video::prelude::*;
 
-use crate::common;
+use crate::common::{self, lock};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -37,10 +37,6 @@ const DEFAULT_TIMEOUT: gst::ClockTime = gst::ClockTime::from_mseconds(100);
 const MAX_TIMEOUT: gst::ClockTime = gst::ClockTime::from_seconds(60);
 /// Frame spacing when the first view has no fixed framerate and its buffers no duration.
 const FALLBACK_FRAME_DURATION: gst::ClockTime = gst::ClockTime::from_nseconds(33_333_333);
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 #[derive(Clone, Copy, Debug)]
 struct Settings {

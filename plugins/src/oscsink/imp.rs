@@ -4,7 +4,7 @@ use std::io;
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, ToSocketAddrs, UdpSocket};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{LazyLock, Mutex, MutexGuard};
+use std::sync::{LazyLock, Mutex};
 use std::time::Instant;
 
 use ferncap_core::state::StateRecord;
@@ -16,7 +16,7 @@ use gst_base::subclass::prelude::*;
 use super::Protocol;
 use super::mapping::{Mapping, Rule};
 use super::{packet, raw, vmc};
-use crate::common::{self, STATE_CAPS};
+use crate::common::{self, STATE_CAPS, lock};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -37,11 +37,6 @@ const MIN_BUNDLE_SIZE: u32 = 128;
 const MAX_BUNDLE_SIZE: u32 = 65507;
 const DEFAULT_SEND_POSE: bool = true;
 const DEFAULT_NAMES_INTERVAL: u32 = 0;
-
-/// Locks a mutex, recovering the data if a panicking thread poisoned it.
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 #[derive(Debug, Clone)]
 struct Settings {

@@ -1,7 +1,7 @@
 //! `rigrender` implementation: settings, what is rendered, timestamps and the live clock.
 
 use std::borrow::Cow;
-use std::sync::{LazyLock, Mutex, MutexGuard};
+use std::sync::{LazyLock, Mutex};
 
 use ferncap_core::camera::CameraRig;
 use ferncap_core::dataset::design::{Design, DesignKind};
@@ -17,7 +17,7 @@ use gst_base::prelude::*;
 use gst_base::subclass::base_src::CreateSuccess;
 use gst_base::subclass::prelude::*;
 
-use crate::common::{self, RigInfo, VIEWS_FIELD};
+use crate::common::{self, RigInfo, VIEWS_FIELD, lock};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -46,11 +46,6 @@ const DEFAULT_FRAMERATE: gst::Fraction = gst::Fraction::from_integer(60);
 const DEFAULT_LIGHT: &str = "studio";
 /// The sensor-noise seeds `ferncap eval` renders performances with.
 const PERFORMANCE_NOISE_SEED: u64 = 0x5EED_0000;
-
-/// Locks a mutex, recovering the data if a panicking thread poisoned it.
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 #[derive(Debug, Clone)]
 struct Settings {

@@ -6,7 +6,7 @@
 //! the top-left source pixel and 8-bit bilinear weights. Views without distortion are copied;
 //! with no distortion anywhere the element is passthrough.
 
-use std::sync::{LazyLock, Mutex, MutexGuard};
+use std::sync::{LazyLock, Mutex};
 
 use ferncap_core::camera::{Intrinsics, UndistortMap, bilinear_u8, load_intrinsics};
 use gst::glib;
@@ -17,7 +17,7 @@ use gst_base::subclass::prelude::*;
 use gst_video::prelude::*;
 use rayon::prelude::*;
 
-use crate::common;
+use crate::common::{self, lock};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -26,10 +26,6 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
         Some("ferncap multi-view undistortion"),
     )
 });
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 #[derive(Clone, Debug, Default)]
 struct Settings {
