@@ -119,6 +119,11 @@ fn model_file_round_trip_and_rejection() {
             .to_string()
             .contains("newer")
     );
+    // older version (format 1, before the selection and split rules were stored)
+    let mut o = bytes.clone();
+    o[8..12].copy_from_slice(&1u32.to_le_bytes());
+    let e = model_file::from_bytes(&o, "t").unwrap_err().to_string();
+    assert!(e.contains("older") && e.contains("retrain"), "{e}");
     // save and load through a file
     let p = std::env::temp_dir().join(format!("ferncap-test-{}.ferns", std::process::id()));
     model_file::save(&m, &p).unwrap();

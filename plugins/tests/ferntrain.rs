@@ -7,7 +7,7 @@ use std::sync::Once;
 use ferncap_core::camera::CameraRig;
 use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
 use ferncap_core::regress::train::train;
-use ferncap_core::regress::{ShakeRange, TrainSettings, model_file};
+use ferncap_core::regress::{Selection, ShakeRange, Split, TrainSettings, model_file};
 use ferncap_core::render::RenderSettings;
 use ferncap_core::rig::Rig;
 use ferncap_core::state::{FaceState, StateRecord};
@@ -33,7 +33,7 @@ fn a_rendered_design_trains_a_model() {
     let location = temp("e2e.ferns");
     let pipeline = gst::parse::launch(&format!(
         "rigrender design=basic viewpoints=4 ! ferntrain name=train location={} stages=2 \
-         ferns=10 points=200",
+         ferns=10 points=200 selection=foreshortening split=random",
         location.display()
     ))
     .unwrap()
@@ -113,8 +113,14 @@ fn a_rendered_design_trains_a_model() {
         stages: 2,
         ferns: 10,
         points: 200,
+        selection: Selection::Foreshortening,
+        split: Split::Random,
         ..TrainSettings::default()
     };
+    assert_eq!(
+        model.settings, settings,
+        "every property reaches the settings"
+    );
     let set = render_training_set(
         &rig,
         &cams,
@@ -353,13 +359,19 @@ fn properties_have_the_paper_defaults() {
         !el.property::<bool>("sync"),
         "trains as fast as frames come"
     );
-    let nick = |el: &gst::Element| {
-        let v = el.property_value("features");
+    let nick = |el: &gst::Element, name: &str| {
+        let v = el.property_value(name);
         gst::glib::EnumValue::from_value(&v).map(|(_, e)| e.nick().to_string())
     };
-    assert_eq!(nick(&el).as_deref(), Some("multiview"));
-    el.set_property_from_str("features", "stacked");
-    assert_eq!(nick(&el).as_deref(), Some("stacked"));
+    for (name, default, other) in [
+        ("features", "multiview", "stacked"),
+        ("selection", "multiple", "foreshortening"),
+        ("split", "correlated", "random"),
+    ] {
+        assert_eq!(nick(&el, name).as_deref(), Some(default), "{name}");
+        el.set_property_from_str(name, other);
+        assert_eq!(nick(&el, name).as_deref(), Some(other), "{name}");
+    }
     for p in el.list_properties() {
         if p.owner_type() == el.type_() {
             assert!(

@@ -7,6 +7,10 @@
 //! product), which is exact and needs no SVD. h is scaled so that its normal part (the first
 //! k components) has unit length. In one dimension this is the standard random fern
 //! threshold: h = (1, −q), i.e. δ > q.
+//!
+//! [`correlated`] is ferncap's default split for |C′| > 1 ([`super::Split::Correlated`]): the
+//! normal is the least-squares direction Σ⁻¹ c of the fern level's residual projection y on
+//! δ′, and the hyperplane passes through one random sample.
 
 /// Determinant of a square row-major matrix of size `n` (≤ 9) by Gaussian elimination with
 /// partial pivoting, in f64.
@@ -86,6 +90,112 @@ pub fn side(h: &[f32], x: &[f32]) -> bool {
     s > 0.0
 }
 
+/// Inverts a symmetric positive definite k × k matrix (row-major, overwritten) by
+/// Gauss–Jordan with partial pivoting; `None` when it is singular.
+pub fn invert(a: &mut [f64], k: usize) -> Option<Vec<f64>> {
+    let mut inv = vec![0f64; k * k];
+    for i in 0..k {
+        inv[i * k + i] = 1.0;
+    }
+    for c in 0..k {
+        let p = (c..k).max_by(|&x, &y| a[x * k + c].abs().total_cmp(&a[y * k + c].abs()))?;
+        if !(a[p * k + c].abs() > 1e-300) {
+            return None;
+        }
+        if p != c {
+            for j in 0..k {
+                a.swap(p * k + j, c * k + j);
+                inv.swap(p * k + j, c * k + j);
+            }
+        }
+        let piv = a[c * k + c];
+        for j in 0..k {
+            a[c * k + j] /= piv;
+            inv[c * k + j] /= piv;
+        }
+        for r in 0..k {
+            let f = a[r * k + c];
+            if r != c && f != 0.0 {
+                for j in 0..k {
+                    a[r * k + j] -= f * a[c * k + j];
+                    inv[r * k + j] -= f * inv[c * k + j];
+                }
+            }
+        }
+    }
+    Some(inv)
+}
+
+/// Relative ridge added to a feature covariance's diagonal (times its trace) before
+/// inverting, so that two nearly identical views stay well conditioned.
+pub const RIDGE: f64 = 1e-6;
+
+/// The covariance of the k-dimensional feature vectors `values` (`[m][k]`), with the
+/// [`RIDGE`] on its diagonal, inverted; `None` when the feature has no variance.
+pub fn inverse_covariance(values: &[f32], k: usize) -> Option<Vec<f64>> {
+    let m = values.len() / k.max(1);
+    if m == 0 || k == 0 {
+        return None;
+    }
+    let mut mean = vec![0f64; k];
+    let mut cov = vec![0f64; k * k];
+    for x in values.chunks_exact(k) {
+        for i in 0..k {
+            mean[i] += x[i] as f64;
+            for l in i..k {
+                cov[i * k + l] += x[i] as f64 * x[l] as f64;
+            }
+        }
+    }
+    let n = m as f64;
+    mean.iter_mut().for_each(|v| *v /= n);
+    for i in 0..k {
+        for l in i..k {
+            let v = cov[i * k + l] / n - mean[i] * mean[l];
+            cov[i * k + l] = v;
+            cov[l * k + i] = v;
+        }
+    }
+    let trace: f64 = (0..k).map(|i| cov[i * k + i]).sum();
+    if !(trace > 1e-12) || !trace.is_finite() {
+        return None;
+    }
+    for i in 0..k {
+        cov[i * k + i] += RIDGE * trace;
+    }
+    invert(&mut cov, k)
+}
+
+/// The correlated split of a k-dimensional feature (`values`, `[m][k]`) for the centred
+/// residual projection `y` (length m): normal w = Σ⁻¹ c with c = Cov(δ′, y), scaled to unit
+/// length, through the sample `pick`. `None` when the feature has no variance or does not
+/// covary with y.
+pub fn correlated(values: &[f32], k: usize, y: &[f32], pick: usize) -> Option<Vec<f32>> {
+    let m = y.len();
+    if k == 0 || values.len() != m * k || pick >= m {
+        return None;
+    }
+    let inv = inverse_covariance(values, k)?;
+    let mut c = vec![0f64; k];
+    for (x, &yj) in values.chunks_exact(k).zip(y) {
+        for i in 0..k {
+            c[i] += x[i] as f64 * yj as f64;
+        }
+    }
+    let w: Vec<f64> = (0..k)
+        .map(|i| (0..k).map(|l| inv[i * k + l] * c[l]).sum::<f64>())
+        .collect();
+    let norm = w.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if !(norm > 0.0) || !norm.is_finite() {
+        return None;
+    }
+    let x = &values[pick * k..(pick + 1) * k];
+    let mut h: Vec<f32> = w.iter().map(|v| (v / norm) as f32).collect();
+    let offset = -h.iter().zip(x).map(|(a, b)| a * b).sum::<f32>();
+    h.push(offset);
+    Some(h)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -133,5 +243,46 @@ mod tests {
         assert_ne!(side(&h, &[0.0, 0.0, 0.0]), side(&h, &[1.0, 1.0, 1.0]));
         // collinear points are degenerate
         assert!(through_points(&[&[0.0, 0.0, 0.0], &[1.0, 1.0, 1.0], &[2.0, 2.0, 2.0]]).is_none());
+    }
+
+    #[test]
+    fn correlated_split_follows_what_the_views_disagree_on() {
+        // Two views that agree up to noise, δ₂ = δ₁ + ε; y depends only on the disagreement
+        // δ₂ − δ₁. A sum (foreshortening) projection cannot see it; the correlated split's
+        // normal is ±(−1, 1)/√2 and splits y into two clearly different halves.
+        let mut rng = crate::rng::Rng::new(3);
+        let m = 4000;
+        let mut values = Vec::with_capacity(2 * m);
+        let mut y = Vec::with_capacity(m);
+        for _ in 0..m {
+            let a = rng.normal() * 10.0;
+            let e = rng.normal();
+            values.extend([a, a + e]);
+            y.push(e + 0.1 * rng.normal());
+        }
+        let my = y.iter().sum::<f32>() / m as f32;
+        y.iter_mut().for_each(|v| *v -= my);
+        let h = correlated(&values, 2, &y, 17).unwrap();
+        let n = std::f32::consts::FRAC_1_SQRT_2;
+        assert!((h[0] + n).abs() < 0.02 && (h[1] - n).abs() < 0.02, "{h:?}");
+        // through the picked sample
+        let x = &values[34..36];
+        assert!((h[0] * x[0] + h[1] * x[1] + h[2]).abs() < 1e-3);
+        // one dimension: the standard threshold at the picked sample's value
+        let one: Vec<f32> = values.iter().step_by(2).copied().collect();
+        let h1 = correlated(&one, 1, &y, 5).unwrap();
+        assert!((h1[0].abs() - 1.0).abs() < 1e-6 && (h1[0] * one[5] + h1[1]).abs() < 1e-4);
+        // a constant feature has no split
+        assert!(correlated(&vec![1.0; 2 * m], 2, &y, 0).is_none());
+    }
+
+    #[test]
+    fn inverse_of_a_known_matrix() {
+        let mut a = vec![4.0, 1.0, 1.0, 3.0];
+        let inv = invert(&mut a, 2).unwrap();
+        // [[4,1],[1,3]]⁻¹ = [[3,−1],[−1,4]] / 11
+        let want = [3.0 / 11.0, -1.0 / 11.0, -1.0 / 11.0, 4.0 / 11.0];
+        assert!(inv.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12));
+        assert!(invert(&mut [1.0, 2.0, 2.0, 4.0], 2).is_none());
     }
 }

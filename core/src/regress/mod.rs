@@ -7,6 +7,13 @@
 //! camera that sees both, split by a hyperplane (Eq. 5); its 2^D bins hold state increments
 //! learnt with shrinkage ω = M/2^D (Eq. 6).
 //!
+//! Two parts depart from the paper as printed, by default, because they measured better:
+//! how multi-view candidates are scored ([`Selection`]) and how their split hyperplanes are
+//! drawn ([`Split`]). Both printed rules remain settings. On ict-generic, helmet-wide,
+//! `basic`, training seeds 1–8, the `seed=1` and `seed=2` performances, the mean vertex
+//! error was 0.784 mm as printed, 0.775 mm for the stacked 1-D baseline, and 0.745 mm with
+//! the defaults (see the README for the measured table).
+//!
 //! The state vector is `[a.., qx, qy, qz, qw, tx, ty, tz]` (see [`crate::state::FaceState`]).
 //! Quaternion components are regressed like any other variable and renormalised after every
 //! stage.
@@ -57,8 +64,67 @@ impl std::str::FromStr for FeatureKind {
     }
 }
 
+/// How multi-view candidates are scored for a fern (§4.1.2). Both reduce to Eq. 7 on the
+/// stacked baseline, whose features have one dimension.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Selection {
+    /// The paper as printed: each point's appearance is projected with its foreshortening
+    /// vector, ρ_u = α_u · g_u, and a pair is scored by corr(y, ρ_u − ρ_s) (Eq. 7). Two
+    /// flaws show in the measurements: α_u ≠ α_s, so ρ_u − ρ_s is not a projection of the
+    /// difference δ′ the split reads (even a one-camera pair is scored on α_u g_u − α_s g_s);
+    /// and the weighted sum over cameras cancels what the views disagree on, which is where
+    /// the depth cue lies (a depth error slides the two side views' samples over the skin in
+    /// opposite directions).
+    Foreshortening,
+    /// ferncap's default: the multiple correlation of y with δ′, the correlation with its
+    /// best linear projection, R² = cᵀ Σ⁻¹ c / Var(y) with c = Cov(δ′, y) and Σ = Cov(δ′)
+    /// (a ridge of 10⁻⁶ of the trace keeps near-identical views invertible). On a one-camera
+    /// pair it is Eq. 7's |corr| of the difference itself. Σ⁻¹ is precomputed per stage and c
+    /// comes from per-camera covariances, so the ESR trick still applies.
+    Multiple,
+}
+
+/// How a multi-view feature's split hyperplane is drawn (§4.1.1). One-camera features get
+/// the standard random fern threshold either way (a random training sample's value).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    /// Eq. 5 as printed: the hyperplane through |C′| random training samples. Its normal
+    /// points in a random direction of the |C′|-dimensional feature space, unrelated to
+    /// why the feature was selected.
+    Random,
+    /// ferncap's default: the normal is the direction that made the feature win the
+    /// selection, w = Σ⁻¹ c (the least-squares direction of y on δ′ for the fern level's
+    /// projection y), and the hyperplane passes through one random training sample, as a
+    /// 1-D fern's threshold does. Still a hyperplane over all |C′| views, never a fixed
+    /// projection: w differs per feature and per fern.
+    Correlated,
+}
+
+macro_rules! from_str_enum {
+    ($t:ty, $what:literal, $($name:literal => $v:expr),+) => {
+        impl std::str::FromStr for $t {
+            type Err = Error;
+            fn from_str(s: &str) -> Result<Self> {
+                match s {
+                    $($name => Ok($v),)+
+                    _ => Err(Error::invalid(
+                        $what,
+                        format!("{s:?}: expected one of {}", [$($name),+].join(", ")),
+                    )),
+                }
+            }
+        }
+    };
+}
+from_str_enum!(Selection, "selection", "multiple" => Selection::Multiple, "foreshortening" => Selection::Foreshortening);
+from_str_enum!(Split, "split", "correlated" => Split::Correlated, "random" => Split::Random);
+
 /// Training settings. Defaults are the paper's: T = 7, F = 200, D = 5, U = 1200, me = 20,
-/// mr = mt = 2, sr = 1°, st = 1.5 mm, 10 mm pair radius; the sampling level is ferncap's own.
+/// mr = mt = 2, sr = 1°, st = 1.5 mm, 10 mm pair radius; the sampling level, the selection
+/// and the split are ferncap's own (`Selection::Foreshortening` with `Split::Random` is the
+/// paper as printed).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainSettings {
     /// T: cascade stages.
@@ -86,13 +152,10 @@ pub struct TrainSettings {
     pub min_foreshortening: f32,
     /// |V|: sparse points for expression and transform similarity.
     pub metric_points: usize,
-    /// When > 0, a multi-dimensional split hyperplane (through |C′| random samples, Eq. 5)
-    /// is redrawn until its normal lies within this angle (degrees) of the feature's
-    /// foreshortening vector α_u. 0 accepts any hyperplane (the paper's method, and the
-    /// default). Measured on ict-generic, helmet-wide, basic, training seed 1, `seed=1`:
-    /// 0° 0.771 mm, 45° 0.772 mm, 20° 0.787 mm — no gain, so it stays off.
-    #[serde(default)]
-    pub plane_cone_deg: f32,
+    /// Scoring of multi-view candidates; see [`Selection`].
+    pub selection: Selection,
+    /// Multi-view split hyperplanes; see [`Split`].
+    pub split: Split,
     pub seed: u64,
 }
 
@@ -110,7 +173,8 @@ impl Default for TrainSettings {
             shrinkage: 1.0,
             min_foreshortening: 0.1,
             metric_points: 128,
-            plane_cone_deg: 0.0,
+            selection: Selection::Multiple,
+            split: Split::Correlated,
             seed: 1,
         }
     }
@@ -142,6 +206,12 @@ impl TrainSettings {
         }
         if !(self.shrinkage >= 0.0) {
             return bad("shrinkage must be ≥ 0".into());
+        }
+        if !(0.0..1.0).contains(&self.min_foreshortening) {
+            return bad(format!(
+                "minimum foreshortening must be in [0, 1), got {}",
+                self.min_foreshortening
+            ));
         }
         let a = &self.augmentation;
         if a.me == 0 && a.mr == 0 && a.mt == 0 {

@@ -24,8 +24,10 @@ use super::Model;
 use crate::{Error, Result};
 
 pub const MAGIC: &[u8; 8] = b"FERNCAPM";
-/// The format version this build writes and the newest it reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// The format version this build writes and reads. Version 2 added the selection and split
+/// rules to the stored training settings; version 1 files are refused with a request to
+/// retrain (training the built-in actor takes about 15 s).
+pub const FORMAT_VERSION: u32 = 2;
 const HEADER: usize = 28;
 
 /// Encodes a model into file bytes.
@@ -59,7 +61,12 @@ pub fn from_bytes(bytes: &[u8], what: &str) -> Result<Model> {
     let version = u32_at(8);
     if version > FORMAT_VERSION {
         return Err(err(format!(
-            "was written by a newer ferncap (model format {version}; this build reads format {FORMAT_VERSION} and older): upgrade ferncap or retrain"
+            "was written by a newer ferncap (model format {version}; this build reads format {FORMAT_VERSION}): upgrade ferncap or retrain"
+        )));
+    }
+    if version < FORMAT_VERSION && version > 0 {
+        return Err(err(format!(
+            "was written by an older ferncap (model format {version}; this build reads format {FORMAT_VERSION}): retrain it with `ferncap train`"
         )));
     }
     if version == 0 {

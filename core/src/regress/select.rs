@@ -12,6 +12,10 @@
 //! is terse: the denominator takes the square root (Pearson's correlation; Eq. 7 as printed
 //! omits it, which would favour low-variance pairs), and candidates are ranked by the
 //! absolute correlation, since a fern's split works as well on either sign.
+//!
+//! That is [`super::Selection::Foreshortening`]. ferncap's default,
+//! [`super::Selection::Multiple`], scores a multi-view pair by its multiple correlation
+//! ([`best_multi`]) over per-camera rows instead.
 
 use rayon::prelude::*;
 use wide::f32x8;
@@ -79,13 +83,19 @@ pub fn center(ys: &mut [Vec<f32>]) -> Vec<f32> {
 }
 
 /// `out[r * D + d] = Cov(ρ_r, y_d)` for every row r, with the projections `ys` already
-/// centred (so Cov = mean(ρ_r · y_d)). Parallel over rows, 8-wide SIMD over samples.
-pub fn covariances(rows: Rows<'_>, ys: &[Vec<f32>], out: &mut Vec<f32>) {
+/// centred (so Cov = mean(ρ_r · y_d)). Parallel over rows, 8-wide SIMD over samples. Rows
+/// whose `used` entry is false (a point in a camera that does not see it, which no candidate
+/// reads) are skipped and left at zero; `None` computes every row.
+pub fn covariances(rows: Rows<'_>, ys: &[Vec<f32>], used: Option<&[bool]>, out: &mut Vec<f32>) {
     let d = ys.len();
     let m = rows.m;
     out.resize(rows.count() * d, 0.0);
     let inv = 1.0 / m.max(1) as f32;
     out.par_chunks_mut(d).enumerate().for_each(|(r, o)| {
+        if used.is_some_and(|u| !u[r]) {
+            o.iter_mut().for_each(|v| *v = 0.0);
+            return;
+        }
         let row = rows.row(r);
         let chunks = m / 8;
         for (k, y) in ys.iter().enumerate() {
@@ -133,6 +143,153 @@ pub fn best(
     best.map(|b| b.1)
 }
 
+/// The inverse covariance Σ⁻¹ of every candidate's difference vector δ′ (k × k, row-major,
+/// k = its camera count) and the per-camera rows δ′ reads, for [`best_multi`].
+pub struct PairInverses {
+    /// Per candidate: start of its inverse in `data` and of its rows in `rows`; its k.
+    index: Vec<(u32, u32, u8)>,
+    data: Vec<f32>,
+    /// Rows `u·C + c` and `s·C + c` of each of the candidate's cameras, interleaved.
+    rows: Vec<u32>,
+}
+
+impl PairInverses {
+    /// Σ⁻¹ of candidate `i` (empty when its δ′ has no variance).
+    pub fn get(&self, i: usize) -> &[f32] {
+        let (o, _, k) = self.index[i];
+        let o = o as usize;
+        &self.data[o..o + k as usize * k as usize]
+    }
+}
+
+/// Computes Σ⁻¹ of δ′ = (g_u,c − g_s,c) over the candidate's cameras c, for every candidate,
+/// with [`super::hyperplane::RIDGE`] on the diagonal. `g` has one row per point and camera
+/// (`u·C + c`). A candidate whose δ′ has no variance gets k = 0 and is never selected.
+pub fn pair_inverses(g: Rows<'_>, cands: &[Candidate], nc: usize) -> PairInverses {
+    let m = g.m;
+    let per: Vec<(Vec<f32>, Vec<u32>)> = cands
+        .par_iter()
+        .map(|c| {
+            let cams: Vec<usize> = (0..nc).filter(|&k| c.cams & (1 << k) != 0).collect();
+            let k = cams.len().min(8);
+            let rows: Vec<u32> = cams[..k]
+                .iter()
+                .flat_map(|&cam| {
+                    [
+                        (c.u as usize * nc + cam) as u32,
+                        (c.s as usize * nc + cam) as u32,
+                    ]
+                })
+                .collect();
+            let (ra, rb): (Vec<&[f32]>, Vec<&[f32]>) = rows
+                .chunks_exact(2)
+                .map(|r| (g.row(r[0] as usize), g.row(r[1] as usize)))
+                .unzip();
+            let mut sum = [0f64; 8];
+            let mut sq = [0f64; 64];
+            let mut dv = [0f64; 8];
+            for j in 0..m {
+                for i in 0..k {
+                    dv[i] = (ra[i][j] - rb[i][j]) as f64;
+                    sum[i] += dv[i];
+                }
+                for i in 0..k {
+                    for l in i..k {
+                        sq[i * k + l] += dv[i] * dv[l];
+                    }
+                }
+            }
+            let n = m.max(1) as f64;
+            let mut cov = vec![0f64; k * k];
+            for i in 0..k {
+                for l in i..k {
+                    let v = sq[i * k + l] / n - (sum[i] / n) * (sum[l] / n);
+                    cov[i * k + l] = v;
+                    cov[l * k + i] = v;
+                }
+            }
+            let trace: f64 = (0..k).map(|i| cov[i * k + i]).sum();
+            if !(trace > 1e-12) || !trace.is_finite() {
+                return (Vec::new(), Vec::new());
+            }
+            for i in 0..k {
+                cov[i * k + i] += super::hyperplane::RIDGE * trace;
+            }
+            match super::hyperplane::invert(&mut cov, k) {
+                Some(inv) => (inv.iter().map(|&v| v as f32).collect(), rows),
+                None => (Vec::new(), Vec::new()),
+            }
+        })
+        .collect();
+    let mut out = PairInverses {
+        index: Vec::with_capacity(cands.len()),
+        data: Vec::new(),
+        rows: Vec::new(),
+    };
+    for (inv, rows) in per {
+        out.index.push((
+            out.data.len() as u32,
+            out.rows.len() as u32,
+            (rows.len() / 2) as u8,
+        ));
+        out.data.extend(inv);
+        out.rows.extend(rows);
+    }
+    out
+}
+
+/// The candidate with the highest multiple correlation R with projection `d`:
+/// R² = cᵀ Σ⁻¹ c / Var(y_d), with c_i = Cov(y, g_u,cᵢ) − Cov(y, g_s,cᵢ) over the candidate's
+/// cameras, the correlation of y with the best linear projection of δ′. For a one-camera
+/// pair it is |corr| of Eq. 7 without any projection. `cov` is [`covariances`] over the
+/// per-camera rows.
+pub fn best_multi(
+    inv: &PairInverses,
+    cov: &[f32],
+    d: usize,
+    depth: usize,
+    var_y: f32,
+    exclude: &[usize],
+) -> Option<usize> {
+    if !(var_y > 0.0) {
+        return None;
+    }
+    let mut best: Option<(f32, usize)> = None;
+    let mut cv = [0f32; 8];
+    let at = |r: u32| cov[r as usize * depth + d];
+    for (i, &(o, ro, k)) in inv.index.iter().enumerate() {
+        let (o, ro, k) = (o as usize, ro as usize, k as usize);
+        let rows = &inv.rows[ro..ro + 2 * k];
+        let a = &inv.data[o..o + k * k];
+        let r2 = match k {
+            0 => continue,
+            1 => {
+                let c = at(rows[0]) - at(rows[1]);
+                a[0] * c * c
+            }
+            2 => {
+                let (c0, c1) = (at(rows[0]) - at(rows[1]), at(rows[2]) - at(rows[3]));
+                a[0] * c0 * c0 + (a[1] + a[2]) * c0 * c1 + a[3] * c1 * c1
+            }
+            _ => {
+                for x in 0..k {
+                    cv[x] = at(rows[2 * x]) - at(rows[2 * x + 1]);
+                }
+                let mut r2 = 0f32;
+                for x in 0..k {
+                    let row: f32 = (0..k).map(|y| a[x * k + y] * cv[y]).sum();
+                    r2 += cv[x] * row;
+                }
+                r2
+            }
+        };
+        if best.is_none_or(|(b, _)| r2 > b) && !exclude.contains(&i) {
+            best = Some((r2, i));
+        }
+    }
+    best.map(|b| b.1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -165,7 +322,7 @@ mod tests {
         let mut ys = vec![std::mem::take(&mut y)];
         let var_y = center(&mut ys);
         let mut cov = Vec::new();
-        covariances(rows, &ys, &mut cov);
+        covariances(rows, &ys, None, &mut cov);
         let i = best(&cands, &vp, &cov, 0, 1, var_y[0], &[]).unwrap();
         assert_eq!((cands[i].u, cands[i].s), (7, 23));
         // excluding it, the next best is a pair sharing one of the planted rows
@@ -174,5 +331,101 @@ mod tests {
         // the covariance kernel matches a plain computation
         let plain: f32 = (0..m).map(|k| data[3 * m + k] * ys[0][k]).sum::<f32>() / m as f32;
         assert!((cov[3] - plain).abs() < 1e-2 * plain.abs().max(1.0));
+    }
+
+    #[test]
+    fn multiple_correlation_finds_what_the_views_disagree_on() {
+        // 30 points seen by two cameras that agree up to a small per-point disagreement e;
+        // y is the disagreement of points 7 and 23. The foreshortening projection (a sum over
+        // the views) buries it under the shared texture; the multiple correlation finds it.
+        let (np, m, nc) = (30, 600, 2);
+        let mut rng = Rng::new(11);
+        let mut g = vec![0f32; np * nc * m];
+        let mut e = vec![0f32; np * m];
+        for u in 0..np {
+            for j in 0..m {
+                let t = rng.range(0.0, 255.0);
+                e[u * m + j] = rng.normal();
+                g[(u * nc) * m + j] = t;
+                g[(u * nc + 1) * m + j] = t + e[u * m + j];
+            }
+        }
+        let mut ys = vec![
+            (0..m)
+                .map(|j| e[7 * m + j] - e[23 * m + j] + 0.1 * rng.normal())
+                .collect::<Vec<f32>>(),
+        ];
+        let var_y = center(&mut ys)[0];
+        let mut md = Vec::new();
+        for a in 0..np {
+            for b in a + 1..np {
+                md.push(Candidate {
+                    ru: a as u32,
+                    rs: b as u32,
+                    u: a as u16,
+                    s: b as u16,
+                    cams: 0b11,
+                });
+            }
+        }
+        let g_rows = Rows { data: &g, m };
+        let inv = pair_inverses(g_rows, &md, nc);
+        let mut cov = Vec::new();
+        covariances(g_rows, &ys, None, &mut cov);
+        let i = best_multi(&inv, &cov, 0, 1, var_y, &[]).unwrap();
+        assert_eq!((md[i].u, md[i].s), (7, 23));
+        // the foreshortening projection (α = 1 in both views) does not rank it first
+        let rho: Vec<f32> = (0..np)
+            .flat_map(|u| (0..m).map(move |j| (u, j)))
+            .map(|(u, j)| g[(u * nc) * m + j] + g[(u * nc + 1) * m + j])
+            .collect();
+        let rho_rows = Rows { data: &rho, m };
+        let vp = pair_variances(rho_rows, &md);
+        let mut cov1 = Vec::new();
+        covariances(rho_rows, &ys, None, &mut cov1);
+        let j = best(&md, &vp, &cov1, 0, 1, var_y, &[]).unwrap();
+        assert_ne!((md[j].u, md[j].s), (7, 23));
+        // skipped rows stay zero and do not change the used ones
+        let used: Vec<bool> = (0..np * nc).map(|r| r % 3 != 0).collect();
+        let mut cov2 = Vec::new();
+        covariances(g_rows, &ys, Some(&used), &mut cov2);
+        for r in 0..np * nc {
+            assert_eq!(cov2[r], if used[r] { cov[r] } else { 0.0 });
+        }
+    }
+
+    #[test]
+    fn multiple_correlation_of_one_camera_is_pearson() {
+        // For one-camera pairs R equals |corr| of the difference, so both rankings agree.
+        let (r, m) = (20, 400);
+        let mut rng = Rng::new(2);
+        let data: Vec<f32> = (0..r * m).map(|_| rng.range(0.0, 255.0)).collect();
+        let rows = Rows { data: &data, m };
+        let mut ys = vec![
+            (0..m)
+                .map(|i| 0.02 * (data[3 * m + i] - data[12 * m + i]) + rng.normal())
+                .collect::<Vec<f32>>(),
+        ];
+        let var_y = center(&mut ys)[0];
+        let mut cands = Vec::new();
+        for a in 0..r {
+            for b in a + 1..r {
+                cands.push(Candidate {
+                    ru: a as u32,
+                    rs: b as u32,
+                    u: a as u16,
+                    s: b as u16,
+                    cams: 1,
+                });
+            }
+        }
+        let mut cov = Vec::new();
+        covariances(rows, &ys, None, &mut cov);
+        let inv = pair_inverses(rows, &cands, 1);
+        let vp = pair_variances(rows, &cands);
+        let a = best_multi(&inv, &cov, 0, 1, var_y, &[]).unwrap();
+        let b = best(&cands, &vp, &cov, 0, 1, var_y, &[]).unwrap();
+        assert_eq!(a, b);
+        assert_eq!((cands[a].u, cands[a].s), (3, 12));
     }
 }

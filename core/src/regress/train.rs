@@ -4,9 +4,10 @@
 //! 1. draw U sample points ([`super::points`]);
 //! 2. sample the appearance g of every training sample m at its current state S_m^{t−1};
 //! 3. train F ferns in sequence on the residuals δŜ_m − δS_m^{f−1} (Eq. 3): each fern picks D
-//!    features by correlation ([`super::select`]), a hyperplane per feature through |C′| random
-//!    samples (Eq. 5), and its bin outputs with shrinkage (Eq. 6); the residuals are updated
-//!    after every fern (Eq. 4);
+//!    features by correlation ([`super::select`], [`super::Selection`]), a hyperplane per
+//!    feature ([`super::Split`]: through |C′| random samples as in Eq. 5, or along the
+//!    correlated direction through one), and its bin outputs with shrinkage (Eq. 6); the
+//!    residuals are updated after every fern (Eq. 4);
 //! 4. update every sample's state (Eq. 2) and renormalise its quaternion.
 //!
 //! Residuals of the quaternion are taken after aligning the target's sign with the current
@@ -20,8 +21,12 @@ use rayon::prelude::*;
 use super::cascade::{appearance, normalize_quat};
 use super::hyperplane;
 use super::points::{SurfaceSampler, beta};
-use super::select::{Candidate, Rows, best, center, covariances, pair_variances};
-use super::{Feature, FeatureKind, Model, ShakeRange, Stage, TrainReport, TrainSettings};
+use super::select::{
+    Candidate, Rows, best, best_multi, center, covariances, pair_inverses, pair_variances,
+};
+use super::{
+    Feature, FeatureKind, Model, Selection, ShakeRange, Split, Stage, TrainReport, TrainSettings,
+};
 use crate::camera::CameraRig;
 use crate::dataset::ShapeMetric;
 use crate::dataset::augment::{augment, distinct_expressions};
@@ -302,30 +307,40 @@ pub fn train(
             }
         });
         drop(by_sample);
-        let rho: Vec<f32> = match settings.features {
-            FeatureKind::Multiview => {
-                let mut rho = vec![0f32; u_count * m];
-                rho.par_chunks_mut(m).enumerate().for_each(|(u, row)| {
-                    for c in 0..nc {
-                        let a = stage.foreshortening[u * nc + c];
-                        if a != 0.0 {
-                            for (r, &g) in row
-                                .iter_mut()
-                                .zip(&g_rows[(u * nc + c) * m..(u * nc + c + 1) * m])
-                            {
-                                *r += a * g;
-                            }
+        // Selection rows: per point and camera (`u·C + c`), or, for the paper's foreshortening
+        // projection, one row per point, ρ_u = α_u · g_u.
+        let foreshortening = settings.features == FeatureKind::Multiview
+            && settings.selection == Selection::Foreshortening;
+        let rho: Vec<f32> = if foreshortening {
+            let mut rho = vec![0f32; u_count * m];
+            rho.par_chunks_mut(m).enumerate().for_each(|(u, row)| {
+                for c in 0..nc {
+                    let a = stage.foreshortening[u * nc + c];
+                    if a != 0.0 {
+                        for (r, &g) in row
+                            .iter_mut()
+                            .zip(&g_rows[(u * nc + c) * m..(u * nc + c + 1) * m])
+                        {
+                            *r += a * g;
                         }
                     }
-                });
-                rho
-            }
-            FeatureKind::Stacked => Vec::new(),
+                }
+            });
+            rho
+        } else {
+            Vec::new()
         };
-        let rows = match settings.features {
-            FeatureKind::Multiview => Rows { data: &rho, m },
-            FeatureKind::Stacked => Rows { data: &g_rows, m },
+        let rows = if foreshortening {
+            Rows { data: &rho, m }
+        } else {
+            Rows { data: &g_rows, m }
         };
+        // Per-camera rows only matter where the camera sees the point.
+        let used: Option<Vec<bool>> = (!foreshortening).then(|| {
+            (0..u_count * nc)
+                .map(|r| stage.visibility[r / nc] & (1 << (r % nc)) != 0)
+                .collect()
+        });
         let cands = candidates(
             &pts.pos0,
             &pts.visibility,
@@ -343,7 +358,13 @@ pub fn train(
             ));
         }
         report.pool_sizes.push(cands.len());
-        let var_pair = pair_variances(rows, &cands);
+        let multiple = settings.features == FeatureKind::Multiview
+            && settings.selection == Selection::Multiple;
+        let (var_pair, inverses) = if multiple {
+            (Vec::new(), Some(pair_inverses(rows, &cands, nc)))
+        } else {
+            (pair_variances(rows, &cands), None)
+        };
 
         // Residuals δŜ_m = Ŝ_m − S_m^{t−1}.
         let mut resid = target.clone();
@@ -373,12 +394,15 @@ pub fn train(
                 }
             });
             let var_y = center(&mut ys);
-            covariances(rows, &ys, &mut cov);
+            covariances(rows, &ys, used.as_deref(), &mut cov);
             bins.iter_mut().for_each(|b| *b = 0);
             let mut chosen: Vec<usize> = Vec::with_capacity(depth);
             for (d, &vy) in var_y.iter().enumerate() {
-                let ci = best(&cands, &var_pair, &cov, d, depth, vy, &chosen)
-                    .unwrap_or_else(|| srng.below(cands.len()));
+                let ci = match &inverses {
+                    Some(inv) => best_multi(inv, &cov, d, depth, vy, &chosen),
+                    None => best(&cands, &var_pair, &cov, d, depth, vy, &chosen),
+                }
+                .unwrap_or_else(|| srng.below(cands.len()));
                 chosen.push(ci);
                 let c = cands[ci];
                 let cam_list: Vec<usize> = (0..nc).filter(|&k| c.cams & (1 << k) != 0).collect();
@@ -394,36 +418,21 @@ pub fn train(
                         values[j * k + i] = gu[j] - gs[j];
                     }
                 }
-                // Eq. 5: a hyperplane through k random samples (retried while degenerate, and,
-                // with a cone set, while its normal is further than the cone from α_u).
-                let alpha: Vec<f32> = cam_list
-                    .iter()
-                    .map(|&cam| stage.foreshortening[c.u as usize * nc + cam])
-                    .collect();
-                let alen = alpha.iter().map(|a| a * a).sum::<f32>().sqrt().max(1e-6);
-                let min_cos = if settings.plane_cone_deg > 0.0 && k > 1 {
-                    settings.plane_cone_deg.to_radians().cos()
-                } else {
-                    -1.0
-                };
+                // The split: for k > 1 with the correlated rule, the least-squares direction
+                // through one random sample; otherwise Eq. 5, a hyperplane through k random
+                // samples (for k = 1 a random sample's value), retried while degenerate.
                 let mut plane = None;
+                if k > 1 && settings.split == Split::Correlated {
+                    plane = hyperplane::correlated(&values, k, &ys[d], srng.below(m));
+                }
                 for _ in 0..64 {
+                    if plane.is_some() {
+                        break;
+                    }
                     let picks = srng.distinct(m, k);
                     let pr: Vec<&[f32]> =
                         picks.iter().map(|&p| &values[p * k..(p + 1) * k]).collect();
-                    if let Some(h) = hyperplane::through_points(&pr) {
-                        let cos = h[..k]
-                            .iter()
-                            .zip(&alpha)
-                            .map(|(a, b)| a * b)
-                            .sum::<f32>()
-                            .abs()
-                            / alen;
-                        if cos >= min_cos {
-                            plane = Some(h);
-                            break;
-                        }
-                    }
+                    plane = hyperplane::through_points(&pr);
                 }
                 // Degenerate features (e.g. constant): split the first dimension at its mean.
                 let plane = plane.unwrap_or_else(|| {

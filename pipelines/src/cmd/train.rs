@@ -8,7 +8,7 @@ use ferncap_core::camera::CameraRig;
 use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
 use ferncap_core::regress::model_file;
 use ferncap_core::regress::train::train;
-use ferncap_core::regress::{FeatureKind, TrainSettings};
+use ferncap_core::regress::{FeatureKind, Selection, Split, TrainSettings};
 use ferncap_core::render::RenderSettings;
 use ferncap_core::rig::Rig;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -134,10 +134,16 @@ pub struct RegressorArgs {
     /// Feature pairs lie within this distance on the neutral, mm.
     #[arg(long, default_value_t = 10.0)]
     pub pair_radius_mm: f32,
-    /// Redraw multi-view split hyperplanes until their normal is within this angle of the
-    /// foreshortening vector (degrees; 0 = any).
-    #[arg(long, default_value_t = 0.0)]
-    pub plane_cone_deg: f32,
+    /// Multi-view candidate scoring: multiple (the multiple correlation of the residual
+    /// projection with all views' differences; ferncap's default) or foreshortening (Eq. 7 on
+    /// the α-weighted sum, the paper as printed).
+    #[arg(long, default_value = "multiple")]
+    pub selection: Selection,
+    /// Multi-view split hyperplanes: correlated (along the direction that won the selection,
+    /// through one random sample; ferncap's default) or random (through |C′| random samples,
+    /// Eq. 5 as printed).
+    #[arg(long, default_value = "correlated")]
+    pub split: Split,
 }
 
 impl RegressorArgs {
@@ -150,7 +156,8 @@ impl RegressorArgs {
             sample_level: self.level,
             features: self.features,
             pair_radius_mm: self.pair_radius_mm,
-            plane_cone_deg: self.plane_cone_deg,
+            selection: self.selection,
+            split: self.split,
             seed,
             ..TrainSettings::default()
         };
@@ -279,6 +286,20 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
             match s.features {
                 FeatureKind::Multiview => "multiview".to_string(),
                 FeatureKind::Stacked => "stacked".to_string(),
+            },
+        ),
+        (
+            "selection",
+            match s.selection {
+                Selection::Multiple => "multiple".to_string(),
+                Selection::Foreshortening => "foreshortening".to_string(),
+            },
+        ),
+        (
+            "split",
+            match s.split {
+                Split::Correlated => "correlated".to_string(),
+                Split::Random => "random".to_string(),
             },
         ),
         ("me", a.me.to_string()),

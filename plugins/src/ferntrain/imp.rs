@@ -17,7 +17,7 @@ use gst_base::prelude::*;
 use gst_base::subclass::prelude::*;
 use gst_video::prelude::*;
 
-use super::Features;
+use super::{FeatureSelection, FeatureSplit, Features};
 use crate::common::{self, RigInfo, TrainDoneInfo, TrainProgressInfo, lock};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
@@ -34,6 +34,8 @@ const DEFAULT_DEPTH: u32 = 5;
 const DEFAULT_POINTS: u32 = 1200;
 const DEFAULT_LEVEL: u32 = 3;
 const DEFAULT_FEATURES: Features = Features::Multiview;
+const DEFAULT_SELECTION: FeatureSelection = FeatureSelection::Multiple;
+const DEFAULT_SPLIT: FeatureSplit = FeatureSplit::Correlated;
 const DEFAULT_ME: u32 = 20;
 const DEFAULT_MR: u32 = 2;
 const DEFAULT_MT: u32 = 2;
@@ -56,6 +58,8 @@ struct Settings {
     points: u32,
     level: u32,
     features: Features,
+    selection: FeatureSelection,
+    split: FeatureSplit,
     me: u32,
     mr: u32,
     mt: u32,
@@ -80,6 +84,8 @@ impl Default for Settings {
             points: DEFAULT_POINTS,
             level: DEFAULT_LEVEL,
             features: DEFAULT_FEATURES,
+            selection: DEFAULT_SELECTION,
+            split: DEFAULT_SPLIT,
             me: DEFAULT_ME,
             mr: DEFAULT_MR,
             mt: DEFAULT_MT,
@@ -106,6 +112,8 @@ impl Settings {
             points: self.points as usize,
             sample_level: self.level,
             features: self.features.into(),
+            selection: self.selection.into(),
+            split: self.split.into(),
             pair_radius_mm: self.pair_radius as f32,
             seed: self.seed,
             ..TrainSettings::default()
@@ -253,6 +261,26 @@ impl ObjectImpl for FernTrain {
                     )
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecEnum::builder_with_default("selection", DEFAULT_SELECTION)
+                    .nick("Selection")
+                    .blurb(
+                        "How multi-view candidate features are scored: multiple (the multiple \
+                         correlation of the residual projection with every view's difference) \
+                         or foreshortening (Eq. 7 on the foreshortening-weighted sum, the paper \
+                         as printed)",
+                    )
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecEnum::builder_with_default("split", DEFAULT_SPLIT)
+                    .nick("Split")
+                    .blurb(
+                        "How multi-view split hyperplanes are drawn: correlated (along the \
+                         direction that won the selection, through one random sample) or \
+                         random (through as many random samples as the feature has views, \
+                         Eq. 5 as printed)",
+                    )
+                    .mutable_ready()
+                    .build(),
                 uint(
                     "me",
                     "Expression seeds",
@@ -381,6 +409,8 @@ impl ObjectImpl for FernTrain {
             "points" => s.points = value.get().unwrap_or(DEFAULT_POINTS),
             "level" => s.level = value.get().unwrap_or(DEFAULT_LEVEL),
             "features" => s.features = value.get().unwrap_or(DEFAULT_FEATURES),
+            "selection" => s.selection = value.get().unwrap_or(DEFAULT_SELECTION),
+            "split" => s.split = value.get().unwrap_or(DEFAULT_SPLIT),
             "me" => s.me = value.get().unwrap_or(DEFAULT_ME),
             "mr" => s.mr = value.get().unwrap_or(DEFAULT_MR),
             "mt" => s.mt = value.get().unwrap_or(DEFAULT_MT),
@@ -418,6 +448,8 @@ impl ObjectImpl for FernTrain {
             "points" => s.points.to_value(),
             "level" => s.level.to_value(),
             "features" => s.features.to_value(),
+            "selection" => s.selection.to_value(),
+            "split" => s.split.to_value(),
             "me" => s.me.to_value(),
             "mr" => s.mr.to_value(),
             "mt" => s.mt.to_value(),

@@ -25,7 +25,7 @@
 //!
 //! [`TrainingSet::push_frame`]: ferncap_core::dataset::design::TrainingSet::push_frame
 
-use ferncap_core::regress::FeatureKind;
+use ferncap_core::regress::{FeatureKind, Selection, Split};
 use gst::glib;
 use gst::prelude::*;
 
@@ -60,6 +60,60 @@ impl From<Features> for FeatureKind {
     }
 }
 
+/// How multi-view candidate features are scored ([`Selection`]).
+#[derive(Debug, Default, Eq, PartialEq, Ord, PartialOrd, Hash, Clone, Copy, glib::Enum)]
+#[repr(u32)]
+#[enum_type(name = "GstFerncapSelection")]
+pub enum FeatureSelection {
+    #[default]
+    #[enum_value(
+        name = "Multiple: the multiple correlation of the residual projection with all views' differences (ferncap's default)",
+        nick = "multiple"
+    )]
+    Multiple = 0,
+    #[enum_value(
+        name = "Foreshortening: correlation with the foreshortening-weighted sum over the views (Eq. 7, the paper as printed)",
+        nick = "foreshortening"
+    )]
+    Foreshortening = 1,
+}
+
+impl From<FeatureSelection> for Selection {
+    fn from(s: FeatureSelection) -> Self {
+        match s {
+            FeatureSelection::Multiple => Selection::Multiple,
+            FeatureSelection::Foreshortening => Selection::Foreshortening,
+        }
+    }
+}
+
+/// How multi-view split hyperplanes are drawn ([`Split`]).
+#[derive(Debug, Default, Eq, PartialEq, Ord, PartialOrd, Hash, Clone, Copy, glib::Enum)]
+#[repr(u32)]
+#[enum_type(name = "GstFerncapSplit")]
+pub enum FeatureSplit {
+    #[default]
+    #[enum_value(
+        name = "Correlated: along the direction that won the selection, through one random sample (ferncap's default)",
+        nick = "correlated"
+    )]
+    Correlated = 0,
+    #[enum_value(
+        name = "Random: through as many random training samples as the feature has views (Eq. 5, the paper as printed)",
+        nick = "random"
+    )]
+    Random = 1,
+}
+
+impl From<FeatureSplit> for Split {
+    fn from(s: FeatureSplit) -> Self {
+        match s {
+            FeatureSplit::Correlated => Split::Correlated,
+            FeatureSplit::Random => Split::Random,
+        }
+    }
+}
+
 glib::wrapper! {
     /// The `ferntrain` element.
     pub struct FernTrain(ObjectSubclass<imp::FernTrain>)
@@ -69,6 +123,8 @@ glib::wrapper! {
 /// Registers `ferntrain` with the plugin.
 pub fn register(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     Features::static_type().mark_as_plugin_api(gst::PluginAPIFlags::empty());
+    FeatureSelection::static_type().mark_as_plugin_api(gst::PluginAPIFlags::empty());
+    FeatureSplit::static_type().mark_as_plugin_api(gst::PluginAPIFlags::empty());
     gst::Element::register(
         Some(plugin),
         "ferntrain",
