@@ -6,8 +6,9 @@
 //!   shake performance (`seed=N`) and a depth performance (`depth=N`).
 //! - `baselines` (Fig. 8): helmet-narrow, helmet-wide and helmet-oblique, on two shake
 //!   performances (`seed=1`, `seed=2`).
-//! - `features` (§4.1.1): multi-dimensional ferns against the stacked 1-D baseline, on
-//!   helmet-wide, on the same two shake performances.
+//! - `features` (§4.1.1): multi-dimensional ferns (ferncap's selection and split, and the
+//!   paper's as printed, [`crate::regress::Selection`]) against the stacked 1-D baseline, on
+//!   helmet-wide, on the same two shake performances and a depth performance.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -20,7 +21,7 @@ use crate::dataset::performance::{Performance, PerformanceSpec};
 use crate::eval::{EvalReport, evaluate};
 use crate::filter::FilterSettings;
 use crate::regress::train::train;
-use crate::regress::{FeatureKind, TrainSettings};
+use crate::regress::{FeatureKind, Selection, Split, TrainSettings};
 use crate::render::{Lighting, RenderSettings};
 use crate::rig::Rig;
 use crate::track::TrackSettings;
@@ -76,9 +77,18 @@ impl Experiment {
             "features" => (
                 vec![
                     v("multiview", "helmet-wide", md),
+                    Variant {
+                        label: "multiview-as-printed".into(),
+                        settings: TrainSettings {
+                            selection: Selection::Foreshortening,
+                            split: Split::Random,
+                            ..settings.clone()
+                        },
+                        ..v("", "helmet-wide", md)
+                    },
                     v("stacked", "helmet-wide", FeatureKind::Stacked),
                 ],
-                vec!["seed=1".into(), "seed=2".into()],
+                vec!["seed=1".into(), "seed=2".into(), "depth=1".into()],
             ),
             _ => {
                 return Err(Error::invalid(
