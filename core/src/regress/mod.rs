@@ -141,8 +141,9 @@ pub struct TrainSettings {
     /// Pyramid level at which intensities are sampled (0 = full resolution; each level halves
     /// it). Features are more stable on the smoothed, smaller images: on ict-generic,
     /// helmet-wide, basic (training seeds 1 and 2, `seed=1`), the mean error over the rest
-    /// pose's measured 0.36 (level 0), 0.32 (1), 0.24 (2), 0.19 (3) and 0.19 (4). The default
-    /// is 3, which keeps twice level 4's detail for rigs that see the face smaller.
+    /// pose's measured 0.24 (level 2), 0.18 (3) and 0.17 (4); with the paper's selection and
+    /// split, 0.36 (level 0), 0.32 (1), 0.24 (2), 0.19 (3) and 0.19 (4). The default is 3,
+    /// which keeps twice level 4's detail for rigs that see the face smaller.
     pub sample_level: u32,
     pub features: FeatureKind,
     /// ω = shrinkage · M / 2^D (Eq. 6 uses 1).
