@@ -130,28 +130,14 @@ pub fn invert(a: &mut [f64], k: usize) -> Option<Vec<f64>> {
 /// inverting, so that two nearly identical views stay well conditioned.
 pub const RIDGE: f64 = 1e-6;
 
-/// The covariance of the k-dimensional feature vectors `values` (`[m][k]`), with the
-/// [`RIDGE`] on its diagonal, inverted; `None` when the feature has no variance.
-pub fn inverse_covariance(values: &[f32], k: usize) -> Option<Vec<f64>> {
-    let m = values.len() / k.max(1);
-    if m == 0 || k == 0 {
-        return None;
-    }
-    let mut mean = vec![0f64; k];
+/// Σ⁻¹ from accumulated sums over n samples of a k-dimensional vector x: `sum[i]` = Σ xᵢ and
+/// `sq[i·k + l]` = Σ xᵢ x_l for l ≥ i, with the [`RIDGE`] on the diagonal; `None` when x has
+/// no variance.
+pub fn inverse_from_sums(sum: &[f64], sq: &[f64], n: f64, k: usize) -> Option<Vec<f64>> {
     let mut cov = vec![0f64; k * k];
-    for x in values.chunks_exact(k) {
-        for i in 0..k {
-            mean[i] += x[i] as f64;
-            for l in i..k {
-                cov[i * k + l] += x[i] as f64 * x[l] as f64;
-            }
-        }
-    }
-    let n = m as f64;
-    mean.iter_mut().for_each(|v| *v /= n);
     for i in 0..k {
         for l in i..k {
-            let v = cov[i * k + l] / n - mean[i] * mean[l];
+            let v = sq[i * k + l] / n - (sum[i] / n) * (sum[l] / n);
             cov[i * k + l] = v;
             cov[l * k + i] = v;
         }
@@ -164,6 +150,26 @@ pub fn inverse_covariance(values: &[f32], k: usize) -> Option<Vec<f64>> {
         cov[i * k + i] += RIDGE * trace;
     }
     invert(&mut cov, k)
+}
+
+/// The covariance of the k-dimensional feature vectors `values` (`[m][k]`), with the
+/// [`RIDGE`] on its diagonal, inverted; `None` when the feature has no variance.
+pub fn inverse_covariance(values: &[f32], k: usize) -> Option<Vec<f64>> {
+    let m = values.len() / k.max(1);
+    if m == 0 || k == 0 {
+        return None;
+    }
+    let mut sum = vec![0f64; k];
+    let mut sq = vec![0f64; k * k];
+    for x in values.chunks_exact(k) {
+        for i in 0..k {
+            sum[i] += x[i] as f64;
+            for l in i..k {
+                sq[i * k + l] += x[i] as f64 * x[l] as f64;
+            }
+        }
+    }
+    inverse_from_sums(&sum, &sq, m as f64, k)
 }
 
 /// The correlated split of a k-dimensional feature (`values`, `[m][k]`) for the centred

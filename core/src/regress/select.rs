@@ -153,15 +153,6 @@ pub struct PairInverses {
     rows: Vec<u32>,
 }
 
-impl PairInverses {
-    /// Σ⁻¹ of candidate `i` (empty when its δ′ has no variance).
-    pub fn get(&self, i: usize) -> &[f32] {
-        let (o, _, k) = self.index[i];
-        let o = o as usize;
-        &self.data[o..o + k as usize * k as usize]
-    }
-}
-
 /// Computes Σ⁻¹ of δ′ = (g_u,c − g_s,c) over the candidate's cameras c, for every candidate,
 /// with [`super::hyperplane::RIDGE`] on the diagonal. `g` has one row per point and camera
 /// (`u·C + c`). A candidate whose δ′ has no variance gets k = 0 and is never selected.
@@ -199,23 +190,7 @@ pub fn pair_inverses(g: Rows<'_>, cands: &[Candidate], nc: usize) -> PairInverse
                     }
                 }
             }
-            let n = m.max(1) as f64;
-            let mut cov = vec![0f64; k * k];
-            for i in 0..k {
-                for l in i..k {
-                    let v = sq[i * k + l] / n - (sum[i] / n) * (sum[l] / n);
-                    cov[i * k + l] = v;
-                    cov[l * k + i] = v;
-                }
-            }
-            let trace: f64 = (0..k).map(|i| cov[i * k + i]).sum();
-            if !(trace > 1e-12) || !trace.is_finite() {
-                return (Vec::new(), Vec::new());
-            }
-            for i in 0..k {
-                cov[i * k + i] += super::hyperplane::RIDGE * trace;
-            }
-            match super::hyperplane::invert(&mut cov, k) {
+            match super::hyperplane::inverse_from_sums(&sum[..k], &sq, m.max(1) as f64, k) {
                 Some(inv) => (inv.iter().map(|&v| v as f32).collect(), rows),
                 None => (Vec::new(), Vec::new()),
             }
