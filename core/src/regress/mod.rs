@@ -11,7 +11,7 @@
 //! how multi-view candidates are scored ([`Selection`]) and how their split hyperplanes are
 //! drawn ([`Split`]). Both printed rules remain settings. On ict-generic, helmet-wide,
 //! `basic`, training seeds 1–8, the `seed=1` and `seed=2` performances, the mean vertex
-//! error was 0.784 mm as printed, 0.775 mm for the stacked 1-D baseline, and 0.745 mm with
+//! error was 0.784 mm as printed, 0.775 mm for the stacked 1-D baseline, and 0.742 mm with
 //! the defaults (see the README for the measured table).
 //!
 //! The state vector is `[a.., qx, qy, qz, qw, tx, ty, tz]` (see [`crate::state::FaceState`]).

@@ -358,9 +358,8 @@ pub fn train(
             ));
         }
         report.pool_sizes.push(cands.len());
-        let multiple = settings.features == FeatureKind::Multiview
-            && settings.selection == Selection::Multiple;
-        let (var_pair, inverses) = if multiple {
+        let (var_pair, inverses) = if settings.features == FeatureKind::Multiview && !foreshortening
+        {
             (Vec::new(), Some(pair_inverses(rows, &cands, nc)))
         } else {
             (pair_variances(rows, &cands), None)
