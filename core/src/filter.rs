@@ -1,45 +1,217 @@
-//! The temporal filter of §4.2: a causal half-Gaussian on the rig transform and a bilateral
-//! filter on the blend weights.
+//! Temporal filters on the tracked face state: the paper's (§4.2, last paragraph) and an
+//! adaptive low-pass that does not trail.
 //!
-//! Over the last K = ⌈3σt⌉ frames (k = 0 is the current one), the transform is the average of
-//! past transforms with weights exp(−k²/2σt²) (quaternions sign-aligned with the current one,
-//! then renormalised). Each blend weight a_j is averaged with weights
-//! exp(−k²/2σt²) · exp(−(a_j(0) − a_j(k))²/2σv²), so large changes pass through quickly and
-//! small jitter is smoothed. The filter only looks back, so it adds no latency beyond its own
-//! smoothing. σt is in frames; the paper uses σt = 3.5 and σv = 0.05.
+//! [`FilterMethod::Gaussian`], the paper's: over the last K = ⌈3σt⌉ frames (k = 0 is the
+//! current one), the transform is the average of past transforms with weights exp(−k²/2σt²)
+//! (quaternions sign-aligned with the current one, then renormalised). Each blend weight a_j
+//! is averaged with weights exp(−k²/2σt²) · exp(−(a_j(0) − a_j(k))²/2σv²), so large changes
+//! pass through quickly and small jitter is smoothed. σt is in frames; the paper uses σt = 3.5
+//! and σv = 0.05. Being causal, the half-Gaussian trails: on a ramp its transform lags by the
+//! mean age of its weights, σt·√(2/π) ≈ 2.8 frames at σt = 3.5.
+//!
+//! [`FilterMethod::OneEuro`] (the default): the One Euro filter (Casiez, Roussel and Vogel,
+//! CHI 2012), a first-order low-pass whose cutoff rises with the signal's speed:
+//! fc = min_cutoff + β·|ẋ|, with ẋ itself low-passed at `d_cutoff`. Held still, it smooths at
+//! `min_cutoff`; moving, its cutoff opens and the lag shrinks. It runs per blend weight, on
+//! the translation (speed = |ṫ|, mm/s) and on the rotation quaternion (sign-aligned,
+//! renormalised; speed in rad/s). Time comes from the frames' timestamps where known, else
+//! from `fps`.
+//!
+//! [`FilterMethod::Off`] passes states through.
+//!
+//! [`lag`] measures a filter's lag on a step and on a ramp.
 
-use glam::{Quat, Vec3};
+use glam::{Quat, Vec3, Vec4};
+use serde::{Deserialize, Serialize};
 
 use crate::state::FaceState;
+use crate::{Error, Result};
 
-/// Filter settings.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FilterSettings {
-    /// Temporal standard deviation, frames.
-    pub sigma_t: f32,
-    /// Blend-weight range standard deviation.
-    pub sigma_v: f32,
+/// Which temporal filter runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FilterMethod {
+    /// The paper's: a causal half-Gaussian on the transform, bilateral on the weights.
+    Gaussian,
+    /// The One Euro adaptive low-pass.
+    OneEuro,
+    /// No filtering.
+    Off,
 }
 
-impl Default for FilterSettings {
-    fn default() -> Self {
-        FilterSettings {
-            sigma_t: 3.5,
-            sigma_v: 0.05,
+impl std::fmt::Display for FilterMethod {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            FilterMethod::Gaussian => "gaussian",
+            FilterMethod::OneEuro => "one-euro",
+            FilterMethod::Off => "off",
+        })
+    }
+}
+
+impl std::str::FromStr for FilterMethod {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "gaussian" | "paper" => Ok(FilterMethod::Gaussian),
+            "one-euro" | "oneeuro" | "1euro" => Ok(FilterMethod::OneEuro),
+            "off" | "none" => Ok(FilterMethod::Off),
+            _ => Err(Error::invalid(
+                "filter method",
+                format!("{s:?}: expected one-euro, gaussian or off"),
+            )),
         }
     }
 }
 
-/// The causal temporal filter. History is a fixed ring of reused states: no allocation per
-/// frame once it has filled, including after a reset.
+/// One Euro parameters of one channel group.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OneEuro {
+    /// Cutoff when still, Hz.
+    pub min_cutoff_hz: f32,
+    /// Cutoff added per unit of speed (Hz per unit/s: per weight/s, mm/s or rad/s).
+    pub beta: f32,
+    /// Cutoff of the speed estimate, Hz.
+    pub d_cutoff_hz: f32,
+}
+
+/// Filter settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FilterSettings {
+    pub method: FilterMethod,
+    /// Gaussian: temporal standard deviation, frames.
+    pub sigma_t: f32,
+    /// Gaussian: blend-weight range standard deviation.
+    pub sigma_v: f32,
+    /// One Euro on each blend weight (speed in weight per second).
+    pub weights: OneEuro,
+    /// One Euro on the translation (speed in mm/s).
+    pub translation: OneEuro,
+    /// One Euro on the rotation (speed in rad/s).
+    pub rotation: OneEuro,
+    /// Frame rate assumed when frames carry no timestamps, Hz.
+    pub fps: f32,
+}
+
+/// The One Euro defaults, measured on ict-actor-b (see the README).
+pub const ONE_EURO_WEIGHTS: OneEuro = OneEuro {
+    min_cutoff_hz: 2.0,
+    beta: 2.0,
+    d_cutoff_hz: 1.0,
+};
+pub const ONE_EURO_TRANSLATION: OneEuro = OneEuro {
+    min_cutoff_hz: 2.0,
+    beta: 0.1,
+    d_cutoff_hz: 1.0,
+};
+pub const ONE_EURO_ROTATION: OneEuro = OneEuro {
+    min_cutoff_hz: 2.0,
+    beta: 4.0,
+    d_cutoff_hz: 1.0,
+};
+
+impl Default for FilterSettings {
+    fn default() -> Self {
+        FilterSettings {
+            method: FilterMethod::OneEuro,
+            sigma_t: 3.5,
+            sigma_v: 0.05,
+            weights: ONE_EURO_WEIGHTS,
+            translation: ONE_EURO_TRANSLATION,
+            rotation: ONE_EURO_ROTATION,
+            fps: 60.0,
+        }
+    }
+}
+
+impl FilterSettings {
+    /// The paper's filter with its σt and σv.
+    pub fn paper() -> Self {
+        FilterSettings {
+            method: FilterMethod::Gaussian,
+            ..FilterSettings::default()
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::invalid("filter settings", m));
+        if !(self.sigma_t >= 0.0 && self.sigma_t <= 1000.0) {
+            return bad(format!(
+                "sigma-t must be in [0, 1000] frames, got {}",
+                self.sigma_t
+            ));
+        }
+        if !(self.sigma_v >= 0.0 && self.sigma_v.is_finite()) {
+            return bad(format!("sigma-v must be ≥ 0, got {}", self.sigma_v));
+        }
+        if !(self.fps > 0.0 && self.fps <= 10_000.0) {
+            return bad(format!("fps must be in (0, 10000], got {}", self.fps));
+        }
+        for (what, e) in [
+            ("weights", self.weights),
+            ("translation", self.translation),
+            ("rotation", self.rotation),
+        ] {
+            if !(e.min_cutoff_hz > 0.0 && e.min_cutoff_hz.is_finite())
+                || !(e.d_cutoff_hz > 0.0 && e.d_cutoff_hz.is_finite())
+                || !(e.beta >= 0.0 && e.beta.is_finite())
+            {
+                return bad(format!(
+                    "{what}: One Euro cutoffs must be positive and beta ≥ 0, got {e:?}"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// α of a first-order low-pass with cutoff `fc` Hz at time step `dt` s.
+#[inline]
+fn alpha(fc: f32, dt: f32) -> f32 {
+    let tau = 1.0 / (std::f32::consts::TAU * fc);
+    1.0 / (1.0 + tau / dt)
+}
+
+/// One Euro state of a scalar channel.
+#[derive(Clone, Copy, Debug, Default)]
+struct Euro1 {
+    x: f32,
+    dx: f32,
+}
+
+impl Euro1 {
+    fn step(&mut self, x: f32, dt: f32, p: &OneEuro) -> f32 {
+        let dx = (x - self.x) / dt;
+        self.dx += alpha(p.d_cutoff_hz, dt) * (dx - self.dx);
+        let fc = p.min_cutoff_hz + p.beta * self.dx.abs();
+        self.x += alpha(fc, dt) * (x - self.x);
+        self.x
+    }
+}
+
+/// The One Euro filter of a whole state.
+#[derive(Clone, Debug, Default)]
+struct EuroState {
+    weights: Vec<Euro1>,
+    t: Vec3,
+    dt_speed: f32,
+    q: Vec4,
+    dq_speed: f32,
+}
+
+/// The temporal filter. History is a fixed ring of reused states: no allocation per frame
+/// once it has filled, including after a reset.
 #[derive(Clone, Debug)]
 pub struct TemporalFilter {
     settings: FilterSettings,
-    /// Most recent first.
+    /// Gaussian: most recent first.
     history: std::collections::VecDeque<FaceState>,
     /// States freed by a reset, reused as the history refills.
     spare: Vec<FaceState>,
     time_weights: Vec<f32>,
+    euro: EuroState,
+    /// One Euro: a state has been filtered since the last reset.
+    primed: bool,
     out: FaceState,
 }
 
@@ -65,6 +237,8 @@ impl TemporalFilter {
             history: std::collections::VecDeque::with_capacity(k + 2),
             spare: Vec::with_capacity(k + 2),
             time_weights,
+            euro: EuroState::default(),
+            primed: false,
             out: FaceState::neutral(0),
         }
     }
@@ -76,10 +250,79 @@ impl TemporalFilter {
     /// Forgets the history (after a loss of tracking, the filter restarts).
     pub fn reset(&mut self) {
         self.spare.extend(self.history.drain(..));
+        self.primed = false;
     }
 
-    /// Filters the next state.
+    /// Filters the next state, one frame period (1 / `fps`) after the previous one.
     pub fn push(&mut self, s: &FaceState) -> &FaceState {
+        self.push_after(s, None)
+    }
+
+    /// Filters the next state, `dt` seconds after the previous one (`None`: one frame
+    /// period). The One Euro filter uses the time; the Gaussian counts frames.
+    pub fn push_after(&mut self, s: &FaceState, dt: Option<f32>) -> &FaceState {
+        match self.settings.method {
+            FilterMethod::Gaussian => self.push_gaussian(s),
+            FilterMethod::OneEuro => {
+                let dt = dt
+                    .filter(|d| d.is_finite() && *d > 0.0)
+                    .unwrap_or(1.0 / self.settings.fps);
+                self.push_euro(s, dt)
+            }
+            FilterMethod::Off => {
+                self.out.clone_from(s);
+                &self.out
+            }
+        }
+    }
+
+    fn push_euro(&mut self, s: &FaceState, dt: f32) -> &FaceState {
+        let st = &self.settings;
+        let e = &mut self.euro;
+        if !self.primed || e.weights.len() != s.weights.len() {
+            e.weights.clear();
+            e.weights
+                .extend(s.weights.iter().map(|&x| Euro1 { x, dx: 0.0 }));
+            e.t = s.translation;
+            e.dt_speed = 0.0;
+            e.q = Vec4::from(s.rotation);
+            e.dq_speed = 0.0;
+            self.primed = true;
+            self.out.clone_from(s);
+            return &self.out;
+        }
+        self.out.weights.resize(s.weights.len(), 0.0);
+        for ((f, &x), o) in e
+            .weights
+            .iter_mut()
+            .zip(&s.weights)
+            .zip(&mut self.out.weights)
+        {
+            *o = f.step(x, dt, &st.weights);
+        }
+        // translation: one cutoff from the speed of the whole vector
+        let p = &st.translation;
+        let speed = (s.translation - e.t).length() / dt;
+        e.dt_speed += alpha(p.d_cutoff_hz, dt) * (speed - e.dt_speed);
+        let a = alpha(p.min_cutoff_hz + p.beta * e.dt_speed, dt);
+        e.t += a * (s.translation - e.t);
+        self.out.translation = e.t;
+        // rotation: the quaternion, sign-aligned with the filtered one, renormalised
+        let p = &st.rotation;
+        let mut q = Vec4::from(s.rotation);
+        if q.dot(e.q) < 0.0 {
+            q = -q;
+        }
+        // angular speed ≈ 2 |Δq| / dt for small steps
+        let speed = 2.0 * (q - e.q).length() / dt;
+        e.dq_speed += alpha(p.d_cutoff_hz, dt) * (speed - e.dq_speed);
+        let a = alpha(p.min_cutoff_hz + p.beta * e.dq_speed, dt);
+        e.q = (e.q + a * (q - e.q)).normalize_or(Vec4::W);
+        self.out.rotation = Quat::from_vec4(e.q);
+        &self.out
+    }
+
+    fn push_gaussian(&mut self, s: &FaceState) -> &FaceState {
         if self
             .history
             .front()
@@ -137,6 +380,59 @@ impl TemporalFilter {
     }
 }
 
+/// A filter's lag, in frames, on a blend weight and on the translation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Lag {
+    /// Frames after a step 0 → 1 (weight) or 0 → 5 mm until the output is past half of it.
+    pub step_weight: f32,
+    pub step_translation: f32,
+    /// Frames the output trails a steady ramp (weight 0 → 1 over 30 frames; translation
+    /// 5 mm over 30 frames), measured at the ramp's end: (input − output) / slope.
+    pub ramp_weight: f32,
+    pub ramp_translation: f32,
+}
+
+/// Measures `settings`' lag on a step and on a ramp (at its `fps`, one blendshape).
+pub fn lag(settings: FilterSettings) -> Lag {
+    let state = |a: f32, t: f32| FaceState {
+        weights: vec![a],
+        rotation: Quat::IDENTITY,
+        translation: Vec3::new(t, 0.0, 0.0),
+    };
+    let mut f = TemporalFilter::new(settings);
+    for _ in 0..60 {
+        f.push(&state(0.0, 0.0));
+    }
+    let (mut sw, mut st) = (None, None);
+    for k in 0..120 {
+        let o = f.push(&state(1.0, 5.0));
+        if sw.is_none() && o.weights[0] >= 0.5 {
+            sw = Some(k as f32);
+        }
+        if st.is_none() && o.translation.x >= 2.5 {
+            st = Some(k as f32);
+        }
+    }
+    let mut f = TemporalFilter::new(settings);
+    for _ in 0..60 {
+        f.push(&state(0.0, 0.0));
+    }
+    let n = 30;
+    let mut last = (0.0, 0.0);
+    for k in 1..=n {
+        let x = k as f32 / n as f32;
+        let o = f.push(&state(x, 5.0 * x));
+        last = (o.weights[0], o.translation.x);
+    }
+    let slope = 1.0 / n as f32;
+    Lag {
+        step_weight: sw.unwrap_or(f32::INFINITY),
+        step_translation: st.unwrap_or(f32::INFINITY),
+        ramp_weight: (1.0 - last.0) / slope,
+        ramp_translation: (5.0 - last.1) / (5.0 * slope),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -151,7 +447,7 @@ mod tests {
 
     #[test]
     fn constant_input_passes_unchanged() {
-        let mut f = TemporalFilter::new(FilterSettings::default());
+        let mut f = TemporalFilter::new(FilterSettings::paper());
         for _ in 0..20 {
             let o = f.push(&state(0.4, 2.0)).clone();
             assert!((o.weights[0] - 0.4).abs() < 1e-6 && (o.translation.x - 2.0).abs() < 1e-5);
@@ -160,7 +456,7 @@ mod tests {
 
     #[test]
     fn jitter_is_smoothed_but_steps_pass() {
-        let mut f = TemporalFilter::new(FilterSettings::default());
+        let mut f = TemporalFilter::new(FilterSettings::paper());
         // small alternating jitter on a weight and a translation
         let mut out = Vec::new();
         for i in 0..40 {
@@ -178,7 +474,7 @@ mod tests {
         let o = f.push(&state(1.0, 1.0)).clone();
         assert!(o.weights[0] > 0.95, "{}", o.weights[0]);
         // the transform is causal: it moves toward a step only gradually
-        let mut f = TemporalFilter::new(FilterSettings::default());
+        let mut f = TemporalFilter::new(FilterSettings::paper());
         for _ in 0..20 {
             f.push(&state(0.0, 0.0));
         }
@@ -188,5 +484,118 @@ mod tests {
             "{}",
             o.translation.x
         );
+    }
+
+    fn euro(min_cutoff_hz: f32, beta: f32) -> FilterSettings {
+        let e = OneEuro {
+            min_cutoff_hz,
+            beta,
+            d_cutoff_hz: 1.0,
+        };
+        FilterSettings {
+            method: FilterMethod::OneEuro,
+            weights: e,
+            translation: e,
+            rotation: e,
+            fps: 60.0,
+            ..FilterSettings::default()
+        }
+    }
+
+    #[test]
+    fn one_euro_without_beta_is_a_first_order_low_pass_with_known_lag() {
+        let s = euro(3.0, 0.0);
+        let a = alpha(3.0, 1.0 / 60.0);
+        let mut f = TemporalFilter::new(s);
+        f.push(&state(0.0, 0.0));
+        // step: y_k = 1 − (1 − α)^(k+1)
+        for k in 0..10 {
+            let o = f.push(&state(1.0, 0.0)).clone();
+            let expect = 1.0 - (1.0 - a).powi(k + 1);
+            assert!(
+                (o.weights[0] - expect).abs() < 1e-5,
+                "{k}: {}",
+                o.weights[0]
+            );
+        }
+        // a ramp settles (1 − α) / α frames behind; half a step is reached after
+        // ⌈ln 0.5 / ln(1 − α)⌉ − 1 frames
+        let l = lag(s);
+        let ramp = (1.0 - a) / a;
+        assert!(
+            (l.ramp_weight - ramp).abs() < 0.05 * ramp,
+            "{l:?} vs {ramp}"
+        );
+        assert!((l.ramp_translation - ramp).abs() < 0.05 * ramp, "{l:?}");
+        let half = ((0.5f32).ln() / (1.0 - a).ln()).ceil() - 1.0;
+        assert_eq!(l.step_weight, half, "{l:?}");
+        assert_eq!(l.step_translation, half, "{l:?}");
+    }
+
+    #[test]
+    fn speed_opens_the_cutoff_and_the_gaussian_trails_by_its_mean_age() {
+        let slow = lag(euro(2.0, 0.0));
+        let adaptive = lag(euro(2.0, 20.0));
+        assert!(
+            adaptive.ramp_weight < 0.5 * slow.ramp_weight,
+            "{adaptive:?} {slow:?}"
+        );
+        assert!(adaptive.step_weight <= slow.step_weight);
+        // the half-Gaussian's transform lags a ramp by the mean age of its weights
+        let p = FilterSettings::paper();
+        let k = (3.0 * p.sigma_t).ceil() as usize;
+        let w: Vec<f32> = (0..=k)
+            .map(|i| (-((i * i) as f32) / (2.0 * p.sigma_t * p.sigma_t)).exp())
+            .collect();
+        let age =
+            w.iter().enumerate().map(|(i, w)| i as f32 * w).sum::<f32>() / w.iter().sum::<f32>();
+        let l = lag(p);
+        assert!((l.ramp_translation - age).abs() < 0.01, "{l:?} vs {age}");
+        // off passes everything at once
+        let off = lag(FilterSettings {
+            method: FilterMethod::Off,
+            ..p
+        });
+        assert_eq!((off.step_weight, off.ramp_weight), (0.0, 0.0));
+    }
+
+    #[test]
+    fn one_euro_reduces_jitter_on_noise() {
+        // a still weight and translation under white noise (deterministic LCG)
+        let mut seed = 12345u64;
+        let mut noise = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+        };
+        let mut f = TemporalFilter::new(FilterSettings::default());
+        let (mut raw, mut out) = (Vec::new(), Vec::new());
+        for _ in 0..600 {
+            let s = state(0.5 + 0.02 * noise(), 1.0 + 0.2 * noise());
+            raw.push((s.weights[0], s.translation.x));
+            let o = f.push(&s);
+            out.push((o.weights[0], o.translation.x));
+        }
+        let jitter = |v: &[(f32, f32)], pick: fn(&(f32, f32)) -> f32| {
+            v.windows(3)
+                .skip(10)
+                .map(|w| (pick(&w[2]) - 2.0 * pick(&w[1]) + pick(&w[0])).abs())
+                .sum::<f32>()
+        };
+        let rw = jitter(&out, |p| p.0) / jitter(&raw, |p| p.0);
+        let rt = jitter(&out, |p| p.1) / jitter(&raw, |p| p.1);
+        assert!(rw < 0.35 && rt < 0.35, "jitter ratios {rw} {rt}");
+        // and a reset restarts from the next state
+        f.reset();
+        let o = f.push(&state(0.9, 3.0)).clone();
+        assert_eq!((o.weights[0], o.translation.x), (0.9, 3.0));
+        assert!(FilterSettings::default().validate().is_ok());
+        assert!(euro(0.0, 1.0).validate().is_err());
+        assert_eq!(
+            "one-euro".parse::<FilterMethod>().unwrap(),
+            FilterMethod::OneEuro
+        );
+        assert!("bogus".parse::<FilterMethod>().is_err());
     }
 }

@@ -59,7 +59,7 @@ impl Rig {
         self.h.push(b)
     }
 
-    /// Pushes a record (PTS = frame ms) and pulls the filtered one.
+    /// Pushes a record (PTS = frame / 60 s) and pulls the filtered one.
     fn filter(&mut self, rec: &StateRecord) -> (gst::Buffer, StateRecord) {
         self.filter_with(rec, gst::BufferFlags::empty())
     }
@@ -72,7 +72,7 @@ impl Rig {
         let mut b = gst::Buffer::from_slice(rec.to_line().into_bytes());
         {
             let b = b.get_mut().unwrap();
-            b.set_pts(gst::ClockTime::from_mseconds(rec.frame));
+            b.set_pts(gst::ClockTime::from_nseconds(rec.frame * 16_666_667));
             b.set_flags(flags);
         }
         assert_eq!(self.push_buffer(b), Ok(gst::FlowSuccess::Ok));
@@ -132,7 +132,7 @@ fn constant_input_passes_unchanged_with_its_fields() {
     for f in 0..12 {
         let input = record(f, [0.4, 0.1, 0.9], 5.0, true);
         let (b, out) = r.filter(&input);
-        assert_eq!(b.pts(), Some(gst::ClockTime::from_mseconds(f)));
+        assert_eq!(b.pts(), Some(gst::ClockTime::from_nseconds(f * 16_666_667)));
         assert_eq!(out.frame, f);
         assert_eq!(out.pts_ns, Some(f * 1000));
         assert_eq!(out.confidence, 0.75);
@@ -174,7 +174,7 @@ fn alternating_jitter_is_reduced() {
 
 #[test]
 fn a_step_larger_than_sigma_v_passes_within_a_frame() {
-    let mut r = rig(&[]);
+    let mut r = rig(&[("method", "gaussian")]);
     for f in 0..15 {
         r.filter(&record(f, [0.0, 0.3, 0.3], 0.0, true));
     }
@@ -240,7 +240,7 @@ fn the_filter_restarts_on_lost_tracking_discont_flush_and_new_names() {
 
 #[test]
 fn sigma_t_zero_passes_everything_through() {
-    let mut r = rig(&[("sigma-t", "0")]);
+    let mut r = rig(&[("method", "gaussian"), ("sigma-t", "0")]);
     for f in 0..6 {
         let j = if f % 2 == 0 { 0.02 } else { -0.02 };
         let input = record(f, [0.5 + j, 0.2, 0.2], 10.0 * j, true);
@@ -248,6 +248,29 @@ fn sigma_t_zero_passes_everything_through() {
         assert!((w(&out, 0) - w(&input, 0)).abs() < 1e-6);
         assert!((out.translation_mm[0] - input.translation_mm[0]).abs() < 1e-5);
     }
+}
+
+#[test]
+fn one_euro_follows_a_step_faster_than_the_gaussian_and_off_passes_through() {
+    // The default method is One Euro; its cutoff opens with speed, so a step in the
+    // translation is followed further in one frame than the paper's half-Gaussian follows it.
+    let step = |props: &[(&str, &str)]| {
+        let mut r = rig(props);
+        for f in 0..15 {
+            r.filter(&record(f, [0.0, 0.3, 0.3], 0.0, true));
+        }
+        let (_, out) = r.filter(&record(15, [0.8, 0.3, 0.3], 10.0, true));
+        (w(&out, 0), out.translation_mm[0])
+    };
+    let (we, te) = step(&[]);
+    let (_, tg) = step(&[("method", "gaussian")]);
+    assert!(te > tg && te < 10.0, "one-euro {te}, gaussian {tg}");
+    assert!(we > 0.3 && we < 0.8, "{we}");
+    let (wo, to) = step(&[("method", "off")]);
+    assert!((wo - 0.8).abs() < 1e-6 && (to - 10.0).abs() < 1e-5);
+    // a higher speed coefficient follows the step further
+    let (wb, _) = step(&[("weights-beta", "50")]);
+    assert!(wb > we, "{wb} vs {we}");
 }
 
 #[test]

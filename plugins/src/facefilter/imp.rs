@@ -2,13 +2,14 @@
 
 use std::sync::{LazyLock, Mutex};
 
-use ferncap_core::filter::{FilterSettings, TemporalFilter};
+use ferncap_core::filter::{FilterSettings, OneEuro, TemporalFilter};
 use ferncap_core::state::StateRecord;
 use gst::glib;
 use gst::prelude::*;
 use gst::subclass::prelude::*;
 use gst_base::subclass::prelude::*;
 
+use super::Method;
 use crate::common::{self, STATE_CAPS, lock};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
@@ -25,18 +26,81 @@ const DEFAULT_SIGMA_V: f32 = 0.05;
 /// σt = 30 frames already averages ⌈3σt⌉ = 90 frames (3 s at 30 fps).
 const MAX_SIGMA_T: f32 = 30.0;
 const MAX_SIGMA_V: f32 = 10.0;
+const DEFAULT_METHOD: Method = Method::OneEuro;
+const MAX_CUTOFF: f32 = 1000.0;
+const MAX_BETA: f32 = 10_000.0;
+
+/// The One Euro properties: (name, nick, blurb, default, maximum, which parameter).
+#[derive(Clone, Copy)]
+enum EuroParam {
+    Cutoff,
+    Beta,
+}
+
+const EURO_PROPERTIES: [(&str, &str, &str, EuroParam, usize); 6] = [
+    (
+        "weights-cutoff",
+        "Weights cutoff (Hz)",
+        "method=one-euro: cutoff frequency of each blend weight when it holds still; lower \
+         smooths more and lags more",
+        EuroParam::Cutoff,
+        0,
+    ),
+    (
+        "weights-beta",
+        "Weights speed coefficient",
+        "method=one-euro: cutoff added per unit of blend-weight speed (Hz per weight/s); \
+         higher follows fast expression changes with less lag",
+        EuroParam::Beta,
+        0,
+    ),
+    (
+        "translation-cutoff",
+        "Translation cutoff (Hz)",
+        "method=one-euro: cutoff frequency of the head translation when still",
+        EuroParam::Cutoff,
+        1,
+    ),
+    (
+        "translation-beta",
+        "Translation speed coefficient",
+        "method=one-euro: cutoff added per mm/s of translation speed (Hz per mm/s)",
+        EuroParam::Beta,
+        1,
+    ),
+    (
+        "rotation-cutoff",
+        "Rotation cutoff (Hz)",
+        "method=one-euro: cutoff frequency of the head rotation when still",
+        EuroParam::Cutoff,
+        2,
+    ),
+    (
+        "rotation-beta",
+        "Rotation speed coefficient",
+        "method=one-euro: cutoff added per rad/s of rotation speed (Hz per rad/s)",
+        EuroParam::Beta,
+        2,
+    ),
+];
 
 #[derive(Debug, Clone, Copy)]
 struct Settings {
+    method: Method,
     sigma_t: f32,
     sigma_v: f32,
+    /// One Euro parameters of the weights, the translation and the rotation.
+    euro: [OneEuro; 3],
 }
 
 impl Default for Settings {
     fn default() -> Self {
+        let d = FilterSettings::default();
         Settings {
+            method: DEFAULT_METHOD,
             sigma_t: DEFAULT_SIGMA_T,
             sigma_v: DEFAULT_SIGMA_V,
+            euro: [d.weights, d.translation, d.rotation],
         }
     }
 }
@@ -44,8 +108,13 @@ impl Default for Settings {
 impl Settings {
     fn filter_settings(self) -> FilterSettings {
         FilterSettings {
+            method: self.method.into(),
             sigma_t: self.sigma_t,
             sigma_v: self.sigma_v,
+            weights: self.euro[0],
+            translation: self.euro[1],
+            rotation: self.euro[2],
+            ..FilterSettings::default()
         }
     }
 }
@@ -53,6 +122,8 @@ impl Settings {
 /// The filter and what its history belongs to.
 struct State {
     filter: TemporalFilter,
+    /// PTS of the previous frame, for the One Euro filter's time step.
+    last_pts: Option<gst::ClockTime>,
     /// Blendshape names of the frames in the history, in record order.
     names: Vec<String>,
     /// Frames pushed since the last reset.
@@ -63,6 +134,7 @@ impl State {
     fn new(settings: FilterSettings) -> Self {
         State {
             filter: TemporalFilter::new(settings),
+            last_pts: None,
             names: Vec::new(),
             history: 0,
         }
@@ -85,14 +157,25 @@ impl ObjectSubclass for FaceFilter {
 impl ObjectImpl for FaceFilter {
     fn properties() -> &'static [glib::ParamSpec] {
         static PROPERTIES: LazyLock<Vec<glib::ParamSpec>> = LazyLock::new(|| {
-            vec![
+            let d = Settings::default();
+            let mut props = vec![
+                glib::ParamSpecEnum::builder_with_default("method", DEFAULT_METHOD)
+                    .nick("Filter method")
+                    .blurb(
+                        "one-euro: adaptive low-pass that smooths jitter when still and follows \
+                         fast changes without trailing; gaussian: the paper's causal \
+                         half-Gaussian and bilateral filter (sigma-t, sigma-v); off: no \
+                         filtering. A change restarts the filter",
+                    )
+                    .mutable_playing()
+                    .build(),
                 glib::ParamSpecFloat::builder("sigma-t")
                     .nick("Temporal sigma (frames)")
                     .blurb(
-                        "Standard deviation in frames of the causal half-Gaussian over past \
-                         frames (the last ceil(3 sigma-t) are used), for the head pose and, \
-                         with sigma-v, the blend weights; the paper's 3.5. 0 turns the filter \
-                         off. A change restarts the filter",
+                        "method=gaussian: standard deviation in frames of the causal \
+                         half-Gaussian over past frames (the last ceil(3 sigma-t) are used), \
+                         for the head pose and, with sigma-v, the blend weights; the paper's \
+                         3.5. 0 turns the filter off. A change restarts the filter",
                     )
                     .minimum(0.0)
                     .maximum(MAX_SIGMA_T)
@@ -102,49 +185,84 @@ impl ObjectImpl for FaceFilter {
                 glib::ParamSpecFloat::builder("sigma-v")
                     .nick("Weight range sigma")
                     .blurb(
-                        "Range standard deviation of the bilateral filter on each blend \
-                         weight: past values that differ from the current one by much more \
-                         than this are ignored, so jitter is smoothed while real expression \
-                         changes pass within a frame; the paper's 0.05. A change restarts the \
-                         filter",
+                        "method=gaussian: range standard deviation of the bilateral filter on \
+                         each blend weight: past values that differ from the current one by \
+                         much more than this are ignored, so jitter is smoothed while real \
+                         expression changes pass within a frame; the paper's 0.05. A change \
+                         restarts the filter",
                     )
                     .minimum(0.0)
                     .maximum(MAX_SIGMA_V)
                     .default_value(DEFAULT_SIGMA_V)
                     .mutable_playing()
                     .build(),
-            ]
+            ];
+            for (name, nick, blurb, which, group) in EURO_PROPERTIES {
+                let (default, min, max) = match which {
+                    EuroParam::Cutoff => (d.euro[group].min_cutoff_hz, 0.001, MAX_CUTOFF),
+                    EuroParam::Beta => (d.euro[group].beta, 0.0, MAX_BETA),
+                };
+                props.push(
+                    glib::ParamSpecFloat::builder(name)
+                        .nick(nick)
+                        .blurb(blurb)
+                        .minimum(min)
+                        .maximum(max)
+                        .default_value(default)
+                        .mutable_playing()
+                        .build(),
+                );
+            }
+            props
         });
         PROPERTIES.as_ref()
     }
 
     fn set_property(&self, _id: usize, value: &glib::Value, pspec: &glib::ParamSpec) {
         let mut settings = lock(&self.settings);
-        // The values are type-checked by GObject before they reach here.
         match pspec.name() {
+            "method" => {
+                settings.method = value.get().expect("type checked upstream");
+                gst::info!(CAT, imp = self, "method: {:?}", settings.method);
+            }
             "sigma-t" => {
-                settings.sigma_t = value.get().unwrap_or(DEFAULT_SIGMA_T);
+                settings.sigma_t = value.get().expect("type checked upstream");
                 gst::info!(CAT, imp = self, "sigma-t: {} frames", settings.sigma_t);
             }
             "sigma-v" => {
-                settings.sigma_v = value.get().unwrap_or(DEFAULT_SIGMA_V);
+                settings.sigma_v = value.get().expect("type checked upstream");
                 gst::info!(CAT, imp = self, "sigma-v: {}", settings.sigma_v);
             }
-            other => {
-                gst::warning!(CAT, imp = self, "no writable property {other:?}");
-            }
+            name => match EURO_PROPERTIES.iter().find(|p| p.0 == name) {
+                Some(&(_, _, _, which, group)) => {
+                    let v: f32 = value.get().expect("type checked upstream");
+                    match which {
+                        EuroParam::Cutoff => settings.euro[group].min_cutoff_hz = v,
+                        EuroParam::Beta => settings.euro[group].beta = v,
+                    }
+                    gst::info!(CAT, imp = self, "{name}: {v}");
+                }
+                None => gst::warning!(CAT, imp = self, "no writable property {name:?}"),
+            },
         }
     }
 
     fn property(&self, _id: usize, pspec: &glib::ParamSpec) -> glib::Value {
         let settings = lock(&self.settings);
         match pspec.name() {
+            "method" => settings.method.to_value(),
             "sigma-t" => settings.sigma_t.to_value(),
             "sigma-v" => settings.sigma_v.to_value(),
-            other => {
-                gst::warning!(CAT, imp = self, "no readable property {other:?}");
-                pspec.default_value().clone()
-            }
+            name => match EURO_PROPERTIES.iter().find(|p| p.0 == name) {
+                Some(&(_, _, _, EuroParam::Cutoff, group)) => {
+                    settings.euro[group].min_cutoff_hz.to_value()
+                }
+                Some(&(_, _, _, EuroParam::Beta, group)) => settings.euro[group].beta.to_value(),
+                None => {
+                    gst::warning!(CAT, imp = self, "no readable property {name:?}");
+                    pspec.default_value().clone()
+                }
+            },
         }
     }
 }
@@ -157,9 +275,10 @@ impl ElementImpl for FaceFilter {
             gst::subclass::ElementMetadata::new(
                 "ferncap face state filter",
                 "Filter/Analyzer",
-                "Smooths the tracked face state over time without adding latency: a causal \
-                 half-Gaussian on the head pose and a bilateral filter on the blend weights \
-                 (jitter is smoothed, real expression changes pass). Restarts after a loss of \
+                "Smooths the tracked face state over time without adding latency: by default \
+                 an adaptive One Euro low-pass per blend weight and on the head pose (jitter \
+                 is smoothed when still, fast changes pass without trailing), or the paper's \
+                 causal half-Gaussian and bilateral filter. Restarts after a loss of \
                  tracking, a flush or a discontinuity",
                 "ferncap developers",
             )
@@ -286,7 +405,15 @@ impl BaseTransformImpl for FaceFilter {
             if !same_names {
                 st.names = rec.names();
             }
-            let filtered = st.filter.push(&rec.state_in_record_order());
+            let pts = buf.pts();
+            let dt = match (pts, st.last_pts) {
+                (Some(now), Some(before)) if now > before && st.history > 0 => {
+                    Some((now - before).nseconds() as f32 * 1e-9)
+                }
+                _ => None,
+            };
+            st.last_pts = pts;
+            let filtered = st.filter.push_after(&rec.state_in_record_order(), dt);
             st.history += 1;
             StateRecord::new(
                 rec.frame,

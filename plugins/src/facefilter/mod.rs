@@ -1,21 +1,23 @@
-//! `facefilter`: the temporal filter of §4.2 on the face-state stream.
+//! `facefilter`: temporal filtering of the face-state stream.
 //!
 //! A BaseTransform on `application/x-ferncap-state` (one [`StateRecord`] JSON line per
 //! buffer), in place: each buffer's line is replaced by the filtered state, and its
 //! timestamps, flags and metas (the ground-truth meta included) stay. The filter is
-//! [`TemporalFilter`]: causal, over the last ⌈3σt⌉ frames, a half-Gaussian on the head pose
-//! and a bilateral filter on each blend weight, so small jitter is smoothed while a change
-//! larger than σv passes within a frame. `frame`, `pts_ns`, `confidence` and `tracking` are
-//! copied unchanged.
+//! [`TemporalFilter`], chosen by `method`: `one-euro` (default), an adaptive low-pass per
+//! blend weight, on the translation and on the rotation, whose cutoff rises with speed, so
+//! jitter is smoothed when still and fast changes are followed without trailing (time from
+//! the buffers' PTS); `gaussian`, the paper's (§4.2): causal, over the last ⌈3σt⌉ frames, a
+//! half-Gaussian on the head pose and a bilateral filter on each blend weight; or `off`.
+//! `frame`, `pts_ns`, `confidence` and `tracking` are copied unchanged.
 //!
 //! The history is forgotten (the filter restarts from the current frame) on a frame with
 //! `tracking=false` (the tracker re-initialised), on FLUSH_STOP, on a DISCONT buffer, when the
-//! blendshape names change, and when `sigma-t` or `sigma-v` change. A buffer that is not a
+//! blendshape names change, and when any setting changes. A buffer that is not a
 //! valid state line is an element error quoting the start of its text; empty GAP buffers pass
 //! through untouched.
 //!
 //! ```text
-//! gst-launch-1.0 … ! fernregress model=actor.ferns ! facefilter sigma-t=3.5 sigma-v=0.05 ! oscsink
+//! gst-launch-1.0 … ! fernregress model=actor.ferns ! facefilter method=one-euro ! oscsink
 //! ```
 //!
 //! [`StateRecord`]: ferncap_core::state::StateRecord
@@ -25,6 +27,41 @@ use gst::glib;
 use gst::prelude::*;
 
 mod imp;
+
+/// Which temporal filter `facefilter` runs ([`ferncap_core::filter::FilterMethod`]).
+#[derive(Debug, Default, Eq, PartialEq, Hash, Clone, Copy, glib::Enum)]
+#[repr(u32)]
+#[enum_type(name = "GstFerncapFilterMethod")]
+pub enum Method {
+    /// The One Euro adaptive low-pass: smooth when still, opens with speed (no trailing).
+    #[default]
+    #[enum_value(
+        name = "One Euro adaptive low-pass: smooths jitter when still, follows fast changes \
+                without trailing (Casiez et al. 2012)",
+        nick = "one-euro"
+    )]
+    OneEuro = 0,
+    /// The paper's causal half-Gaussian and bilateral filter.
+    #[enum_value(
+        name = "The paper's filter: causal half-Gaussian on the head pose (sigma-t), bilateral \
+                on the blend weights (sigma-v); trails fast changes by about 0.8 sigma-t frames",
+        nick = "gaussian"
+    )]
+    Gaussian = 1,
+    /// No filtering.
+    #[enum_value(name = "No filtering: states pass unchanged", nick = "off")]
+    Off = 2,
+}
+
+impl From<Method> for ferncap_core::filter::FilterMethod {
+    fn from(m: Method) -> Self {
+        match m {
+            Method::OneEuro => ferncap_core::filter::FilterMethod::OneEuro,
+            Method::Gaussian => ferncap_core::filter::FilterMethod::Gaussian,
+            Method::Off => ferncap_core::filter::FilterMethod::Off,
+        }
+    }
+}
 
 glib::wrapper! {
     /// The `facefilter` element.
