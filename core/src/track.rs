@@ -8,6 +8,9 @@
 //! the previous frame drifts). The results are averaged per variable (quaternions sign-aligned
 //! first) and renormalised.
 //!
+//! Blendshapes the model lists as unobserved ([`crate::regress::observe`]) are held at 0 in
+//! every seed and in the output: the cameras cannot see them, so they would stream noise.
+//!
 //! Confidence is `exp(−spread / spread_scale_mm)`, where spread is the mean distance (over the
 //! sparse points) between each regression's result and the average. Tracking is lost when
 //! confidence falls below `min_confidence` or the state leaves the trained range (a weight
@@ -27,6 +30,16 @@ use crate::regress::runtime::{FastModel, Work};
 use crate::state::FaceState;
 use crate::{Error, Result};
 
+/// How the regressions' results are fused into one state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fusion {
+    /// The paper's per-variable mean.
+    Mean,
+    /// The per-variable median (the rotation quaternion keeps the sign-aligned mean): a
+    /// regression that did not converge from a distant seed cannot pull the result.
+    Median,
+}
+
 /// Online tracking settings; the paper's le = lT = 10.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrackSettings {
@@ -45,6 +58,10 @@ pub struct TrackSettings {
     /// Clamp the fused blend weights to [0, 1] (the range of the training expressions and of
     /// ARKit-style consumers). Never applied mid-cascade, only to the final fused state.
     pub clamp_weights: bool,
+    pub fusion: Fusion,
+    /// Regressions run again from the fused state, each refining the previous one (0: the
+    /// paper's single pass).
+    pub refine: usize,
 }
 
 impl Default for TrackSettings {
@@ -57,6 +74,8 @@ impl Default for TrackSettings {
             range_factor: 3.0,
             undistorted_input: false,
             clamp_weights: true,
+            fusion: Fusion::Mean,
+            refine: 0,
         }
     }
 }
@@ -92,7 +111,13 @@ pub struct Tracker {
     work: Vec<Work>,
     order: Vec<(f32, usize)>,
     mean: Vec<f32>,
+    /// Median fusion: one variable's values across the regressions.
+    column: Vec<f32>,
+    /// Refinement: the state regressed again from the fused one.
+    refined: Vec<Vec<f32>>,
     seeds: SeedTables,
+    /// Blendshapes the model lists as unobserved: held at 0 in every seed and in the output.
+    unobserved: Vec<usize>,
 }
 
 /// Precomputed sparse-point tables that make seeding and the spread cheap per frame.
@@ -208,6 +233,11 @@ impl Tracker {
             states: vec![vec![0.0; dim]; n.max(1)],
             order: Vec::new(),
             mean: vec![0.0; dim],
+            column: Vec::with_capacity(n.max(1)),
+            refined: vec![vec![0.0; dim]],
+            unobserved: (0..model.blendshapes.len())
+                .filter(|&j| !model.observed(j))
+                .collect(),
             model,
         })
     }
@@ -223,6 +253,12 @@ impl Tracker {
     /// Regressions run per frame (le + lT, limited by the training states).
     pub fn regressions(&self) -> usize {
         self.states.len()
+    }
+
+    /// The final flat states of the latest frame's regressions, before fusion (for
+    /// diagnostics and tests).
+    pub fn regression_states(&self) -> &[Vec<f32>] {
+        &self.states
     }
 
     /// Forgets the previous solution: the next frame starts from neutral at identity.
@@ -330,6 +366,11 @@ impl Tracker {
             k += 1;
         }
         let n = k;
+        for s in &mut self.states[..n] {
+            for &j in &self.unobserved {
+                s[j] = 0.0;
+            }
+        }
         // Regressions in parallel: one batch per thread, each run stage by stage.
         let fast = &self.fast;
         let per = n.div_ceil(self.work.len());
@@ -351,7 +392,32 @@ impl Tracker {
                 *m += v / n as f32;
             }
         }
+        if self.settings.fusion == Fusion::Median {
+            for i in (0..b).chain(b + 4..b + 7) {
+                self.column.clear();
+                self.column.extend(self.states[..n].iter().map(|s| s[i]));
+                self.column.sort_by(f32::total_cmp);
+                let h = self.column.len() / 2;
+                self.mean[i] = if self.column.len() % 2 == 1 {
+                    self.column[h]
+                } else {
+                    0.5 * (self.column[h - 1] + self.column[h])
+                };
+            }
+        }
         normalize_quat(&mut self.mean);
+        for _ in 0..self.settings.refine {
+            self.refined[0].copy_from_slice(&self.mean);
+            for &j in &self.unobserved {
+                self.refined[0][j] = 0.0;
+            }
+            self.fast
+                .run_batch(views, &mut self.refined[..1], &mut self.work[0]);
+            self.mean.copy_from_slice(&self.refined[0]);
+        }
+        for &j in &self.unobserved {
+            self.mean[j] = 0.0;
+        }
         if self.settings.clamp_weights {
             self.mean[..b]
                 .iter_mut()

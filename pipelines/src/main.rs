@@ -23,6 +23,9 @@ enum Command {
     /// Inspect blendshape rigs.
     #[command(subcommand)]
     Rig(cmd::rig::RigCommand),
+    /// Inspect trained models: settings, training report, observability.
+    #[command(subcommand)]
+    Model(cmd::model::ModelCommand),
     /// Render a rig through a camera rig to a stacked multi-view PNG.
     Render(cmd::render::RenderArgs),
     /// Render an actor's training set and train its regressor.
@@ -43,6 +46,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Rig(c) => cmd::rig::run(c),
+        Command::Model(c) => cmd::model::run(c),
         Command::Render(a) => cmd::render::run(a),
         Command::Train(a) => cmd::train::run(a),
         Command::Eval(a) => cmd::eval::run(a),

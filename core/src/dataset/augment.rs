@@ -10,6 +10,14 @@
 //! So M = (me + 6·mr + 6·mt)·N. Duplicated expressions (the same expression under several
 //! illuminations) are counted once when finding neighbours, so the me neighbours really are me
 //! different shapes.
+//!
+//! Weight noise (ferncap's, off in the paper's settings): every other initial state also gets
+//! `noise_shapes` random blendshapes moved by U[−noise_max, noise_max] (clamped to [0, 1]).
+//! The paper's initial states are clean training expressions, but online every regression
+//! after the first frame starts from the previous solution, whose weights carry small
+//! errors on many blendshapes. A regressor that never saw such states has learnt no pull back
+//! towards zero for them: frame after frame, weights the images barely constrain (eyelids,
+//! gaze) random-walk upward. Noisy initial states teach the regressor to remove them.
 
 use glam::{Quat, Vec3};
 use serde::{Deserialize, Serialize};
@@ -27,6 +35,12 @@ pub struct Augmentation {
     pub sr_deg: f32,
     /// Translation step, mm.
     pub st_mm: f32,
+    /// Weight noise: blendshapes perturbed in every other initial state (0: none, the paper).
+    #[serde(default)]
+    pub noise_shapes: usize,
+    /// Weight noise: largest perturbation of a weight.
+    #[serde(default)]
+    pub noise_max: f32,
 }
 
 impl Default for Augmentation {
@@ -37,6 +51,8 @@ impl Default for Augmentation {
             mt: 2,
             sr_deg: 1.0,
             st_mm: 1.5,
+            noise_shapes: 0,
+            noise_max: 0.0,
         }
     }
 }
@@ -82,8 +98,29 @@ pub fn nearest_expressions(
     d.into_iter().take(k).map(|x| x.1).collect()
 }
 
-/// All augmented samples for the training pairs `states`.
-pub fn augment(states: &[FaceState], metric: &ShapeMetric, aug: &Augmentation) -> Vec<Sample> {
+/// All augmented samples for the training pairs `states`; `seed` drives the weight noise.
+pub fn augment(
+    states: &[FaceState],
+    metric: &ShapeMetric,
+    aug: &Augmentation,
+    seed: u64,
+) -> Vec<Sample> {
+    let mut out = clean_samples(states, metric, aug);
+    if aug.noise_shapes > 0 && aug.noise_max > 0.0 {
+        let mut rng = crate::rng::Rng::new(seed ^ 0x9015_E5);
+        for s in out.iter_mut().skip(1).step_by(2) {
+            let b = s.init.weights.len();
+            for j in rng.distinct(b, aug.noise_shapes.min(b)) {
+                let w = &mut s.init.weights[j];
+                *w = (*w + rng.symmetric(aug.noise_max)).clamp(0.0, 1.0);
+            }
+        }
+    }
+    out
+}
+
+/// The paper's initial states (no weight noise).
+fn clean_samples(states: &[FaceState], metric: &ShapeMetric, aug: &Augmentation) -> Vec<Sample> {
     let pool = distinct_expressions(states);
     let me = aug.me.min(pool.len());
     let axes = [Vec3::X, Vec3::Y, Vec3::Z];
@@ -170,8 +207,9 @@ mod tests {
             mt: 3,
             sr_deg: 1.0,
             st_mm: 1.5,
+            ..Augmentation::default()
         };
-        let samples = augment(&states, &metric(b), &aug);
+        let samples = augment(&states, &metric(b), &aug, 1);
         assert_eq!(samples.len(), (4 + 6 * 2 + 6 * 3) * states.len());
         // expression neighbours of a pair are distinct, and include the pair's own expression
         for (n, st) in states.iter().enumerate() {
@@ -220,7 +258,8 @@ mod tests {
             mt: 0,
             sr_deg: 1.0,
             st_mm: 1.0,
+            ..Augmentation::default()
         };
-        assert_eq!(augment(&states, &metric(3), &aug).len(), 4);
+        assert_eq!(augment(&states, &metric(3), &aug, 1).len(), 4);
     }
 }

@@ -65,7 +65,7 @@ pub struct Design {
     /// NC: sampled blendshape combinations (extended only).
     pub combinations: usize,
     /// Extra expressions stepping one weight between 0 and 1: (name, steps) adds
-    /// weights 1/steps, 2/steps, … (steps−1)/steps of that blendshape.
+    /// weights 1/steps, 2/steps, … (steps−1)/steps of that blendshape (`*`: of every one).
     pub steps: Vec<(String, usize)>,
     /// Rotation shake range, ± degrees about each axis.
     pub rotation_deg: f32,
@@ -139,16 +139,22 @@ impl Design {
             out.push(w);
         }
         for (name, n) in &self.steps {
-            let j = rig.blendshape_index(name).ok_or_else(|| {
-                Error::invalid(
-                    "design steps",
-                    format!("the rig has no blendshape {name:?}"),
-                )
-            })?;
-            for k in 1..*n {
-                let mut w = vec![0.0; b];
-                w[j] = k as f32 / *n as f32;
-                out.push(w);
+            let shapes: Vec<usize> = if name == "*" {
+                (0..b).collect()
+            } else {
+                vec![rig.blendshape_index(name).ok_or_else(|| {
+                    Error::invalid(
+                        "design steps",
+                        format!("the rig has no blendshape {name:?}"),
+                    )
+                })?]
+            };
+            for j in shapes {
+                for k in 1..*n {
+                    let mut w = vec![0.0; b];
+                    w[j] = k as f32 / *n as f32;
+                    out.push(w);
+                }
             }
         }
         if self.kind == DesignKind::Extended {
@@ -334,9 +340,85 @@ pub fn render_training_set(
     let pairs = design.pairs(rig, cams)?;
     let lightings = design.lightings()?;
     let (w, h) = cams.view_size();
+    let images = render_views(
+        rig,
+        cams,
+        &pairs,
+        &lightings,
+        settings,
+        level,
+        |i| design.seed.wrapping_mul(7919).wrapping_add(i as u64 * 31),
+        progress,
+    );
+    Ok(TrainingSet {
+        states: pairs.into_iter().map(|p| p.0).collect(),
+        images,
+        level,
+        full_width: w as usize,
+        full_height: h as usize,
+    })
+}
+
+/// Renders the validation states of a design ([`crate::regress::observe::validation_states`])
+/// under its first illumination, with sensor noise seeds the training set does not use.
+pub fn render_validation_set(
+    rig: &Rig,
+    cams: &CameraRig,
+    design: &Design,
+    settings: &RenderSettings,
+    level: u32,
+) -> Result<TrainingSet> {
+    let states = crate::regress::observe::validation_states(
+        rig.blendshape_count(),
+        design,
+        cams.depth_axis(),
+    );
+    let lightings = design.lightings()?;
+    let pairs: Vec<(FaceState, usize)> = states.into_iter().map(|s| (s, 0)).collect();
+    let (w, h) = cams.view_size();
+    let images = render_views(
+        rig,
+        cams,
+        &pairs,
+        &lightings[..1],
+        settings,
+        level,
+        |i| validation_seed(design.seed, i),
+        &|_, _| {},
+    );
+    Ok(TrainingSet {
+        states: pairs.into_iter().map(|p| p.0).collect(),
+        images,
+        level,
+        full_width: w as usize,
+        full_height: h as usize,
+    })
+}
+
+/// The sensor-noise seed of validation frame `i` (training frames use `seed·7919 + 31·i`).
+pub fn validation_seed(design_seed: u64, i: usize) -> u64 {
+    design_seed
+        .wrapping_mul(104_729)
+        .wrapping_add(0x7A11_0000 + i as u64 * 37)
+}
+
+/// Renders `(state, lighting index)` pairs in parallel into views at `level`; `seed(i)` is
+/// frame i's sensor-noise seed.
+#[allow(clippy::too_many_arguments)]
+fn render_views(
+    rig: &Rig,
+    cams: &CameraRig,
+    pairs: &[(FaceState, usize)],
+    lightings: &[Lighting],
+    settings: &RenderSettings,
+    level: u32,
+    seed: impl Fn(usize) -> u64 + Sync,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Vec<Views> {
+    let (w, h) = cams.view_size();
     let total = pairs.len();
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let images: Vec<Views> = pairs
+    pairs
         .par_iter()
         .enumerate()
         .map_init(
@@ -357,7 +439,7 @@ pub fn render_training_set(
                     cams,
                     &lightings[*li],
                     settings,
-                    design.seed.wrapping_mul(7919).wrapping_add(i as u64 * 31),
+                    seed(i),
                     frame,
                 );
                 let mut v = Views::default();
@@ -369,12 +451,5 @@ pub fn render_training_set(
                 v
             },
         )
-        .collect();
-    Ok(TrainingSet {
-        states: pairs.into_iter().map(|p| p.0).collect(),
-        images,
-        level,
-        full_width: w as usize,
-        full_height: h as usize,
-    })
+        .collect()
 }

@@ -9,8 +9,18 @@
 //!   lateral (±0.8 mm) and rotational (±0.4°) motion, where a single camera is ill-posed
 //!   (§6.3.1).
 //!
-//! 830 frames at 60 fps by default, constant illumination. A performance can be written to and
-//! read from JSON, so the same one can be re-rendered.
+//! - `rom` (or `rom=N`): range of motion, as actors perform it on set for calibration. Every
+//!   blendshape in turn ramps 0 → 1 (12 frames, eased), holds at 1 (12 frames), ramps back to
+//!   0 (12 frames) and rests at neutral (6 frames), under mild camera shake (35 % of the
+//!   trained ranges; N seeds the shake);
+//! - `holds`: static holds at the identity transform, as `rigrender weights=NAME=V` makes
+//!   them: the neutral face, then every blendshape at 0.3 and at 0.7, 20 frames each. Each
+//!   hold is a segment of its own (tracking restarts from neutral at its first frame), so it
+//!   reads like a separate run; [`HOLD_AVERAGE`] are the frames a hold is read over.
+//!
+//! 830 frames at 60 fps by default (`rom` and `holds` have the length their blendshapes
+//! give), constant illumination. A performance can be written to and read from JSON, so the
+//! same one can be re-rendered.
 
 use std::path::Path;
 
@@ -28,7 +38,21 @@ use crate::{Error, Result};
 pub enum Motion {
     Shake,
     Depth,
+    /// Range of motion: every blendshape in turn, 0 → 1 → 0.
+    Rom,
+    /// Static holds of every blendshape at 0.3 and 0.7.
+    Holds,
 }
+
+/// The weights every blendshape is held at in a `holds` performance.
+pub const HOLD_VALUES: [f32; 2] = [0.3, 0.7];
+/// Frames per hold in a `holds` performance.
+pub const HOLD_FRAMES: usize = 20;
+/// The frames of a hold (from its start) that a reading averages: 5–19, after tracking has
+/// settled from neutral.
+pub const HOLD_AVERAGE: std::ops::Range<usize> = 5..20;
+/// Frames of one blendshape in a `rom` performance: ramp up, hold, ramp down, rest.
+const ROM_PHASES: [usize; 4] = [12, 12, 12, 6];
 
 /// One frame of a performance file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -48,6 +72,10 @@ pub struct Performance {
     pub light: String,
     pub blendshapes: Vec<String>,
     pub frames: Vec<PerformanceFrame>,
+    /// First frames of segments that are tracked as separate runs: tracking restarts from
+    /// neutral at each (empty: one continuous run).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub segments: Vec<usize>,
 }
 
 /// How to generate a random performance.
@@ -61,13 +89,20 @@ pub struct PerformanceSpec {
 }
 
 impl PerformanceSpec {
-    /// Parses `seed=N` or `depth=N`.
+    /// Parses `seed=N`, `depth=N`, `rom`, `rom=N` or `holds`.
     pub fn parse(spec: &str) -> Option<Self> {
-        let (kind, n) = spec.split_once('=')?;
+        let spec = spec.trim();
+        let (kind, n) = match spec {
+            "rom" => ("rom", "1"),
+            "holds" => ("holds", "0"),
+            _ => spec.split_once('=')?,
+        };
         let seed: u64 = n.trim().parse().ok()?;
         let motion = match kind.trim() {
             "seed" => Motion::Shake,
             "depth" => Motion::Depth,
+            "rom" => Motion::Rom,
+            "holds" => Motion::Holds,
             _ => return None,
         };
         Some(PerformanceSpec {
@@ -121,6 +156,11 @@ impl Performance {
         design: &Design,
         depth_axis: Vec3,
     ) -> Self {
+        match spec.motion {
+            Motion::Rom => return Self::rom(spec, names, design, depth_axis),
+            Motion::Holds => return Self::holds(spec, names),
+            Motion::Shake | Motion::Depth => {}
+        }
         let b = names.len();
         let mut rng = Rng::new(spec.seed.wrapping_mul(0x9E37_79B9).wrapping_add(17));
         // keyframes
@@ -138,7 +178,7 @@ impl Performance {
         let wob: Vec<Wobble> = (0..6).map(|_| Wobble::new(&mut rng)).collect();
         let (e1, e2) = depth_axis.any_orthonormal_pair();
         let (rot, lat, dep) = match spec.motion {
-            Motion::Shake => (
+            Motion::Shake | Motion::Rom | Motion::Holds => (
                 0.7 * design.rotation_deg.to_radians(),
                 0.7 * design.lateral_mm,
                 0.7 * design.depth_mm.min(design.lateral_mm.max(1.0) * 2.0),
@@ -176,8 +216,8 @@ impl Performance {
             });
         }
         let kind = match spec.motion {
-            Motion::Shake => "seed",
             Motion::Depth => "depth",
+            _ => "seed",
         };
         Performance {
             name: format!("{kind}={}", spec.seed),
@@ -185,7 +225,106 @@ impl Performance {
             light: spec.light.clone(),
             blendshapes: names.to_vec(),
             frames,
+            segments: Vec::new(),
         }
+    }
+
+    /// The `rom` performance: every blendshape in turn 0 → 1 → 0 (see the module doc), under
+    /// camera shake within 35 % of `design`'s ranges.
+    fn rom(spec: &PerformanceSpec, names: &[String], design: &Design, depth_axis: Vec3) -> Self {
+        let b = names.len();
+        let mut rng = Rng::new(spec.seed.wrapping_mul(0x5851_F42D).wrapping_add(29));
+        let wob: Vec<Wobble> = (0..6).map(|_| Wobble::new(&mut rng)).collect();
+        let (e1, e2) = depth_axis.any_orthonormal_pair();
+        let (rot, lat, dep) = (
+            0.35 * design.rotation_deg.to_radians(),
+            0.35 * design.lateral_mm,
+            0.35 * design.depth_mm.min(design.lateral_mm.max(1.0) * 2.0),
+        );
+        let [up, hold, down, rest] = ROM_PHASES;
+        let per = up + hold + down + rest;
+        let mut frames = Vec::with_capacity(b * per);
+        for j in 0..b {
+            for k in 0..per {
+                let v = if k < up {
+                    smoothstep((k + 1) as f32 / up as f32)
+                } else if k < up + hold {
+                    1.0
+                } else if k < up + hold + down {
+                    1.0 - smoothstep((k + 1 - up - hold) as f32 / down as f32)
+                } else {
+                    0.0
+                };
+                let mut weights = vec![0.0; b];
+                weights[j] = v;
+                let t = frames.len() as f32 / spec.fps;
+                let q = Quat::from_euler(
+                    glam::EulerRot::XYZ,
+                    rot * wob[0].at(t),
+                    rot * wob[1].at(t),
+                    rot * wob[2].at(t),
+                );
+                let tr = e1 * (lat * wob[3].at(t))
+                    + e2 * (lat * wob[4].at(t))
+                    + depth_axis * (dep * wob[5].at(t));
+                frames.push(PerformanceFrame {
+                    weights,
+                    rotation: q.to_array(),
+                    translation_mm: tr.to_array(),
+                });
+            }
+        }
+        Performance {
+            name: if spec.seed == 1 {
+                "rom".into()
+            } else {
+                format!("rom={}", spec.seed)
+            },
+            fps: spec.fps,
+            light: spec.light.clone(),
+            blendshapes: names.to_vec(),
+            frames,
+            segments: Vec::new(),
+        }
+    }
+
+    /// The `holds` performance: neutral, then every blendshape at each of [`HOLD_VALUES`],
+    /// [`HOLD_FRAMES`] static frames each at the identity transform, one segment per hold.
+    fn holds(spec: &PerformanceSpec, names: &[String]) -> Self {
+        let b = names.len();
+        let mut frames = Vec::with_capacity((1 + b * HOLD_VALUES.len()) * HOLD_FRAMES);
+        let mut segments = Vec::with_capacity(1 + b * HOLD_VALUES.len());
+        let mut hold = |weights: Vec<f32>| {
+            segments.push(frames.len());
+            for _ in 0..HOLD_FRAMES {
+                frames.push(PerformanceFrame {
+                    weights: weights.clone(),
+                    rotation: Quat::IDENTITY.to_array(),
+                    translation_mm: [0.0; 3],
+                });
+            }
+        };
+        hold(vec![0.0; b]);
+        for j in 0..b {
+            for &v in &HOLD_VALUES {
+                let mut w = vec![0.0; b];
+                w[j] = v;
+                hold(w);
+            }
+        }
+        Performance {
+            name: "holds".into(),
+            fps: spec.fps,
+            light: spec.light.clone(),
+            blendshapes: names.to_vec(),
+            frames,
+            segments,
+        }
+    }
+
+    /// Whether tracking restarts at frame `i` (the first frame of a segment).
+    pub fn starts_segment(&self, i: usize) -> bool {
+        self.segments.binary_search(&i).is_ok()
     }
 
     pub fn len(&self) -> usize {
@@ -225,6 +364,17 @@ impl Performance {
 
     pub fn validate(&self) -> Result<()> {
         let b = self.blendshapes.len();
+        if self.segments.windows(2).any(|w| w[0] >= w[1])
+            || self
+                .segments
+                .last()
+                .is_some_and(|&s| s >= self.frames.len())
+        {
+            return Err(Error::invalid(
+                "performance",
+                "segments must be increasing frame indices within the performance",
+            ));
+        }
         if !(self.fps.is_finite() && self.fps > 0.0) {
             return Err(Error::invalid("performance", "fps must be positive"));
         }

@@ -7,6 +7,12 @@
 //! the mean magnitude of the second temporal difference of the per-vertex error vectors
 //! (est − true), mm: what a viewer sees as shaking. The rest pose (neutral at identity every
 //! frame) gives every error a scale.
+//!
+//! The weights an animation tool receives are scored on their own ([`weights`]): per
+//! blendshape MAE, correlation and held-peak reading, the largest spurious weight, the
+//! neutral-frame sum, and hold readings on static holds.
+
+pub mod weights;
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -24,6 +30,7 @@ use crate::rig::{DeformedMesh, Rig};
 use crate::state::FaceState;
 use crate::track::{TrackSettings, Tracker};
 use crate::{Error, Result};
+pub use weights::{WeightFrames, WeightSummary};
 
 /// Deforms only the sample-region vertices, fast, into rig space.
 pub struct RegionDeformer {
@@ -206,6 +213,17 @@ impl Accumulator {
     }
 }
 
+/// Mean gaze errors, degrees.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GazeErrors {
+    pub raw: f32,
+    pub filtered: f32,
+    pub rest: f32,
+    /// Raw, over the frames whose true gaze is off centre (any eyeLook weight ≥ 0.1).
+    pub raw_off_centre: f32,
+    pub off_centre_frames: usize,
+}
+
 /// One row of the per-frame CSV.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FrameRow {
@@ -237,8 +255,25 @@ pub struct EvalReport {
     pub lost_frames: usize,
     /// Mean tracking time per frame in this run (pyramid + regressions), ms.
     pub track_ms: f64,
+    /// Weight scores of the raw and the filtered states.
+    #[serde(default)]
+    pub weights: WeightSummary,
+    #[serde(default)]
+    pub filtered_weights: WeightSummary,
+    /// Weight scores of the rest pose (all zero): the scale of the weight errors.
+    #[serde(default)]
+    pub rest_weights: WeightSummary,
+    /// Mean gaze error (degrees, the angle between true and estimated gaze directions, both
+    /// eyes) of the raw, filtered and rest states, for rigs with a gaze model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gaze_deg: Option<GazeErrors>,
     #[serde(skip)]
     pub per_frame: Vec<FrameRow>,
+    /// Per-frame true, raw and filtered weights (for plots).
+    #[serde(skip)]
+    pub weight_frames: WeightFrames,
+    #[serde(skip)]
+    pub filtered_weight_frames: WeightFrames,
 }
 
 impl EvalReport {
@@ -263,6 +298,15 @@ impl EvalReport {
         }
         s
     }
+}
+
+/// The smallest gaze angle of a gaze shape at weight 1, radians.
+fn ferncap_gaze_min_rad() -> f32 {
+    use crate::rig::gaze;
+    gaze::HORIZONTAL_DEG
+        .min(gaze::UP_DEG)
+        .min(gaze::DOWN_DEG)
+        .to_radians()
 }
 
 /// Renders a performance through the model's cameras and tracks it, frame by frame.
@@ -304,7 +348,15 @@ pub fn evaluate(
     let (mut p_true, mut p_est, mut p_filt, mut p_rest) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut rows = Vec::with_capacity(perf.len());
+    let names = rig.blendshape_names();
+    let (mut w_raw, mut w_filt, mut w_rest) = (
+        WeightFrames::new(names.clone()),
+        WeightFrames::new(names.clone()),
+        WeightFrames::new(names),
+    );
     let mut lost = 0;
+    let gaze = rig.gaze().cloned();
+    let mut gz = GazeErrors::default();
     let mut track_time = 0.0;
     let batch = 16;
     let mut frames = vec![0u8; frame_len * batch];
@@ -333,6 +385,10 @@ pub fn evaluate(
             );
         for i in start..end {
             let truth = perf.state(i);
+            if perf.starts_segment(i) {
+                tracker.reset();
+                filt.reset();
+            }
             let t0 = Instant::now();
             let res = tracker
                 .track_frame(&frames[(i - start) * frame_len..(i - start + 1) * frame_len])?;
@@ -349,6 +405,23 @@ pub fn evaluate(
             let fe = acc_raw.push(&p_est, &p_true, &res.state, &truth, depth_axis);
             let ff = acc_filt.push(&p_filt, &p_true, &filtered, &truth, depth_axis);
             let fr = acc_rest.push(&p_rest, &p_true, &rest_state, &truth, depth_axis);
+            w_raw.push(&truth.weights, &res.state.weights);
+            w_filt.push(&truth.weights, &filtered.weights);
+            w_rest.push(&truth.weights, &rest_state.weights);
+            if let Some(g) = &gaze {
+                let e = g.error_deg(&res.state.weights, &truth.weights);
+                gz.raw += e;
+                gz.filtered += g.error_deg(&filtered.weights, &truth.weights);
+                gz.rest += g.error_deg(&rest_state.weights, &truth.weights);
+                let (l, r) = g.angles(&truth.weights);
+                if [l.yaw, l.pitch, r.yaw, r.pitch]
+                    .iter()
+                    .any(|a| a.abs() >= 0.1 * ferncap_gaze_min_rad())
+                {
+                    gz.raw_off_centre += e;
+                    gz.off_centre_frames += 1;
+                }
+            }
             rows.push(FrameRow {
                 frame: i,
                 raw_mm: fe.vertex_mm,
@@ -380,6 +453,21 @@ pub fn evaluate(
         rest,
         lost_frames: lost,
         track_ms: 1e3 * track_time / perf.len().max(1) as f64,
+        gaze_deg: gaze.map(|_| {
+            let n = perf.len().max(1) as f32;
+            GazeErrors {
+                raw: gz.raw / n,
+                filtered: gz.filtered / n,
+                rest: gz.rest / n,
+                raw_off_centre: gz.raw_off_centre / gz.off_centre_frames.max(1) as f32,
+                off_centre_frames: gz.off_centre_frames,
+            }
+        }),
+        weights: w_raw.summary(&perf.segments),
+        filtered_weights: w_filt.summary(&perf.segments),
+        rest_weights: w_rest.summary(&perf.segments),
         per_frame: rows,
+        weight_frames: w_raw,
+        filtered_weight_frames: w_filt,
     })
 }

@@ -25,6 +25,7 @@
 pub mod cascade;
 pub mod hyperplane;
 pub mod model_file;
+pub mod observe;
 pub mod points;
 pub mod runtime;
 pub mod select;
@@ -157,6 +158,13 @@ pub struct TrainSettings {
     pub selection: Selection,
     /// Multi-view split hyperplanes; see [`Split`].
     pub split: Split,
+    /// γ of [`points::balanced_beta`]: 0 weighs the residual's variables by the mesh motion
+    /// they cause (the paper's β), 1 by their own spread in training (every variable counts
+    /// equally).
+    pub beta_balance: f32,
+    /// Fraction of each stage's U points drawn on the eyeballs (iris, sclera), so the ferns
+    /// can see gaze; used only for rigs with a gaze model ([`crate::rig::gaze`]).
+    pub eye_fraction: f32,
     pub seed: u64,
 }
 
@@ -176,6 +184,8 @@ impl Default for TrainSettings {
             metric_points: 128,
             selection: Selection::Multiple,
             split: Split::Correlated,
+            beta_balance: 0.0,
+            eye_fraction: 0.0,
             seed: 1,
         }
     }
@@ -203,6 +213,18 @@ impl TrainSettings {
             return bad(format!(
                 "sample level must be 0..=6, got {}",
                 self.sample_level
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.beta_balance) {
+            return bad(format!(
+                "beta balance must be in [0, 1], got {}",
+                self.beta_balance
+            ));
+        }
+        if !(0.0..=0.5).contains(&self.eye_fraction) {
+            return bad(format!(
+                "eye fraction must be in [0, 0.5], got {}",
+                self.eye_fraction
             ));
         }
         if !(self.shrinkage >= 0.0) {
@@ -295,9 +317,17 @@ pub struct Model {
     pub transforms: Vec<([f32; 4], [f32; 3])>,
     pub stages: Vec<Stage>,
     pub report: TrainReport,
+    /// Per blendshape, how well the cameras see it (measured after training on renders not
+    /// in the training set; empty when not measured: every blendshape is tracked).
+    pub observability: Vec<observe::Observability>,
 }
 
 impl Model {
+    /// Whether blendshape `j` is tracked: observed, or observability not measured.
+    pub fn observed(&self, j: usize) -> bool {
+        self.observability.get(j).is_none_or(|o| o.observed)
+    }
+
     /// P = |B| + 7.
     pub fn dim(&self) -> usize {
         self.blendshapes.len() + 7
@@ -353,6 +383,16 @@ impl Model {
             if !ok {
                 return err(format!("stage {t} is inconsistent"));
             }
+        }
+        if !self.observability.is_empty()
+            && (self.observability.len() != b
+                || self
+                    .observability
+                    .iter()
+                    .zip(&self.blendshapes)
+                    .any(|(o, n)| &o.name != n))
+        {
+            return err("observability does not match the blendshapes".into());
         }
         if self.stages.len() != self.settings.stages {
             return err("stage count does not match the settings".into());

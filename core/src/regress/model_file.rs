@@ -25,9 +25,10 @@ use crate::{Error, Result};
 
 pub const MAGIC: &[u8; 8] = b"FERNCAPM";
 /// The format version this build writes and reads. Version 2 added the selection and split
-/// rules to the stored training settings; version 1 files are refused with a request to
+/// rules to the stored training settings; version 3 the β balance, the weight noise, the eye
+/// points and the per-blendshape observability. Older files are refused with a request to
 /// retrain (training the built-in actor takes about 15 s).
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 const HEADER: usize = 28;
 
 /// Encodes a model into file bytes.

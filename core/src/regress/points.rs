@@ -21,6 +21,9 @@ pub struct SurfaceSampler<'a> {
     dense: Vec<Vec<Vec3>>,
     /// Cumulative area of the sample-region triangles.
     cdf: Vec<f32>,
+    /// Cumulative area of the eyeball triangles (gaze), and the triangles.
+    eye_cdf: Vec<f32>,
+    eye_tris: Vec<u32>,
     /// Depth renders of the neutral at identity, one per camera.
     views: Vec<ViewRenderer>,
 }
@@ -45,19 +48,26 @@ impl<'a> SurfaceSampler<'a> {
             .map(|b| b.to_dense(rig.vertex_count()))
             .collect();
         let p = rig.neutral();
-        let mut acc = 0.0;
-        let cdf = rig
-            .sample_triangles()
-            .iter()
-            .map(|&t| {
-                let [a, b, c] = rig.triangles()[t as usize];
-                acc += 0.5
-                    * (p[b as usize] - p[a as usize])
-                        .cross(p[c as usize] - p[a as usize])
-                        .length();
-                acc
-            })
-            .collect();
+        let cumulative = |tris: &[u32]| -> Vec<f32> {
+            let mut acc = 0.0;
+            tris.iter()
+                .map(|&t| {
+                    let [a, b, c] = rig.triangles()[t as usize];
+                    acc += 0.5
+                        * (p[b as usize] - p[a as usize])
+                            .cross(p[c as usize] - p[a as usize])
+                            .length();
+                    acc
+                })
+                .collect()
+        };
+        let cdf = cumulative(rig.sample_triangles());
+        let eye_tris = if rig.gaze().is_some() {
+            rig.eye_triangles().to_vec()
+        } else {
+            Vec::new()
+        };
+        let eye_cdf = cumulative(&eye_tris);
         let views = cams
             .cameras
             .iter()
@@ -72,25 +82,75 @@ impl<'a> SurfaceSampler<'a> {
             neutral,
             dense,
             cdf,
+            eye_cdf,
+            eye_tris,
             views,
         }
     }
 
-    /// Draws `count` points visible (α ≥ `min_cos`) in at least one of `cams`.
+    /// Whether the rig has eyeball meshes to sample gaze from.
+    pub fn has_eyes(&self) -> bool {
+        self.eye_cdf.last().is_some_and(|&a| a > 0.0)
+    }
+
+    /// Draws `count` points visible (α ≥ `min_cos`) in at least one of `cams`: `eye_count` of
+    /// them on the eyeballs (when the rig has a gaze model), the rest on the sample region.
     pub fn sample(
         &self,
         cams: &CameraRig,
         count: usize,
+        eye_count: usize,
         min_cos: f32,
         rng: &mut Rng,
     ) -> Result<StagePoints> {
-        let total = *self.cdf.last().unwrap_or(&0.0);
+        let eye_count = if self.has_eyes() {
+            eye_count.min(count)
+        } else {
+            0
+        };
+        let mut out = StagePoints::default();
+        self.draw(
+            cams,
+            &self.eye_tris,
+            &self.eye_cdf,
+            eye_count,
+            min_cos,
+            rng,
+            &mut out,
+        )?;
+        self.draw(
+            cams,
+            self.rig.sample_triangles(),
+            &self.cdf,
+            count,
+            min_cos,
+            rng,
+            &mut out,
+        )?;
+        Ok(out)
+    }
+
+    /// Draws points from `tris` (cumulative areas `cdf`) into `out` until it holds `count`.
+    #[allow(clippy::too_many_arguments)]
+    fn draw(
+        &self,
+        cams: &CameraRig,
+        tris: &[u32],
+        cdf: &[f32],
+        count: usize,
+        min_cos: f32,
+        rng: &mut Rng,
+        out: &mut StagePoints,
+    ) -> Result<()> {
+        if out.pos0.len() >= count {
+            return Ok(());
+        }
+        let total = *cdf.last().unwrap_or(&0.0);
         if total <= 0.0 {
             return Err(Error::rig(self.rig.name(), "sample region has no area"));
         }
-        let tris = self.rig.sample_triangles();
         let nc = cams.len();
-        let mut out = StagePoints::default();
+        let start = out.pos0.len();
         let mut attempts = 0usize;
         while out.pos0.len() < count {
             attempts += 1;
@@ -98,13 +158,14 @@ impl<'a> SurfaceSampler<'a> {
                 return Err(Error::invalid(
                     "sample points",
                     format!(
-                        "only {} of {count} points of the sample region are visible to the cameras",
-                        out.pos0.len()
+                        "only {} of {} points of the sample region are visible to the cameras",
+                        out.pos0.len() - start,
+                        count - start
                     ),
                 ));
             }
             let r = rng.f32() * total;
-            let k = self.cdf.partition_point(|&c| c < r).min(tris.len() - 1);
+            let k = cdf.partition_point(|&c| c < r).min(tris.len() - 1);
             let [a, b, c] = self.rig.triangles()[tris[k] as usize].map(|i| i as usize);
             let (r1, r2) = (rng.f32().sqrt(), rng.f32());
             let w = [1.0 - r1, r1 * (1.0 - r2), r1 * r2];
@@ -134,7 +195,7 @@ impl<'a> SurfaceSampler<'a> {
             out.visibility.push(mask);
             out.foreshortening.extend(alpha);
         }
-        Ok(out)
+        Ok(())
     }
 }
 
@@ -144,6 +205,16 @@ impl<'a> SurfaceSampler<'a> {
 /// |2 e_i × x|; w: 0 (at identity a step in w only rescales the quaternion, which is then
 /// renormalised). Translations: 1.
 pub fn beta(rig: &Rig) -> Vec<f32> {
+    let mut beta = mesh_beta(rig);
+    let s: f32 = beta.iter().sum();
+    if s > 0.0 {
+        beta.iter_mut().for_each(|b| *b /= s);
+    }
+    beta
+}
+
+/// [`beta`] before normalisation: mm of mean vertex motion per unit of each variable.
+fn mesh_beta(rig: &Rig) -> Vec<f32> {
     let region = rig.sample_region();
     let n = region.len().max(1) as f32;
     let mut beta: Vec<f32> = rig
@@ -169,6 +240,53 @@ pub fn beta(rig: &Rig) -> Vec<f32> {
     }
     beta.push(0.0);
     beta.extend([1.0, 1.0, 1.0]);
+    beta
+}
+
+/// β balanced between the mesh's view and the residuals' own spread:
+/// β_k ∝ β_mesh,k^(1−γ) · σ_k^(−γ), normalised to sum 1, where σ_k is the standard deviation
+/// of variable k's residual over the initial training samples (`residuals`, flat `[m][P]`).
+///
+/// γ = 0 is the paper's [`beta`]: a variable counts by how far it moves the mesh, so the
+/// random projections of Eq. 7 are dominated by the jaw, the mouth and the pose, and the
+/// residuals of blendshapes that move few vertices (eyelids, gaze, brows) are almost never
+/// what a fern's features are chosen for: their bin outputs are noise. γ = 1 whitens: every
+/// variable contributes equally to the projection's variance, as every weight counts equally
+/// to an animator. The quaternion's w stays 0 (a step in w only rescales the quaternion).
+pub fn balanced_beta(rig: &Rig, residuals: &[f32], dim: usize, gamma: f32) -> Vec<f32> {
+    let mesh = mesh_beta(rig);
+    if gamma <= 0.0 || residuals.is_empty() {
+        return beta(rig);
+    }
+    let m = residuals.len() / dim;
+    let mut sd = vec![0f64; dim];
+    for k in 0..dim {
+        let (mut s, mut s2) = (0f64, 0f64);
+        for r in residuals.chunks_exact(dim) {
+            s += r[k] as f64;
+            s2 += (r[k] as f64).powi(2);
+        }
+        let mean = s / m.max(1) as f64;
+        sd[k] = (s2 / m.max(1) as f64 - mean * mean).max(0.0).sqrt();
+    }
+    // a variable that never varies in training gets the smallest spread of the others
+    let floor = sd
+        .iter()
+        .copied()
+        .filter(|&v| v > 1e-9)
+        .fold(f64::INFINITY, f64::min);
+    let floor = if floor.is_finite() { floor } else { 1.0 };
+    let mut beta: Vec<f32> = mesh
+        .iter()
+        .zip(&sd)
+        .map(|(&b, &s)| {
+            if b <= 0.0 {
+                0.0
+            } else {
+                (b.powf(1.0 - gamma) as f64 * s.max(floor).powf(-gamma as f64)) as f32
+            }
+        })
+        .collect();
     let s: f32 = beta.iter().sum();
     if s > 0.0 {
         beta.iter_mut().for_each(|b| *b /= s);

@@ -20,7 +20,7 @@ use rayon::prelude::*;
 
 use super::cascade::{appearance, normalize_quat};
 use super::hyperplane;
-use super::points::{SurfaceSampler, beta};
+use super::points::{SurfaceSampler, balanced_beta};
 use super::select::{
     Candidate, Rows, best, best_multi, center, covariances, pair_inverses, pair_variances,
 };
@@ -211,9 +211,8 @@ pub fn train(
 
     let mut rng = Rng::new(settings.seed);
     let metric = ShapeMetric::new(rig, settings.metric_points, settings.seed ^ 0x3E7);
-    let samples = augment(&set.states, &metric, &settings.augmentation);
+    let samples = augment(&set.states, &metric, &settings.augmentation, settings.seed);
     let m = samples.len();
-    let beta = beta(rig);
     let sampler = SurfaceSampler::new(rig, cams);
     let depth = settings.depth;
     let nbins = 1usize << depth;
@@ -225,6 +224,14 @@ pub fn train(
         s.init.to_flat(&mut cur[i * dim..(i + 1) * dim]);
         set.states[s.pair].to_flat(&mut target[i * dim..(i + 1) * dim]);
     }
+    let beta = {
+        let mut resid = target.clone();
+        for (r, c) in resid.chunks_exact_mut(dim).zip(cur.chunks_exact(dim)) {
+            align_target(r, c);
+            r.iter_mut().zip(c).for_each(|(a, b)| *a -= b);
+        }
+        balanced_beta(rig, &resid, dim, settings.beta_balance)
+    };
     let error_of = |cur: &[f32]| -> f32 {
         let step = (m / 2000).max(1);
         let picks: Vec<usize> = (0..m).step_by(step).collect();
@@ -258,6 +265,7 @@ pub fn train(
         let pts = sampler.sample(
             cams,
             settings.points,
+            (settings.points as f32 * settings.eye_fraction).round() as usize,
             settings.min_foreshortening,
             &mut srng,
         )?;
@@ -520,6 +528,7 @@ pub fn train(
         transforms,
         stages,
         report,
+        observability: Vec::new(),
     })
 }
 

@@ -7,6 +7,7 @@
 
 pub mod default_actor;
 mod deform;
+pub mod gaze;
 pub mod gltf_import;
 mod texture;
 
@@ -176,11 +177,15 @@ pub struct Rig {
     /// Per blendshape, the offset into `indices` at which each vertex chunk starts (for parallel
     /// deformation).
     chunk_starts: Vec<Vec<u32>>,
+    /// The eyes and their gaze shapes, when the rig has eyeball meshes and `eyeLook*` shapes.
+    gaze: Option<gaze::Gaze>,
+    /// Triangles of the eyeball meshes (iris, sclera).
+    eye_triangles: Vec<u32>,
 }
 
 impl Rig {
     /// Validates the parts and precomputes what deformation needs.
-    pub fn from_parts(parts: RigParts) -> Result<Self> {
+    pub fn from_parts(mut parts: RigParts) -> Result<Self> {
         let what = parts.name.clone();
         let n = parts.positions.len();
         let err = |msg: String| Error::rig(&what, msg);
@@ -301,6 +306,16 @@ impl Rig {
             return Err(err("sample region contains no whole triangle".into()));
         }
 
+        let gaze = gaze::add_eye_rotation(&mut parts);
+        let eye_triangles: Vec<u32> = parts
+            .primitives
+            .iter()
+            .filter(|p| {
+                gaze::is_eyeball(&p.name)
+                    || gaze::is_eyeball(&parts.materials[p.material as usize].name)
+            })
+            .flat_map(|p| p.first_triangle..p.first_triangle + p.triangle_count)
+            .collect();
         let (normal_group, group_count) = weld_groups(&parts);
         let mut counts = vec![0u32; group_count + 1];
         for t in &parts.triangles {
@@ -336,6 +351,8 @@ impl Rig {
             group_tris,
             group_count,
             chunk_starts,
+            gaze,
+            eye_triangles,
         })
     }
 
@@ -411,6 +428,16 @@ impl Rig {
         self.parts.sample_region_source
     }
     /// Indices of the triangles wholly inside the sample region.
+    /// The eyes and their gaze shapes (see [`gaze`]), when the rig has both.
+    pub fn gaze(&self) -> Option<&gaze::Gaze> {
+        self.gaze.as_ref()
+    }
+
+    /// Triangles of the eyeball meshes (iris, sclera, cornea), for sampling gaze.
+    pub fn eye_triangles(&self) -> &[u32] {
+        &self.eye_triangles
+    }
+
     pub fn sample_triangles(&self) -> &[u32] {
         &self.sample_triangles
     }

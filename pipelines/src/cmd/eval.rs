@@ -7,7 +7,7 @@ use clap::Args;
 use ferncap_core::dataset::design::Design;
 use ferncap_core::dataset::performance::{Performance, PerformanceSpec};
 use ferncap_core::eval::evaluate;
-use ferncap_core::filter::FilterSettings;
+use ferncap_core::filter::{FilterMethod, FilterSettings, OneEuro};
 use ferncap_core::regress::{Model, model_file};
 use ferncap_core::render::{Lighting, RenderSettings};
 use ferncap_core::rig::Rig;
@@ -21,7 +21,9 @@ pub struct EvalArgs {
     /// Model file from `ferncap train`.
     #[arg(long)]
     model: PathBuf,
-    /// A performance file (JSON), `seed=N` (camera shake) or `depth=N` (depth motion).
+    /// A performance file (JSON), `seed=N` (camera shake), `depth=N` (depth motion), `rom`
+    /// (range of motion: every blendshape 0 → 1 → 0 in turn) or `holds` (every blendshape
+    /// held at 0.3 and 0.7, static).
     #[arg(long, default_value = "seed=1")]
     performance: String,
     /// Rig to render (default: the one the model was trained on).
@@ -39,12 +41,18 @@ pub struct EvalArgs {
     /// lT: transform seeds per frame.
     #[arg(long, default_value_t = 10)]
     lt: usize,
-    /// σt of the temporal filter, frames.
-    #[arg(long, default_value_t = 3.5)]
-    sigma_t: f32,
-    /// σv of the temporal filter.
-    #[arg(long, default_value_t = 0.05)]
-    sigma_v: f32,
+    #[command(flatten)]
+    filter: FilterArgs,
+    /// Fusion of the regressions: mean (the paper's) or median.
+    #[arg(long, default_value = "mean")]
+    fusion: String,
+    /// Track every blendshape, ignoring the model's observability (unobserved blendshapes
+    /// are otherwise held at 0).
+    #[arg(long)]
+    all_blendshapes: bool,
+    /// Refinement regressions from the fused state (0: the paper's single pass).
+    #[arg(long, default_value_t = TrackSettings::default().refine)]
+    refine: usize,
     /// Write the summary as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -54,6 +62,75 @@ pub struct EvalArgs {
     /// Write the performance (JSON) here, so it can be re-rendered.
     #[arg(long)]
     write_performance: Option<PathBuf>,
+    /// Draw true against estimated weight over time, one small panel per blendshape, to
+    /// this PNG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Print only the summary lines, not the per-blendshape table.
+    #[arg(long)]
+    brief: bool,
+}
+
+/// The temporal filter, shared by `eval` and `experiment`.
+#[derive(Args, Clone, Debug)]
+pub struct FilterArgs {
+    /// Temporal filter: one-euro (adaptive low-pass, the default), gaussian (the paper's
+    /// half-Gaussian and bilateral filter) or off.
+    #[arg(long, default_value_t = FilterSettings::default().method)]
+    pub filter: FilterMethod,
+    /// gaussian: σt, frames.
+    #[arg(long, default_value_t = FilterSettings::default().sigma_t)]
+    pub sigma_t: f32,
+    /// gaussian: σv of the blend weights.
+    #[arg(long, default_value_t = FilterSettings::default().sigma_v)]
+    pub sigma_v: f32,
+    /// one-euro: cutoff of the blend weights when still, Hz.
+    #[arg(long, default_value_t = FilterSettings::default().weights.min_cutoff_hz)]
+    pub weights_cutoff: f32,
+    /// one-euro: cutoff added per weight/s of speed, Hz.
+    #[arg(long, default_value_t = FilterSettings::default().weights.beta)]
+    pub weights_beta: f32,
+    /// one-euro: cutoff of the translation when still, Hz.
+    #[arg(long, default_value_t = FilterSettings::default().translation.min_cutoff_hz)]
+    pub translation_cutoff: f32,
+    /// one-euro: cutoff added per mm/s of translation speed, Hz.
+    #[arg(long, default_value_t = FilterSettings::default().translation.beta)]
+    pub translation_beta: f32,
+    /// one-euro: cutoff of the rotation when still, Hz.
+    #[arg(long, default_value_t = FilterSettings::default().rotation.min_cutoff_hz)]
+    pub rotation_cutoff: f32,
+    /// one-euro: cutoff added per rad/s of rotation speed, Hz.
+    #[arg(long, default_value_t = FilterSettings::default().rotation.beta)]
+    pub rotation_beta: f32,
+}
+
+impl FilterArgs {
+    pub fn settings(&self) -> Result<FilterSettings, Box<dyn std::error::Error>> {
+        let d = FilterSettings::default();
+        let s = FilterSettings {
+            method: self.filter,
+            sigma_t: self.sigma_t,
+            sigma_v: self.sigma_v,
+            weights: OneEuro {
+                min_cutoff_hz: self.weights_cutoff,
+                beta: self.weights_beta,
+                ..d.weights
+            },
+            translation: OneEuro {
+                min_cutoff_hz: self.translation_cutoff,
+                beta: self.translation_beta,
+                ..d.translation
+            },
+            rotation: OneEuro {
+                min_cutoff_hz: self.rotation_cutoff,
+                beta: self.rotation_beta,
+                ..d.rotation
+            },
+            ..d
+        };
+        s.validate()?;
+        Ok(s)
+    }
 }
 
 /// The model's design shake ranges as a design (for generating in-range performances).
@@ -86,7 +163,11 @@ pub fn performance(
 }
 
 pub fn run(a: EvalArgs) -> CliResult {
-    let model = Arc::new(model_file::load(&a.model)?);
+    let mut model = model_file::load(&a.model)?;
+    if a.all_blendshapes {
+        model.observability.clear();
+    }
+    let model = Arc::new(model);
     let rig_spec = a.rig.clone().unwrap_or_else(|| model.rig_source.clone());
     let rig = Rig::load(&rig_spec).map_err(|e| {
         format!(
@@ -102,12 +183,15 @@ pub fn run(a: EvalArgs) -> CliResult {
     let track = TrackSettings {
         le: a.le,
         lt: a.lt,
+        fusion: match a.fusion.as_str() {
+            "mean" => ferncap_core::track::Fusion::Mean,
+            "median" => ferncap_core::track::Fusion::Median,
+            f => return Err(format!("--fusion {f:?}: expected mean or median").into()),
+        },
+        refine: a.refine,
         ..TrackSettings::default()
     };
-    let filter = FilterSettings {
-        sigma_t: a.sigma_t,
-        sigma_v: a.sigma_v,
-    };
+    let filter = a.filter.settings()?;
     let pb = bar(perf.len() as u64, "eval");
     let r = evaluate(
         model.clone(),
@@ -142,10 +226,14 @@ pub fn run(a: EvalArgs) -> CliResult {
         r.raw.lateral_mm,
         r.raw.jitter_mm
     );
+    let lag = ferncap_core::filter::lag(filter);
     println!(
-        "filtered (σt {}, σv {}): mean {:.3} mm, jitter {:.3} mm; lost {} frames; tracking {:.2} ms/frame; weight error {:.3} (rest {:.3})",
-        a.sigma_t,
-        a.sigma_v,
+        "filtered ({}; lag in frames: step {:.1} / {:.1}, ramp {:.1} / {:.1} for weights / translation): mean {:.3} mm, jitter {:.3} mm; lost {} frames; tracking {:.2} ms/frame; weight error {:.3} (rest {:.3})",
+        filter.method,
+        lag.step_weight,
+        lag.step_translation,
+        lag.ramp_weight,
+        lag.ramp_translation,
         r.filtered.mean_mm,
         r.filtered.jitter_mm,
         r.lost_frames,
@@ -153,5 +241,86 @@ pub fn run(a: EvalArgs) -> CliResult {
         r.raw.weight_mae,
         r.rest.weight_mae
     );
+    print_weights(&r, a.brief);
+    if let Some(p) = &a.plot {
+        super::plot::weights_over_time(
+            p,
+            &format!(
+                "{} on {}: true (grey) and estimated (red) weights",
+                r.performance, r.cameras
+            ),
+            &r.weight_frames,
+        )?;
+        println!("wrote {}", p.display());
+    }
     Ok(())
+}
+
+fn opt(v: Option<f32>, digits: usize) -> String {
+    v.map_or_else(|| "-".into(), |v| format!("{v:.digits$}"))
+}
+
+/// The weight scores as an animator reads them: a summary line per kind, then a table.
+pub fn print_weights(r: &ferncap_core::eval::EvalReport, brief: bool) {
+    let (w, f, rest) = (&r.weights, &r.filtered_weights, &r.rest_weights);
+    println!(
+        "weights: MAE {:.4} (rest {:.4}, ratio {:.2}), spurious {:.3}, neutral sum {}, lowest r {}; filtered: MAE {:.4}, spurious {:.3}",
+        w.mae,
+        rest.mae,
+        if rest.mae > 0.0 {
+            w.mae / rest.mae
+        } else {
+            0.0
+        },
+        w.spurious,
+        opt(w.neutral_sum, 3),
+        opt(w.min_pearson, 3),
+        f.mae,
+        f.spurious
+    );
+    if let Some(g) = &r.gaze_deg {
+        println!(
+            "gaze: mean error {:.2}° (filtered {:.2}°, rest {:.2}°); {:.2}° over the {} frames looking off centre",
+            g.raw, g.filtered, g.rest, g.raw_off_centre, g.off_centre_frames
+        );
+    }
+    if let Some(h) = &w.holds {
+        println!(
+            "holds: held error {:.3}, spurious {:.3}, others' sum {:.3}, neutral sum {}",
+            h.held_error,
+            h.spurious,
+            h.others_sum,
+            opt(h.neutral_sum, 3)
+        );
+    }
+    if brief {
+        return;
+    }
+    if let Some(h) = &w.holds {
+        println!(
+            "{:<18} {:>6} {:>8} {:>9} {:<18} {:>7}",
+            "held", "value", "reading", "spurious", "(on)", "others"
+        );
+        for x in &h.readings {
+            println!(
+                "{:<18} {:>6.2} {:>8.3} {:>9.3} {:<18} {:>7.3}",
+                x.name, x.value, x.reading, x.spurious, x.spurious_name, x.others_sum
+            );
+        }
+        return;
+    }
+    println!(
+        "{:<18} {:>7} {:>7} {:>6} {:>8}",
+        "blendshape", "MAE", "r", "peak", "reading"
+    );
+    for s in &w.per_blendshape {
+        println!(
+            "{:<18} {:>7.4} {:>7} {:>6} {:>8}",
+            s.name,
+            s.mae,
+            opt(s.pearson, 3),
+            opt(s.peak, 2),
+            opt(s.peak_reading, 3)
+        );
+    }
 }

@@ -99,3 +99,55 @@ pub fn error_per_frame(
         .map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(())
 }
+
+/// Small multiples of true (grey) against estimated (red) weight over time, one panel per
+/// blendshape, to `path`.
+pub fn weights_over_time(
+    path: &Path,
+    title: &str,
+    frames: &ferncap_core::eval::WeightFrames,
+) -> Result<(), Box<dyn std::error::Error>> {
+    register_font()?;
+    let b = frames.names.len().max(1);
+    let n = frames.frames().max(2);
+    let cols = 6usize;
+    let rows = b.div_ceil(cols);
+    let (pw, ph) = (300u32, 150u32);
+    let (w, h) = (pw * cols as u32, ph * rows as u32 + 40);
+    let mut rgb = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let root = root.titled(title, ("sans-serif", 22))?;
+        let panels = root.split_evenly((rows, cols));
+        for (j, area) in panels.iter().enumerate().take(frames.names.len()) {
+            let (t, e) = frames.series(j);
+            let mut chart = ChartBuilder::on(area)
+                .caption(&frames.names[j], ("sans-serif", 14))
+                .margin(4)
+                .x_label_area_size(14)
+                .y_label_area_size(26)
+                .build_cartesian_2d(0usize..n, -0.05f32..1.05f32)?;
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .disable_y_mesh()
+                .x_labels(3)
+                .y_labels(3)
+                .label_style(("sans-serif", 10))
+                .draw()?;
+            chart.draw_series(LineSeries::new(
+                t.iter().enumerate().map(|(k, v)| (k, *v)),
+                RGBColor(150, 150, 150).stroke_width(2),
+            ))?;
+            chart.draw_series(LineSeries::new(
+                e.iter().enumerate().map(|(k, v)| (k, *v)),
+                RED.stroke_width(1),
+            ))?;
+        }
+        root.present()?;
+    }
+    image::save_buffer(path, &rgb, w, h, image::ColorType::Rgb8)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(())
+}

@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use clap::Args;
 use ferncap_core::camera::CameraRig;
-use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
+use ferncap_core::dataset::design::{
+    Design, DesignKind, render_training_set, render_validation_set,
+};
 use ferncap_core::regress::model_file;
 use ferncap_core::regress::train::train;
 use ferncap_core::regress::{FeatureKind, Selection, Split, TrainSettings};
@@ -144,6 +146,21 @@ pub struct RegressorArgs {
     /// Eq. 5 as printed).
     #[arg(long, default_value = "correlated")]
     pub split: Split,
+    /// β balance γ in [0, 1]: 0 weighs the residual's variables by the mesh motion they cause
+    /// (the paper's β), 1 by their own spread in training (every blend weight counts alike).
+    #[arg(long, default_value_t = TrainSettings::default().beta_balance)]
+    pub beta_balance: f32,
+    /// Weight noise: blendshapes perturbed in every other initial training state (0: none,
+    /// the paper), so the regressor learns to remove small weight errors.
+    #[arg(long, default_value_t = TrainSettings::default().augmentation.noise_shapes)]
+    pub noise_shapes: usize,
+    /// Weight noise: largest perturbation of a weight.
+    #[arg(long, default_value_t = TrainSettings::default().augmentation.noise_max)]
+    pub noise_max: f32,
+    /// Fraction of each stage's sample points drawn on the eyeballs, for gaze (rigs with
+    /// eyeball meshes and eyeLook* shapes).
+    #[arg(long, default_value_t = TrainSettings::default().eye_fraction)]
+    pub eye_fraction: f32,
 }
 
 impl RegressorArgs {
@@ -158,6 +175,8 @@ impl RegressorArgs {
             pair_radius_mm: self.pair_radius_mm,
             selection: self.selection,
             split: self.split,
+            beta_balance: self.beta_balance,
+            eye_fraction: self.eye_fraction,
             seed,
             ..TrainSettings::default()
         };
@@ -166,6 +185,8 @@ impl RegressorArgs {
         s.augmentation.mt = self.mt;
         s.augmentation.sr_deg = self.sr_deg;
         s.augmentation.st_mm = self.st_mm;
+        s.augmentation.noise_shapes = self.noise_shapes;
+        s.augmentation.noise_max = self.noise_max;
         s
     }
 }
@@ -442,6 +463,20 @@ fn run_direct(a: TrainArgs, design: Design, settings: TrainSettings) -> CliResul
     })?;
     pb.finish();
     let train_s = t1.elapsed().as_secs_f64();
+    let mut model = model;
+    let val = render_validation_set(
+        &rig,
+        &cams,
+        &design,
+        &RenderSettings::default(),
+        settings.sample_level,
+    )?;
+    model.observability = ferncap_core::regress::observe::measure(
+        &model,
+        &val.states,
+        &val.images,
+        ferncap_core::track::TrackSettings::default(),
+    )?;
     model_file::save(&model, &a.out)?;
     let size = std::fs::metadata(&a.out).map(|m| m.len()).unwrap_or(0);
     let report = serde_json::json!({
