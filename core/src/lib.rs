@@ -12,13 +12,17 @@ pub mod dataset;
 pub mod error;
 pub mod eval;
 pub mod experiment;
+pub mod export;
 pub mod filter;
 pub mod imgproc;
+pub mod mapping;
 pub mod regress;
 pub mod render;
 pub mod rig;
 pub mod rng;
 pub mod state;
+pub mod take;
+pub mod timecode;
 pub mod track;
 
 pub use error::{Error, Result};

@@ -14,10 +14,14 @@
 //! ```
 //!
 //! `weights` keeps the rig's blendshape order; `rotation` is a unit quaternion (x, y, z, w).
+//! The optional `timecode` (after `pts_ns`) is the frame's SMPTE timecode,
+//! `{"smpte":"10:00:00:12","rate":[30,1]}` ([`crate::timecode`]); lines without it load as
+//! before.
 
 use glam::{Quat, Vec3};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
+use crate::timecode::Timecode;
 use crate::{Error, Result};
 
 /// A face state: blend weights and the rig transform.
@@ -100,6 +104,9 @@ pub struct StateRecord {
     /// Presentation time in ns, when the frame had one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pts_ns: Option<u64>,
+    /// SMPTE timecode of the frame, when known (takes written before timecodes have none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timecode: Option<Timecode>,
     /// Blend weights by blendshape name, in rig order.
     #[serde(serialize_with = "ser_weights", deserialize_with = "de_weights")]
     pub weights: Vec<(String, f32)>,
@@ -157,6 +164,7 @@ impl StateRecord {
         StateRecord {
             frame,
             pts_ns,
+            timecode: None,
             weights: names
                 .iter()
                 .cloned()

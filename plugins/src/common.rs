@@ -376,6 +376,7 @@ mod tests {
         let good = StateRecord {
             frame: 3,
             pts_ns: None,
+            timecode: None,
             weights: vec![("jawOpen".into(), 0.5)],
             rotation: [0.0, 0.0, 0.0, 1.0],
             translation_mm: [0.0; 3],

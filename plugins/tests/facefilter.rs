@@ -23,6 +23,7 @@ fn record(frame: u64, weights: [f32; 3], tx: f32, tracking: bool) -> StateRecord
     StateRecord {
         frame,
         pts_ns: Some(frame * 1000),
+        timecode: None,
         weights: NAMES
             .iter()
             .zip(weights)

@@ -50,6 +50,7 @@ fn truth_record(frame: u64) -> StateRecord {
     StateRecord {
         frame,
         pts_ns: Some(frame * FRAME),
+        timecode: None,
         weights: vec![
             ("jawOpen".into(), 0.25),
             ("smile".into(), frame as f32 / 10.0),

@@ -89,6 +89,7 @@ fn record(frame: u64, pts_ns: Option<u64>) -> StateRecord {
     StateRecord {
         frame,
         pts_ns,
+        timecode: None,
         weights: NAMES
             .iter()
             .enumerate()
@@ -427,6 +428,7 @@ fn raw_frames_names_weights_and_pose() {
         } else {
             Some(frame * 1_000_000)
         },
+        timecode: None,
         weights: names
             .iter()
             .enumerate()

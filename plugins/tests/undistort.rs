@@ -374,6 +374,7 @@ fn timestamps_and_metas_survive() {
     let truth = StateRecord {
         frame: 7,
         pts_ns: Some(40_000_000),
+        timecode: None,
         weights: vec![("jawOpen".into(), 0.5)],
         rotation: [0.0, 0.0, 0.0, 1.0],
         translation_mm: [0.0, -3.0, 12.5],

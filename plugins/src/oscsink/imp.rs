@@ -14,9 +14,9 @@ use gst::subclass::prelude::*;
 use gst_base::subclass::prelude::*;
 
 use super::Protocol;
-use super::mapping::{Mapping, Rule};
 use super::{packet, raw, vmc};
 use crate::common::{self, STATE_CAPS, lock};
+use ferncap_core::mapping::{Mapping, Rule};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(

@@ -8,7 +8,7 @@
 //!   EVMC4U in Unity, VMC4UE, VMC4B in Blender…). Blendshapes go by their VRM PerfectSync
 //!   names, optionally renamed, scaled, clamped or dropped by a `mapping` file; the head pose
 //!   is the Head bone in Unity's left-handed frame, in metres. See [`vmc`] for the exact
-//!   messages and the coordinate conversion, [`mapping`] for the file format.
+//!   messages and the coordinate conversion, [`ferncap_core::mapping`] for the file format.
 //! * `protocol=raw`: ferncap's own `/ferncap/*` addresses, with every weight in rig order and
 //!   the pose in ferncap's convention. See [`raw`].
 //!
@@ -35,7 +35,6 @@ use gst::glib;
 use gst::prelude::*;
 
 mod imp;
-pub(crate) mod mapping;
 pub(crate) mod packet;
 pub(crate) mod raw;
 pub(crate) mod vmc;

@@ -120,6 +120,7 @@ mod tests {
         StateRecord {
             frame: 42,
             pts_ns: Some(1_400_000_000),
+            timecode: None,
             weights: (0..n)
                 .map(|i| (format!("shape{i:03}_L"), i as f32 / 100.0))
                 .collect(),

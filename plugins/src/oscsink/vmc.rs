@@ -14,9 +14,9 @@
 //! # Names
 //!
 //! ferncap rigs use ARKit-style names (`eyeBlink_L`, `jawOpen`); VMC receivers expect VRM
-//! "PerfectSync" names (`EyeBlinkLeft`, `JawOpen`). [`perfect_sync_name`]: uppercase the first
+//! "PerfectSync" names (`EyeBlinkLeft`, `JawOpen`). [`ferncap_core::mapping::perfect_sync_name`]: uppercase the first
 //! letter, and replace a final `_L` by `Left` and a final `_R` by `Right`. A mapping file (see
-//! [`super::mapping`]) can rename, scale, clamp or drop shapes.
+//! [`ferncap_core::mapping`]) can rename, scale, clamp or drop shapes.
 //!
 //! # Coordinate conversion
 //!
@@ -62,28 +62,6 @@ pub const ADDR_TIME: &str = "/VMC/Ext/T";
 
 /// The bone the head pose is sent as.
 pub const HEAD_BONE: &str = "Head";
-
-/// The VRM PerfectSync name of an ARKit-style blendshape name: first letter uppercased,
-/// a final `_L` → `Left`, a final `_R` → `Right` (`eyeBlink_L` → `EyeBlinkLeft`,
-/// `browInnerUp_R` → `BrowInnerUpRight`, `jawOpen` → `JawOpen`). Names already in that form
-/// are unchanged.
-pub fn perfect_sync_name(name: &str) -> String {
-    let (stem, side) = if let Some(s) = name.strip_suffix("_L") {
-        (s, "Left")
-    } else if let Some(s) = name.strip_suffix("_R") {
-        (s, "Right")
-    } else {
-        (name, "")
-    };
-    let mut out = String::with_capacity(stem.len() + side.len() + 1);
-    let mut chars = stem.chars();
-    if let Some(first) = chars.next() {
-        out.extend(first.to_uppercase());
-        out.push_str(chars.as_str());
-    }
-    out.push_str(side);
-    out
-}
 
 /// A pose in the VMC (Unity) frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -170,6 +148,7 @@ pub fn frame_messages<'a>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ferncap_core::mapping::perfect_sync_name;
 
     /// The 52 ARKit blendshapes in ferncap's (ICT-style) spelling, and their PerfectSync
     /// names (Apple's names with the first letter uppercased).

@@ -1,5 +1,6 @@
-//! The `mapping` file of oscsink (protocol `vmc`): rename, scale, offset, clamp or drop
-//! blendshapes on their way to a VMC receiver.
+//! Blendshape mapping files: rename, scale, offset, clamp or drop blendshapes on their way to
+//! an animation tool. oscsink's `mapping` (protocol `vmc`) and `ferncap export --mapping`
+//! (the ARKit names of a Live Link Face CSV) read the same file with the same rules.
 //!
 //! A JSON object whose keys are rig blendshape names, exactly as in the state stream, plus
 //! `*`, the default for every blendshape:
@@ -27,11 +28,35 @@
 //! only the listed ones. Any other field, a wrong type, a non-finite or out-of-range number,
 //! an empty or repeated key is an error naming the key. Keys that are not in the rig are not
 //! errors (one file can serve several rigs); oscsink logs them at the first frame.
+//!
+//! Without an entry's `name`, a blendshape goes by its PerfectSync name
+//! ([`perfect_sync_name`]), which for ARKit-style rig names is Apple's ARKit name with the
+//! first letter uppercased, as VMC receivers and Live Link Face both spell them.
 
 use serde::Deserialize;
 use serde_json::Value;
 
-use super::vmc::perfect_sync_name;
+/// The VRM PerfectSync name of an ARKit-style blendshape name: first letter uppercased,
+/// a final `_L` → `Left`, a final `_R` → `Right` (`eyeBlink_L` → `EyeBlinkLeft`,
+/// `browInnerUp_R` → `BrowInnerUpRight`, `jawOpen` → `JawOpen`). Names already in that form
+/// are unchanged.
+pub fn perfect_sync_name(name: &str) -> String {
+    let (stem, side) = if let Some(s) = name.strip_suffix("_L") {
+        (s, "Left")
+    } else if let Some(s) = name.strip_suffix("_R") {
+        (s, "Right")
+    } else {
+        (name, "")
+    };
+    let mut out = String::with_capacity(stem.len() + side.len() + 1);
+    let mut chars = stem.chars();
+    if let Some(first) = chars.next() {
+        out.extend(first.to_uppercase());
+        out.push_str(chars.as_str());
+    }
+    out.push_str(side);
+    out
+}
 
 /// The key of the default entry.
 pub const DEFAULT_KEY: &str = "*";
