@@ -37,6 +37,10 @@ enum Command {
     Run(cmd::run::RunArgs),
     /// Train the built-in actor (cached) and run the live demo for about 20 s.
     Demo(cmd::demo::DemoArgs),
+    /// Export a take to glTF 2.0 (.glb) or Live Link Face CSV.
+    Export(cmd::export::ExportArgs),
+    /// Read a Live Link Face CSV into a take.
+    ImportCsv(cmd::export::ImportCsvArgs),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +54,8 @@ fn main() -> ExitCode {
         Command::Experiment(a) => cmd::experiment::run(a),
         Command::Run(a) => cmd::run::run(a),
         Command::Demo(a) => cmd::demo::run(a),
+        Command::Export(a) => cmd::export::run(a),
+        Command::ImportCsv(a) => cmd::export::import_csv(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

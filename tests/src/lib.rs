@@ -149,3 +149,56 @@ pub fn heavy() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     LOCK.lock().unwrap_or_else(|e| e.into_inner())
 }
+
+/// The Khronos glTF validator (npm `gltf-validator`): `(node, NODE_PATH)`.
+/// `$FERNCAP_GLTF_VALIDATOR` names the `node_modules` folder holding it (CI sets it, and then
+/// it must work); otherwise `target/gltf-validator/node_modules` (where `.ci/run` installs it)
+/// is tried. `None` (with the reason printed) when there is none, so the test can skip.
+pub fn gltf_validator() -> Option<(PathBuf, PathBuf)> {
+    let (dir, required) = match std::env::var_os("FERNCAP_GLTF_VALIDATOR") {
+        Some(p) => (PathBuf::from(p), true),
+        None => (
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/gltf-validator/node_modules"),
+            false,
+        ),
+    };
+    let node = PathBuf::from("node");
+    let ok = Command::new(&node)
+        .env("NODE_PATH", &dir)
+        .args(["-e", "require('gltf-validator')"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if ok {
+        return Some((node, dir));
+    }
+    assert!(
+        !required,
+        "FERNCAP_GLTF_VALIDATOR={}: node cannot load gltf-validator from there",
+        dir.display()
+    );
+    eprintln!(
+        "skipped: no glTF validator (npm install --prefix target/gltf-validator gltf-validator, \
+         or set FERNCAP_GLTF_VALIDATOR to its node_modules folder)"
+    );
+    None
+}
+
+/// Runs the glTF validator on `file`; returns its issues report (JSON) and whether it found no
+/// errors.
+pub fn validate_gltf(validator: &(PathBuf, PathBuf), file: &Path) -> (serde_json::Value, bool) {
+    let out = Command::new(&validator.0)
+        .env("NODE_PATH", &validator.1)
+        .arg(scripts_dir().join("validate_gltf.js"))
+        .arg(file)
+        .output()
+        .expect("run node");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "validator output is not JSON ({e}): {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    (report, out.status.success())
+}

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod demo;
 pub mod eval;
 pub mod experiment;
+pub mod export;
 mod plot;
 pub mod render;
 pub mod rig;
