@@ -18,6 +18,9 @@ pub struct TakeReader<R> {
     what: String,
     line: String,
     line_no: usize,
+    /// Byte offset of the next line, and of the last state's line.
+    offset: u64,
+    line_offset: u64,
     names: Option<Vec<String>>,
     first_line: usize,
     prev: Option<(usize, Option<u64>)>,
@@ -42,6 +45,8 @@ impl<R: BufRead> TakeReader<R> {
             what: what.to_string(),
             line: String::new(),
             line_no: 0,
+            offset: 0,
+            line_offset: 0,
             names: None,
             first_line: 0,
             prev: None,
@@ -65,6 +70,11 @@ impl<R: BufRead> TakeReader<R> {
         self.line_no
     }
 
+    /// The byte range (offset, length with the newline) of the last state's line.
+    pub fn line_span(&self) -> (u64, usize) {
+        (self.line_offset, self.line.len())
+    }
+
     /// The next state, `None` at the end of the file. Blank lines are skipped.
     pub fn next_record(&mut self) -> Result<Option<StateRecord>> {
         loop {
@@ -77,6 +87,8 @@ impl<R: BufRead> TakeReader<R> {
                 return Ok(None);
             }
             self.line_no += 1;
+            self.line_offset = self.offset;
+            self.offset += n as u64;
             if self.line.trim().is_empty() {
                 continue;
             }
@@ -205,6 +217,12 @@ mod tests {
         );
         let recs = read_all(&text).unwrap();
         assert_eq!(recs.len(), 3);
+        let mut r = TakeReader::new(text.as_bytes(), "t");
+        r.next_record().unwrap();
+        r.next_record().unwrap();
+        let (off, len) = r.line_span();
+        let second = &text[off as usize..off as usize + len];
+        assert_eq!(StateRecord::from_line(second).unwrap().frame, 1);
         assert_eq!(recs[2].pts_ns, Some(20));
     }
 

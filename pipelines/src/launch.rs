@@ -11,6 +11,7 @@ pub const TEMPLATES: &[(&str, &str)] = &[
     ("demo", include_str!("../demo.launch")),
     ("record", include_str!("../record.launch")),
     ("retrack", include_str!("../retrack.launch")),
+    ("replay", include_str!("../replay.launch")),
 ];
 
 /// A placeholder: its name and default, if any.

@@ -13,6 +13,8 @@ mod ferntrain;
 mod multicamsync;
 mod oscsink;
 mod rigrender;
+mod takesrc;
+mod timecode;
 mod undistort;
 
 fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
@@ -24,6 +26,7 @@ fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     ferntrain::register(plugin)?;
     fernregress::register(plugin)?;
     facefilter::register(plugin)?;
+    takesrc::register(plugin)?;
     Ok(())
 }
 

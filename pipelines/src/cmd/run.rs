@@ -11,7 +11,8 @@ use crate::launch;
 
 #[derive(Args)]
 pub struct RunArgs {
-    /// A template (stage-stereo, stage-mono, train, demo, record, retrack) or a .launch file.
+    /// A template (stage-stereo, stage-mono, train, demo, record, retrack, replay, preview) or a
+    /// .launch file.
     name: String,
     /// Placeholder values, key=value.
     values: Vec<String>,

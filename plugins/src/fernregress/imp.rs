@@ -33,6 +33,7 @@ use gst_video::prelude::*;
 
 use super::Leaky;
 use crate::common::{self, lock};
+use crate::timecode::{self as tc, Stamper};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -51,6 +52,9 @@ const DEFAULT_PROCESSING_LATENCY: u64 = 5_000_000;
 const DEFAULT_LEAKY: Leaky = Leaky::Auto;
 const DEFAULT_QUEUE_SIZE: u32 = 2;
 const MAX_QUEUE_SIZE: u32 = 64;
+/// 0/1: the clock timecode runs at the stream's frame rate.
+const DEFAULT_TIMECODE_RATE: gst::Fraction = gst::Fraction::from_integer(0);
+const DEFAULT_TIMECODE_START: &str = "00:00:00:00";
 /// At most one drop warning in the debug log per this interval.
 const DROP_WARNING_INTERVAL: Duration = Duration::from_secs(1);
 
@@ -64,6 +68,8 @@ struct Settings {
     leaky: Leaky,
     queue_size: u32,
     undistorted: bool,
+    timecode_rate: gst::Fraction,
+    timecode_start: String,
 }
 
 impl Default for Settings {
@@ -77,6 +83,8 @@ impl Default for Settings {
             leaky: DEFAULT_LEAKY,
             queue_size: DEFAULT_QUEUE_SIZE,
             undistorted: false,
+            timecode_rate: DEFAULT_TIMECODE_RATE,
+            timecode_start: DEFAULT_TIMECODE_START.to_string(),
         }
     }
 }
@@ -107,6 +115,8 @@ struct Stream {
     /// The last caps refused: a sticky caps event is retried with every later event or
     /// buffer, and its error is posted once.
     refused: Option<gst::Caps>,
+    /// Labels each state with its timecode (meta or clock).
+    timecode: Stamper,
 }
 
 /// What travels from the chain function to the source pad task, in stream order.
@@ -345,6 +355,28 @@ impl ObjectImpl for FernRegress {
                     .default_value(DEFAULT_QUEUE_SIZE)
                     .mutable_playing()
                     .build(),
+                gst::ParamSpecFraction::builder("timecode-rate")
+                    .nick("Timecode rate")
+                    .blurb(
+                        "Frame rate of the SMPTE timecode given to frames that carry no \
+                         GstVideoTimeCodeMeta (timecode = timecode-start + running time × \
+                         rate); 0/1 takes the stream's frame rate (30 fps when it has none)",
+                    )
+                    .minimum(gst::Fraction::new(0, 1))
+                    .maximum(gst::Fraction::new(1000, 1))
+                    .default_value(DEFAULT_TIMECODE_RATE)
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecString::builder("timecode-start")
+                    .nick("Timecode start")
+                    .blurb(
+                        "SMPTE timecode of running time 0 for frames without a \
+                         GstVideoTimeCodeMeta, HH:MM:SS:FF (HH:MM:SS;FF: drop frame, at \
+                         29.97 or 59.94 fps); a frame's own timecode meta always wins",
+                    )
+                    .default_value(Some(DEFAULT_TIMECODE_START))
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecUInt64::builder("frames")
                     .nick("Frames tracked")
                     .blurb("Number of frames tracked since the element started")
@@ -456,6 +488,15 @@ impl ObjectImpl for FernRegress {
                 settings.leaky = value.get().unwrap_or(DEFAULT_LEAKY);
                 gst::info!(CAT, imp = self, "leaky: {:?}", settings.leaky);
             }
+            "timecode-rate" => {
+                settings.timecode_rate = value.get().expect("type checked upstream");
+            }
+            "timecode-start" => {
+                settings.timecode_start = value
+                    .get::<Option<String>>()
+                    .expect("type checked upstream")
+                    .unwrap_or_else(|| DEFAULT_TIMECODE_START.to_string());
+            }
             "queue-size" => {
                 settings.queue_size = value.get().unwrap_or(DEFAULT_QUEUE_SIZE);
                 gst::info!(CAT, imp = self, "queue-size: {}", settings.queue_size);
@@ -488,6 +529,8 @@ impl ObjectImpl for FernRegress {
             "processing-latency" => settings.processing_latency.to_value(),
             "leaky" => settings.leaky.to_value(),
             "queue-size" => settings.queue_size.to_value(),
+            "timecode-rate" => settings.timecode_rate.to_value(),
+            "timecode-start" => settings.timecode_start.to_value(),
             other => {
                 gst::warning!(CAT, imp = self, "no readable property {other:?}");
                 pspec.default_value().clone()
@@ -630,6 +673,17 @@ impl FernRegress {
                 ("Cannot track with model {}: {}", path.display(), e)
             )
         })?;
+        let rate = match settings.timecode_rate {
+            r if r.numer() == 0 => None,
+            r => Some(
+                ferncap_core::timecode::Rate::new(r.numer() as u32, r.denom() as u32).map_err(
+                    |e| gst::error_msg!(gst::ResourceError::Settings, ("timecode-rate: {}", e)),
+                )?,
+            ),
+        };
+        let timecode = Stamper::new(&settings.timecode_start, rate).map_err(|e| {
+            gst::error_msg!(gst::ResourceError::Settings, ("timecode-start: {}", e))
+        })?;
         let (w, h) = model.cameras.view_size();
         gst::info!(
             CAT,
@@ -663,6 +717,7 @@ impl FernRegress {
             scratch: Vec::new(),
             frame: 0,
             refused: None,
+            timecode,
         });
         Ok(())
     }
@@ -887,7 +942,22 @@ impl FernRegress {
         }
         let frame_no = st.frame;
         st.frame += 1;
-        let record = StateRecord::new(
+        let timecode = match tc::from_meta(buffer) {
+            Some(Ok(t)) => Some(t),
+            Some(Err(e)) => {
+                if !st.timecode.meta_warned {
+                    st.timecode.meta_warned = true;
+                    gst::warning!(
+                        CAT,
+                        imp = self,
+                        "unusable timecode meta ({e}): using the clock"
+                    );
+                }
+                st.timecode.from_clock(buffer.pts())
+            }
+            None => st.timecode.from_clock(buffer.pts()),
+        };
+        let mut record = StateRecord::new(
             frame_no,
             buffer.pts().map(|t| t.nseconds()),
             &st.model.blendshapes,
@@ -895,6 +965,7 @@ impl FernRegress {
             res.confidence,
             res.tracking,
         );
+        record.timecode = timecode;
         drop(guard);
 
         self.frames.fetch_add(1, Ordering::Relaxed);
@@ -1064,6 +1135,12 @@ impl FernRegress {
                 let out = self.srcpad.pad_template_caps();
                 self.enqueue_event(gst::event::Caps::new(&out))
             }
+            gst::EventView::Segment(seg) => {
+                if let Some(st) = lock(&self.stream).as_mut() {
+                    st.timecode.set_segment(seg.segment());
+                }
+                self.enqueue_event(event)
+            }
             _ if event.is_serialized() => self.enqueue_event(event),
             _ => gst::Pad::event_default(pad, Some(&*self.obj()), event),
         }
@@ -1130,6 +1207,11 @@ impl FernRegress {
                     caps
                 ]
             );
+            return false;
+        }
+        if let Err(e) = st.timecode.set_stream_rate(info.fps()) {
+            drop(guard);
+            gst::element_imp_error!(self, gst::ResourceError::Settings, ("{}", e));
             return false;
         }
         gst::debug!(CAT, imp = self, "input {}", caps);

@@ -400,9 +400,10 @@ impl OscSink {
                 } else {
                     None
                 };
-                let time_s = match pts_ns {
-                    Some(ns) => ns as f64 / 1e9,
-                    None => st.started_at.elapsed().as_secs_f64(),
+                let time_s = match (rec.timecode, pts_ns) {
+                    (Some(tc), _) => tc.seconds_since_midnight(),
+                    (None, Some(ns)) => ns as f64 / 1e9,
+                    (None, None) => st.started_at.elapsed().as_secs_f64(),
                 } as f32;
                 let weights =
                     rec.weights.iter().zip(&st.rules).filter_map(|((_, v), r)| {

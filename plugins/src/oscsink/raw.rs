@@ -4,11 +4,14 @@
 //! |---|---|---|
 //! | `/ferncap/names` | `i offset, i total, s name…` | first frame, when the name list changes, and every `names-interval` frames when set |
 //! | `/ferncap/frame` | `i frame, h pts_ns, f confidence, T\|F tracking` | every frame, first |
+//! | `/ferncap/timecode` | `s timecode, i rate_num, i rate_den` | after `/ferncap/frame`, on frames with a timecode |
 //! | `/ferncap/weights` | `i offset, i total, f weight…` | every frame |
 //! | `/ferncap/pose` | `f qx, f qy, f qz, f qw, f tx, f ty, f tz` | every frame, last |
 //!
 //! * `frame`: the state's frame number (saturates at 2³¹−1).
 //! * `pts_ns`: the state's `pts_ns`, else the buffer's PTS, in ns; −1 when neither is set.
+//! * `timecode`: the state's SMPTE timecode, `HH:MM:SS:FF` (`HH:MM:SS;FF` drop frame), at
+//!   `rate_num / rate_den` frames per second.
 //! * `confidence` in [0, 1]; `tracking` is `T` (true) or `F` (false), which carry no data bytes.
 //! * Weights and names are in rig order. `total` is the number of blendshapes; `offset` is
 //!   the index of the message's first item. A list that does not fit in one datagram is split
@@ -28,6 +31,20 @@ pub const ADDR_NAMES: &str = "/ferncap/names";
 pub const ADDR_FRAME: &str = "/ferncap/frame";
 pub const ADDR_WEIGHTS: &str = "/ferncap/weights";
 pub const ADDR_POSE: &str = "/ferncap/pose";
+pub const ADDR_TIMECODE: &str = "/ferncap/timecode";
+
+/// `/ferncap/timecode (s "HH:MM:SS:FF", i rate_num, i rate_den)`, when the state has one.
+pub fn timecode_message(rec: &StateRecord) -> Option<OscMessage> {
+    let tc = rec.timecode?;
+    Some(OscMessage {
+        addr: ADDR_TIMECODE.to_string(),
+        args: vec![
+            OscType::String(tc.to_string()),
+            OscType::Int(i32::try_from(tc.rate.num).unwrap_or(i32::MAX)),
+            OscType::Int(i32::try_from(tc.rate.den).unwrap_or(i32::MAX)),
+        ],
+    })
+}
 
 /// `/ferncap/frame (i frame, h pts_ns, f confidence, T|F tracking)`; `pts_ns` −1 when unknown.
 pub fn frame_message(rec: &StateRecord, pts_ns: Option<u64>) -> OscMessage {
@@ -93,7 +110,8 @@ pub fn pose_message(rec: &StateRecord) -> OscMessage {
     }
 }
 
-/// A frame's messages in order: names (when `with_names`), frame, weights, pose.
+/// A frame's messages in order: names (when `with_names`), frame, timecode (when the state
+/// has one), weights, pose.
 pub fn frame_messages(
     rec: &StateRecord,
     pts_ns: Option<u64>,
@@ -106,6 +124,7 @@ pub fn frame_messages(
         out.extend(names_messages(&rec.names(), max_msg, max_datagram)?);
     }
     out.push(frame_message(rec, pts_ns));
+    out.extend(timecode_message(rec));
     out.extend(weights_messages(rec, max_msg, max_datagram)?);
     out.push(pose_message(rec));
     Ok(out)
@@ -216,6 +235,19 @@ mod tests {
         let without = frame_messages(&record(2), None, false, 1200).unwrap();
         assert!(without.iter().all(|m| m.addr != ADDR_NAMES));
         assert_eq!(without.len(), 3);
+        let mut r = record(2);
+        let rate = ferncap_core::timecode::Rate::new(30000, 1001).unwrap();
+        r.timecode = Some(ferncap_core::timecode::Timecode::parse("10:00:00;12", rate).unwrap());
+        let with_tc = frame_messages(&r, None, false, 1200).unwrap();
+        assert_eq!(with_tc[1].addr, ADDR_TIMECODE);
+        assert_eq!(
+            with_tc[1].args,
+            vec![
+                OscType::String("10:00:00;12".into()),
+                OscType::Int(30000),
+                OscType::Int(1001)
+            ]
+        );
     }
 
     #[test]

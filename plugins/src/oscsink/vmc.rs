@@ -9,7 +9,10 @@
 //! | `/VMC/Ext/Blend/Apply` | none | after the last `Blend/Val` of the frame |
 //! | `/VMC/Ext/Bone/Pos` | `s "Head", f px, f py, f pz, f qx, f qy, f qz, f qw` | head pose, Unity frame, metres (`send-pose`) |
 //! | `/VMC/Ext/OK` | `i 1` | "loaded": the model's data is being sent |
-//! | `/VMC/Ext/T` | `f seconds` | the frame's time: the state's `pts_ns`, else the buffer's PTS; without either, the time since the element started |
+//! | `/VMC/Ext/T` | `f seconds` | the frame's time: its SMPTE timecode as seconds since midnight (frames since midnight / rate) when the state has one, else the state's `pts_ns`, else the buffer's PTS; without any, the time since the element started |
+//!
+//! A 32-bit float holds seconds since midnight to within 4 ms, so `round(T × rate)` gives a
+//! receiver the frame count since midnight exactly up to 120 fps.
 //!
 //! # Names
 //!
