@@ -769,3 +769,42 @@ fn the_element_adds_little_to_the_tracking_time() {
         "frame → state took {median:.2} ms for {track_ms:.2} ms of tracking"
     );
 }
+
+#[test]
+fn states_carry_the_frames_timecode_meta_else_the_clock_timecode() {
+    let (mut h, _bus) = negotiated(&[("timecode-start", "10:00:00:00")]);
+    let f = &frames()[0];
+    // Frame 0: no meta → the clock at the stream's 30 fps; frame 1: a meta at 25 fps wins.
+    assert_eq!(h.push(frame_buffer(f, 0)), Ok(gst::FlowSuccess::Ok));
+    let mut b = frame_buffer(f, 31);
+    {
+        let tc = gst_video::VideoTimeCode::new(
+            gst::Fraction::new(25, 1),
+            None,
+            gst_video::VideoTimeCodeFlags::empty(),
+            1,
+            2,
+            3,
+            4,
+            0,
+        );
+        let tc: gst_video::ValidVideoTimeCode = tc.try_into().unwrap();
+        gst_video::VideoTimeCodeMeta::add(b.get_mut().unwrap(), &tc);
+    }
+    assert_eq!(h.push(b), Ok(gst::FlowSuccess::Ok));
+    assert_eq!(h.push(frame_buffer(f, 45)), Ok(gst::FlowSuccess::Ok));
+    let tcs: Vec<String> = (0..3)
+        .map(|_| pull_record(&mut h).1.timecode.unwrap().to_string())
+        .collect();
+    // 45 frames of 33.3 ms = 1.5 s at 30 fps.
+    assert_eq!(tcs, ["10:00:00:00", "01:02:03:04", "10:00:01:15"]);
+    // A start the rate cannot have fails the negotiation with the property's name.
+    let (mut h, bus) = harness(&[("timecode-start", "00:00:00:45")]);
+    h.set_src_caps_str(&stereo_caps());
+    let _ = h.push(frame_buffer(f, 0));
+    assert!(
+        errors(&bus).iter().any(|e| e.contains("timecode-start")),
+        "{:?}",
+        errors(&bus)
+    );
+}

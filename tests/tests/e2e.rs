@@ -14,7 +14,7 @@ use ferncap_core::state::{FaceState, StateRecord};
 use ferncap_tests::*;
 use gst::prelude::*;
 
-const ELEMENTS: [&str; 7] = [
+const ELEMENTS: [&str; 8] = [
     "multicamsync",
     "undistort",
     "fernregress",
@@ -22,10 +22,11 @@ const ELEMENTS: [&str; 7] = [
     "oscsink",
     "rigrender",
     "ferntrain",
+    "takesrc",
 ];
 
 #[test]
-fn gst_inspect_lists_the_seven_elements_with_descriptions() {
+fn gst_inspect_lists_the_elements_with_descriptions() {
     let mut c = gst_command("gst-inspect-1.0");
     c.arg(plugin_path());
     let out = run_ok(c, "gst-inspect-1.0 libgstferncap.so");
@@ -334,6 +335,10 @@ fn recording_then_retracking_gives_the_live_states() {
     assert_eq!(a.len(), 60, "live take");
     assert_eq!(b.len(), 60, "retracked take");
     for (x, y) in a.iter().zip(&b) {
+        // The timecode (from the clock: the frames carry no timecode meta) survives Matroska
+        // through the running time, frame for frame.
+        assert!(x.timecode.is_some(), "frame {} has no timecode", x.frame);
+        assert_eq!(x.timecode, y.timecode, "frame {}", x.frame);
         // Matroska stores timestamps in whole milliseconds.
         let (p, q) = (x.pts_ns.unwrap_or(0) as i64, y.pts_ns.unwrap_or(0) as i64);
         assert!(
@@ -352,5 +357,107 @@ fn recording_then_retracking_gives_the_live_states() {
         for k in 0..3 {
             assert!((x.translation_mm[k] - y.translation_mm[k]).abs() < 1e-3);
         }
+    }
+}
+
+#[test]
+fn a_live_replay_keeps_the_recorded_timing_at_an_osc_receiver() {
+    let _heavy = heavy();
+    let dir = scratch("replay");
+    let take = dir.join("take.jsonl");
+    // 150 states at 60 fps (2.5 s), with timecodes, starting at 12 s.
+    let rate = ferncap_core::timecode::Rate::new(60, 1).unwrap();
+    let tc0 = ferncap_core::timecode::Timecode::parse("10:00:00:00", rate).unwrap();
+    let text: String = (0..150u64)
+        .map(|i| {
+            StateRecord {
+                frame: i,
+                pts_ns: Some(12_000_000_000 + rate.ns_of(i)),
+                timecode: Some(tc0.add_frames(i)),
+                weights: vec![("jawOpen".into(), 0.5)],
+                rotation: [0.0, 0.0, 0.0, 1.0],
+                translation_mm: [0.0; 3],
+                confidence: 1.0,
+                tracking: true,
+            }
+            .to_line()
+        })
+        .collect();
+    std::fs::write(&take, text).unwrap();
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let port = sock.local_addr().unwrap().port();
+    let receiver = std::thread::spawn(move || {
+        let mut got: Vec<(i64, String, Instant)> = Vec::new();
+        let mut buf = [0u8; 65536];
+        while got.len() < 150 {
+            let Ok(n) = sock.recv(&mut buf) else { break };
+            let at = Instant::now();
+            let Ok((_, packet)) = rosc::decoder::decode_udp(&buf[..n]) else {
+                continue;
+            };
+            let mut pts = None;
+            let mut tc = None;
+            let mut stack = vec![packet];
+            while let Some(p) = stack.pop() {
+                match p {
+                    rosc::OscPacket::Bundle(b) => stack.extend(b.content),
+                    rosc::OscPacket::Message(m) if m.addr == "/ferncap/frame" => {
+                        if let Some(rosc::OscType::Long(p)) = m.args.get(1) {
+                            pts = Some(*p);
+                        }
+                    }
+                    rosc::OscPacket::Message(m) if m.addr == "/ferncap/timecode" => {
+                        if let Some(rosc::OscType::String(s)) = m.args.first() {
+                            tc = Some(s.clone());
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            if let (Some(p), Some(t)) = (pts, tc) {
+                got.push((p, t, at));
+            }
+        }
+        got
+    });
+    let mut c = Command::new(ferncap_bin());
+    c.args(["run", "replay", "protocol=raw"])
+        .arg(format!("take={}", take.display()))
+        .arg(format!("port={port}"));
+    run_ok(c, "ferncap run replay");
+    let got = receiver.join().unwrap();
+    assert_eq!(got.len(), 150, "every state arrives");
+    // Arrival time against recorded time, after the constant offset (the median).
+    let (p0, _, a0) = got[0];
+    let offsets: Vec<f64> = got
+        .iter()
+        .map(|(p, _, a)| (*a - a0).as_secs_f64() * 1e3 - (p - p0) as f64 * 1e-6)
+        .collect();
+    let mut sorted = offsets.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    let mut errs: Vec<f64> = offsets.iter().map(|o| (o - median).abs()).collect();
+    errs.sort_by(f64::total_cmp);
+    let pct = |q: f64| errs[((errs.len() - 1) as f64 * q) as usize];
+    println!(
+        "replay timing error per frame: median {:.3} ms, p95 {:.3} ms, max {:.3} ms",
+        pct(0.5),
+        pct(0.95),
+        pct(1.0)
+    );
+    assert!(
+        pct(0.5) <= 2.0,
+        "median replay timing error {:.3} ms",
+        pct(0.5)
+    );
+    for (i, (p, t, _)) in got.iter().enumerate() {
+        assert_eq!(
+            *p as u64,
+            12_000_000_000 + rate.ns_of(i as u64),
+            "recorded pts_ns"
+        );
+        assert_eq!(*t, tc0.add_frames(i as u64).to_string(), "timecode");
     }
 }

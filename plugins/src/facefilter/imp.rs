@@ -288,15 +288,16 @@ impl BaseTransformImpl for FaceFilter {
             }
             let filtered = st.filter.push(&rec.state_in_record_order());
             st.history += 1;
-            StateRecord::new(
+            let mut out = StateRecord::new(
                 rec.frame,
                 rec.pts_ns,
                 &st.names,
                 filtered,
                 rec.confidence,
                 rec.tracking,
-            )
-            .to_line()
+            );
+            out.timecode = rec.timecode;
+            out.to_line()
         };
         buf.replace_all_memory(gst::Memory::from_mut_slice(line.into_bytes()));
         Ok(gst::FlowSuccess::Ok)
