@@ -16,6 +16,7 @@ pub mod export;
 pub mod filter;
 pub mod imgproc;
 pub mod mapping;
+pub mod preview;
 pub mod regress;
 pub mod render;
 pub mod rig;
