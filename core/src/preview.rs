@@ -197,10 +197,10 @@ impl Preview {
         let landmarks = vertices.len();
         let mut edges = Vec::new();
         if settings.draw == Draw::Mesh || landmarks == 0 {
-            // Every 8th sample-region triangle: a sparse wireframe.
+            // Every 20th sample-region triangle: a sparse wireframe.
             let tris = rig.triangles();
             let mut index = std::collections::HashMap::new();
-            for &t in rig.sample_triangles().iter().step_by(8) {
+            for &t in rig.sample_triangles().iter().step_by(20) {
                 let t = tris[t as usize];
                 let mut k = [0u32; 3];
                 for (slot, &v) in k.iter_mut().zip(&t) {

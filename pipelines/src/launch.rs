@@ -12,6 +12,8 @@ pub const TEMPLATES: &[(&str, &str)] = &[
     ("record", include_str!("../record.launch")),
     ("retrack", include_str!("../retrack.launch")),
     ("replay", include_str!("../replay.launch")),
+    ("preview", include_str!("../preview.launch")),
+    ("preview-png", include_str!("../preview-png.launch")),
 ];
 
 /// A placeholder: its name and default, if any.

@@ -8,6 +8,7 @@ use gst::glib;
 
 pub mod common;
 mod facefilter;
+mod faceoverlay;
 mod fernregress;
 mod ferntrain;
 mod multicamsync;
@@ -27,6 +28,7 @@ fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     fernregress::register(plugin)?;
     facefilter::register(plugin)?;
     takesrc::register(plugin)?;
+    faceoverlay::register(plugin)?;
     Ok(())
 }
 

@@ -14,7 +14,7 @@ use ferncap_core::state::{FaceState, StateRecord};
 use ferncap_tests::*;
 use gst::prelude::*;
 
-const ELEMENTS: [&str; 8] = [
+const ELEMENTS: [&str; 9] = [
     "multicamsync",
     "undistort",
     "fernregress",
@@ -23,6 +23,7 @@ const ELEMENTS: [&str; 8] = [
     "rigrender",
     "ferntrain",
     "takesrc",
+    "faceoverlay",
 ];
 
 #[test]
