@@ -200,7 +200,7 @@ impl Timecode {
                 ));
             }
             if self.seconds == 0
-                && self.minutes % 10 != 0
+                && !self.minutes.is_multiple_of(10)
                 && (self.frames as u64) < self.rate.dropped_per_minute()
             {
                 return err("that label is dropped in drop-frame counting".into());
@@ -311,9 +311,10 @@ impl Timecode {
             return Err(bad());
         }
         let rest = &s[frames_end..];
-        if !rest.is_empty()
-            && !(rest.starts_with('.') && rest[1..].bytes().all(|c| c.is_ascii_digit()))
-        {
+        let subframe = rest
+            .strip_prefix('.')
+            .is_some_and(|d| d.bytes().all(|c| c.is_ascii_digit()));
+        if !rest.is_empty() && !subframe {
             return Err(bad());
         }
         let (h, m, sec, f) = (

@@ -105,7 +105,7 @@ impl Stamper {
     }
 
     /// The clock timecode of a frame with this PTS.
-    pub fn from_clock(&mut self, pts: Option<gst::ClockTime>) -> Option<Timecode> {
+    pub fn clock_timecode(&mut self, pts: Option<gst::ClockTime>) -> Option<Timecode> {
         if self.clock.is_none() {
             self.clock = self.parse_start(FALLBACK_RATE).ok().map(TimecodeClock::new);
         }
@@ -150,7 +150,7 @@ mod tests {
         s.set_segment(seg.upcast_ref());
         // 1.5 s after the segment start is running time 1 s: 60 frames.
         let tc = s
-            .from_clock(Some(gst::ClockTime::from_mseconds(1500)))
+            .clock_timecode(Some(gst::ClockTime::from_mseconds(1500)))
             .unwrap();
         assert_eq!(tc.to_string(), "01:00:01:00");
         assert!(Stamper::new("nonsense", None).is_err());

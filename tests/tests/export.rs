@@ -260,8 +260,8 @@ fn csv_export_maps_every_rig_to_arkit_and_round_trips() {
                 );
             }
             let a = head_angles(Quat::from_array(rec.rotation));
-            for k in 0..3 {
-                assert!((row.rotations[k] - a[k]).abs() < 1e-4);
+            for (got, want) in row.rotations.iter().zip(a) {
+                assert!((got - want).abs() < 1e-4);
             }
         }
         let jaw = rec_weight(&recs[7], "jawOpen");

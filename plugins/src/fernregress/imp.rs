@@ -953,9 +953,9 @@ impl FernRegress {
                         "unusable timecode meta ({e}): using the clock"
                     );
                 }
-                st.timecode.from_clock(buffer.pts())
+                st.timecode.clock_timecode(buffer.pts())
             }
-            None => st.timecode.from_clock(buffer.pts()),
+            None => st.timecode.clock_timecode(buffer.pts()),
         };
         let mut record = StateRecord::new(
             frame_no,
