@@ -11,6 +11,9 @@ pub const TEMPLATES: &[(&str, &str)] = &[
     ("demo", include_str!("../demo.launch")),
     ("record", include_str!("../record.launch")),
     ("retrack", include_str!("../retrack.launch")),
+    ("replay", include_str!("../replay.launch")),
+    ("preview", include_str!("../preview.launch")),
+    ("preview-png", include_str!("../preview-png.launch")),
 ];
 
 /// A placeholder: its name and default, if any.

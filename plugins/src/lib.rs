@@ -8,11 +8,14 @@ use gst::glib;
 
 pub mod common;
 mod facefilter;
+mod faceoverlay;
 mod fernregress;
 mod ferntrain;
 mod multicamsync;
 mod oscsink;
 mod rigrender;
+mod takesrc;
+mod timecode;
 mod undistort;
 
 fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
@@ -24,6 +27,8 @@ fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     ferntrain::register(plugin)?;
     fernregress::register(plugin)?;
     facefilter::register(plugin)?;
+    takesrc::register(plugin)?;
+    faceoverlay::register(plugin)?;
     Ok(())
 }
 

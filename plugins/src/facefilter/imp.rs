@@ -415,15 +415,16 @@ impl BaseTransformImpl for FaceFilter {
             st.last_pts = pts;
             let filtered = st.filter.push_after(&rec.state_in_record_order(), dt);
             st.history += 1;
-            StateRecord::new(
+            let mut out = StateRecord::new(
                 rec.frame,
                 rec.pts_ns,
                 &st.names,
                 filtered,
                 rec.confidence,
                 rec.tracking,
-            )
-            .to_line()
+            );
+            out.timecode = rec.timecode;
+            out.to_line()
         };
         buf.replace_all_memory(gst::Memory::from_mut_slice(line.into_bytes()));
         Ok(gst::FlowSuccess::Ok)
