@@ -21,6 +21,13 @@
 //! 830 frames at 60 fps by default (`rom` and `holds` have the length their blendshapes
 //! give), constant illumination. A performance can be written to and read from JSON, so the
 //! same one can be re-rendered.
+//!
+//! A performance is also a *truth*: a state file (JSON lines of [`StateRecord`], the take
+//! format) with one state per frame, so that any renderer can render it and any footage can
+//! be scored against one ([`Performance::truth_records`], [`Performance::load_truth`]). In a
+//! truth, `frame` counts from 0, `pts_ns` is `frame / fps` in ns, `confidence` is 1, and
+//! `tracking` is true except on the first frame of each segment of a performance made of
+//! separate runs (`holds`): there it is false, and evaluation restarts tracking from neutral.
 
 use std::path::Path;
 
@@ -29,7 +36,7 @@ use serde::{Deserialize, Serialize};
 
 use super::design::Design;
 use crate::rng::Rng;
-use crate::state::FaceState;
+use crate::state::{FaceState, StateRecord};
 use crate::{Error, Result};
 
 /// The two kinds of motion.
@@ -409,6 +416,109 @@ impl Performance {
         Ok(())
     }
 
+    /// The performance as truth states, one per frame (see the module documentation).
+    pub fn truth_records(&self) -> Vec<StateRecord> {
+        let ns_per_frame = 1e9 / self.fps as f64;
+        (0..self.len())
+            .map(|i| {
+                let f = &self.frames[i];
+                StateRecord {
+                    frame: i as u64,
+                    pts_ns: Some((i as f64 * ns_per_frame).round() as u64),
+                    timecode: None,
+                    weights: self
+                        .blendshapes
+                        .iter()
+                        .cloned()
+                        .zip(f.weights.iter().copied())
+                        .collect(),
+                    rotation: f.rotation,
+                    translation_mm: f.translation_mm,
+                    confidence: 1.0,
+                    tracking: !self.starts_segment(i),
+                }
+            })
+            .collect()
+    }
+
+    /// A truth from state records (in frame order) for a rig with blendshape `names`: every
+    /// record must give every one of them, and no other. `light` is the light it is said to
+    /// be rendered under (a state file has none). The frame rate comes from `pts_ns` (60 fps
+    /// without); records with `tracking: false` start segments.
+    pub fn from_truth(
+        name: &str,
+        records: &[StateRecord],
+        names: &[String],
+        light: &str,
+    ) -> Result<Self> {
+        if records.is_empty() {
+            return Err(Error::invalid(format!("truth {name}"), "has no states"));
+        }
+        let mut frames = Vec::with_capacity(records.len());
+        let mut segments = Vec::new();
+        for (i, r) in records.iter().enumerate() {
+            if let Some((extra, _)) = r.weights.iter().find(|(n, _)| !names.contains(n)) {
+                return Err(Error::invalid(
+                    format!("truth {name}"),
+                    format!(
+                        "state {i} (frame {}) has blendshape {extra:?}, which the rig does not",
+                        r.frame
+                    ),
+                ));
+            }
+            let s = r
+                .state(names)
+                .map_err(|e| Error::invalid(format!("truth {name}"), e.to_string()))?;
+            frames.push(PerformanceFrame {
+                weights: s.weights,
+                rotation: r.rotation,
+                translation_mm: r.translation_mm,
+            });
+            if !r.tracking {
+                segments.push(i);
+            }
+        }
+        let fps = match (records[0].pts_ns, records[records.len() - 1].pts_ns) {
+            (Some(a), Some(b)) if b > a => {
+                ((records.len() - 1) as f64 * 1e9 / (b - a) as f64) as f32
+            }
+            _ => 60.0,
+        };
+        let p = Performance {
+            name: name.to_string(),
+            fps,
+            light: light.to_string(),
+            blendshapes: names.to_vec(),
+            frames,
+            segments,
+        };
+        p.validate()
+            .map_err(|e| Error::invalid(format!("truth {name}"), e.to_string()))?;
+        Ok(p)
+    }
+
+    /// Reads a truth state file ([`Self::from_truth`]), checking every line as a take is
+    /// checked ([`crate::take::TakeReader`]). The performance is named after the file.
+    pub fn load_truth(path: &Path, names: &[String], light: &str) -> Result<Self> {
+        let mut reader = crate::take::TakeReader::open(path)?;
+        let mut records = Vec::new();
+        while let Some(r) = reader.next_record()? {
+            records.push(r);
+        }
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| path.display().to_string());
+        Self::from_truth(&name, &records, names, light)
+            .map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))
+    }
+
+    /// Writes the truth state file of this performance.
+    pub fn save_truth(&self, path: &Path) -> Result<()> {
+        let text: String = self.truth_records().iter().map(|r| r.to_line()).collect();
+        std::fs::write(path, text).map_err(|e| Error::io(path, e))
+    }
+
     /// Weights re-ordered for a rig with blendshape `names`: every performance blendshape must
     /// exist in the rig.
     pub fn for_rig(&self, names: &[String]) -> Result<Performance> {
@@ -501,6 +611,53 @@ mod tests {
             "depth {depth} lateral {lat}"
         );
         assert!(PerformanceSpec::parse("bogus=1").is_none());
+    }
+
+    #[test]
+    fn truths_round_trip_with_their_segments() {
+        let d = Design::new(DesignKind::Basic);
+        let n = names(5);
+        for spec in ["seed=2", "holds"] {
+            let mut spec = PerformanceSpec::parse(spec).unwrap();
+            spec.frames = 90;
+            let p = Performance::generate(&spec, &n, &d, Vec3::NEG_Z);
+            let recs = p.truth_records();
+            assert_eq!(recs.len(), p.len());
+            assert_eq!(recs[1].pts_ns, Some(16_666_667));
+            let mut back = Performance::from_truth(&p.name, &recs, &n, &p.light).unwrap();
+            assert!((back.fps - 60.0).abs() < 1e-4, "{}", back.fps);
+            back.fps = p.fps;
+            assert_eq!(back, p);
+            // through a file, the rig's blendshapes in another order
+            let path = std::env::temp_dir().join(format!(
+                "ferncap-truth-{}-{}.jsonl",
+                std::process::id(),
+                p.name
+            ));
+            p.save_truth(&path).unwrap();
+            let rev: Vec<String> = n.iter().rev().cloned().collect();
+            let q = Performance::load_truth(&path, &rev, "studio").unwrap();
+            assert_eq!(q.state(7).weights[0], p.state(7).weights[4]);
+            assert_eq!(q.segments, p.segments);
+            // a rig without one of the truth's blendshapes, or with one it lacks
+            let e = Performance::load_truth(&path, &n[..4], "studio").unwrap_err();
+            assert!(e.to_string().contains("\"b4\""), "{e}");
+            let mut more = n.clone();
+            more.push("extra".into());
+            let e = Performance::load_truth(&path, &more, "studio").unwrap_err();
+            assert!(e.to_string().contains("extra"), "{e}");
+            let _ = std::fs::remove_file(&path);
+        }
+        assert_eq!(
+            PerformanceSpec::parse("holds")
+                .map(|s| Performance::generate(&s, &n, &d, Vec3::NEG_Z))
+                .unwrap()
+                .truth_records()
+                .iter()
+                .filter(|r| !r.tracking)
+                .count(),
+            1 + 5 * HOLD_VALUES.len()
+        );
     }
 
     #[test]

@@ -10,26 +10,33 @@
 //!
 //! The weights an animation tool receives are scored on their own ([`weights`]): per
 //! blendshape MAE, correlation and held-peak reading, the largest spurious weight, the
-//! neutral-frame sum, and hold readings on static holds.
+//! neutral-frame sum, and hold readings on static holds. Per-frame confidence is scored
+//! against per-frame error ([`confidence`]).
+//!
+//! The frames come from a [`FrameSource`] ([`frames`]): ferncap's own renders
+//! ([`evaluate`]), or any footage with a truth ([`evaluate_frames`]); the scoring is the same.
 
+pub mod confidence;
+pub mod frames;
 pub mod weights;
 
 use std::sync::Arc;
 use std::time::Instant;
 
 use glam::{Quat, Vec3};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::camera::CameraRig;
 use crate::dataset::performance::Performance;
 use crate::filter::{FilterSettings, TemporalFilter};
 use crate::regress::Model;
-use crate::render::{Lighting, RenderSettings, Renderer};
-use crate::rig::{DeformedMesh, Rig};
+use crate::render::{Lighting, RenderSettings};
+use crate::rig::Rig;
 use crate::state::FaceState;
 use crate::track::{TrackSettings, Tracker};
 use crate::{Error, Result};
+pub use confidence::ConfidenceSummary;
+pub use frames::{FrameSource, ImageFolder, RenderedFrames};
 pub use weights::{WeightFrames, WeightSummary};
 
 /// Deforms only the sample-region vertices, fast, into rig space.
@@ -267,6 +274,9 @@ pub struct EvalReport {
     /// eyes) of the raw, filtered and rest states, for rigs with a gaze model.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gaze_deg: Option<GazeErrors>,
+    /// Mean confidence, and its rank correlation with the raw per-frame error.
+    #[serde(default)]
+    pub confidence: ConfidenceSummary,
     #[serde(skip)]
     pub per_frame: Vec<FrameRow>,
     /// Per-frame true, raw and filtered weights (for plots).
@@ -321,6 +331,20 @@ pub fn evaluate(
     filter: FilterSettings,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<EvalReport> {
+    check_rig(&model, rig)?;
+    let perf = perf.for_rig(&rig.blendshape_names())?;
+    let cams = model.cameras.clone();
+    let mut frames = RenderedFrames::new(
+        rig,
+        &perf,
+        &cams,
+        std::slice::from_ref(lighting),
+        render,
+    )?;
+    evaluate_frames(model, rig, &perf, &mut frames, track, filter, progress)
+}
+
+fn check_rig(model: &Model, rig: &Rig) -> Result<()> {
     if model.blendshapes != rig.blendshape_names() {
         return Err(Error::invalid(
             "evaluation",
@@ -331,7 +355,32 @@ pub fn evaluate(
             ),
         ));
     }
-    let perf = perf.for_rig(&rig.blendshape_names())?;
+    Ok(())
+}
+
+/// Tracks the frames of `source` through the model's cameras and scores them against
+/// `truth` (frame i against truth state i; tracking restarts at each of its segments).
+pub fn evaluate_frames(
+    model: Arc<Model>,
+    rig: &Rig,
+    truth: &Performance,
+    source: &mut dyn FrameSource,
+    track: TrackSettings,
+    filter: FilterSettings,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<EvalReport> {
+    check_rig(&model, rig)?;
+    if source.len() != truth.len() {
+        return Err(Error::invalid(
+            "evaluation",
+            format!(
+                "{} frames against a truth of {} states: they must be as many",
+                source.len(),
+                truth.len()
+            ),
+        ));
+    }
+    let perf = truth.for_rig(&rig.blendshape_names())?;
     let cams: CameraRig = model.cameras.clone();
     let (w, h) = cams.view_size();
     let frame_len = (w * h) as usize * cams.len();
@@ -362,27 +411,7 @@ pub fn evaluate(
     let mut frames = vec![0u8; frame_len * batch];
     for start in (0..perf.len()).step_by(batch) {
         let end = (start + batch).min(perf.len());
-        frames[..(end - start) * frame_len]
-            .par_chunks_mut(frame_len)
-            .enumerate()
-            .for_each_init(
-                || (Renderer::new(), DeformedMesh::default()),
-                |(r, mesh), (k, out)| {
-                    let i = start + k;
-                    let s = perf.state(i);
-                    rig.deform(&s.weights, mesh);
-                    r.render(
-                        rig,
-                        mesh,
-                        &s.pose(),
-                        &cams,
-                        lighting,
-                        render,
-                        0x5EED_0000 + i as u64 * 7,
-                        out,
-                    );
-                },
-            );
+        source.fill(start, frame_len, &mut frames[..(end - start) * frame_len])?;
         for i in start..end {
             let truth = perf.state(i);
             if perf.starts_segment(i) {
@@ -439,7 +468,10 @@ pub fn evaluate(
     let raw = acc_raw.summary();
     let rest = acc_rest.summary();
     let _ = Quat::IDENTITY;
+    let confidence: Vec<f32> = rows.iter().map(|r| r.confidence).collect();
+    let error: Vec<f32> = rows.iter().map(|r| r.raw_mm).collect();
     Ok(EvalReport {
+        confidence: ConfidenceSummary::new(&confidence, &error),
         performance: perf.name.clone(),
         cameras: cams.name.clone(),
         raw,
