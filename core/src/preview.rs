@@ -235,6 +235,7 @@ impl Preview {
                     ..Sensor::default()
                 },
                 background: 0.0,
+                ..RenderSettings::default()
             },
             rig,
             cameras,

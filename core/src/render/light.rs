@@ -271,9 +271,111 @@ impl Lighting {
     }
 }
 
+impl Lighting {
+    /// The lighting after a subsurface-like softening: the irradiance convolved with a
+    /// spherical Gaussian of width `sigma` radians, that is SH band l damped by
+    /// `exp(−l(l+1)σ²/2)`. A key light is first folded into the environment as the SH9
+    /// projection of a directional light (its irradiance `max(0, n·l)` to second order), so
+    /// it softens alike.
+    pub fn softened(&self, sigma: f32) -> Lighting {
+        let mut env = self.environment.clone();
+        if let Some(k) = self.key
+            && self.intensity > 0.0
+        {
+            let d = self.rotation.inverse() * k.direction.normalize_or(Vec3::Y);
+            let y = sh9_basis(d);
+            for i in 0..9 {
+                env.sh[i] += k.intensity / self.intensity * y[i];
+            }
+        }
+        let g = |l: f32| (-l * (l + 1.0) * sigma * sigma / 2.0).exp();
+        let (g1, g2) = (g(1.0), g(2.0));
+        for (i, c) in env.sh.iter_mut().enumerate() {
+            *c *= match i {
+                0 => 1.0,
+                1..=3 => g1,
+                _ => g2,
+            };
+        }
+        Lighting {
+            environment: env,
+            rotation: self.rotation,
+            intensity: self.intensity,
+            key: if self.intensity > 0.0 { None } else { self.key },
+        }
+    }
+
+    /// The directional lights a specular lobe reflects, rig space: the environment's
+    /// dominant direction (that of its l = 1 band, with the irradiance of the directional
+    /// light that has this band) and the key light; `(unit direction toward the light,
+    /// irradiance at normal incidence)`, zero irradiance where there is none.
+    pub fn specular_lights(&self) -> [(Vec3, f32); 2] {
+        let sh = &self.environment.sh;
+        // Y_1m = 0.488603 (y, z, x): a directional light E from d has L_1 = 0.488603 E d.
+        let l1 = Vec3::new(sh[3], sh[1], sh[2]);
+        let env = if l1.length() > 1e-9 {
+            (
+                self.rotation * l1.normalize(),
+                self.intensity * l1.length() / 0.488_603,
+            )
+        } else {
+            (Vec3::Y, 0.0)
+        };
+        let key = self
+            .key
+            .map(|k| (k.direction.normalize_or(Vec3::Y), k.intensity))
+            .unwrap_or((Vec3::Y, 0.0));
+        [env, key]
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn softening_damps_each_band_by_its_gaussian() {
+        let sigma = 30f32.to_radians();
+        let mut l = Lighting::new(preset_environment("side-left").unwrap());
+        l.rotation = Quat::from_rotation_y(0.4);
+        l.intensity = 1.3;
+        let s = l.softened(sigma);
+        let g1 = (-sigma * sigma).exp();
+        let g2 = (-3.0 * sigma * sigma).exp();
+        for i in 0..9 {
+            let g = [1.0, g1, g1, g1, g2, g2, g2, g2, g2][i];
+            assert!((s.environment.sh[i] - g * l.environment.sh[i]).abs() < 1e-6);
+        }
+        // the mean irradiance (band 0) is kept, the contrast between sides falls
+        let (a, b) = (l.irradiance(Vec3::X), l.irradiance(Vec3::NEG_X));
+        let (sa, sb) = (s.irradiance(Vec3::X), s.irradiance(Vec3::NEG_X));
+        assert!(sa - sb < a - b && sa - sb > 0.0);
+        // zero width changes nothing
+        assert_eq!(l.softened(0.0), l);
+        // a key light is folded in: its irradiance, to second order, then softened
+        let mut k = Lighting::new(preset_environment("flat").unwrap());
+        k.key = Some(KeyLight {
+            direction: Vec3::Z,
+            intensity: 2.0,
+        });
+        let ks = k.softened(0.0);
+        assert!(ks.key.is_none());
+        assert!((ks.irradiance(Vec3::Z) - k.irradiance(Vec3::Z)).abs() < 0.15);
+        assert!(ks.irradiance(Vec3::Z) > ks.irradiance(Vec3::X));
+    }
+
+    #[test]
+    fn specular_lights_point_at_the_dominant_light() {
+        let l = Lighting::new(preset_environment("side-left").unwrap());
+        let [(d, e), (_, k)] = l.specular_lights();
+        assert!(d.dot(Vec3::new(1.0, 0.2, 0.3).normalize()) > 0.99, "{d}");
+        assert!(e > 0.5 && k == 0.0, "{e} {k}");
+        let mut r = l.clone();
+        r.rotation = Quat::from_rotation_y(std::f32::consts::PI);
+        assert!(r.specular_lights()[0].0.x < -0.9);
+        let [(_, flat), _] = Lighting::new(preset_environment("flat").unwrap()).specular_lights();
+        assert_eq!(flat, 0.0);
+    }
 
     #[test]
     fn uniform_environment_gives_uniform_irradiance() {

@@ -12,6 +12,8 @@
 //! seen at `E_c(R x + t)`. Lights live in rig space.
 
 pub mod light;
+pub mod occluder;
+pub mod options;
 mod raster;
 pub mod sensor;
 
@@ -19,18 +21,38 @@ use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 
 pub use light::{Environment, KeyLight, LIGHT_PRESETS, Lighting};
+pub use occluder::{OccluderKind, OccluderShape};
+pub use options::{Albedo, MotionBlur, Occluder, Specular};
 pub use sensor::Sensor;
 
 use crate::camera::{Camera, CameraRig, Pose};
 use crate::rig::{DeformedMesh, Rig};
 use raster::{Bounds, Raster, ScreenVert};
 
-/// Everything about a render that is not the scene: the sensor and the background.
+/// Everything about a render that is not the scene: the sensor, the background, and the
+/// options of [`options`] (what real capture adds), every one off by default.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RenderSettings {
     pub sensor: Sensor,
     /// Linear radiance of empty pixels (a dim, flat background).
     pub background: f32,
+    /// A specular lobe on the skin.
+    pub specular: Option<Specular>,
+    /// Subsurface-like softening of the irradiance, degrees (0: none).
+    pub subsurface_deg: f32,
+    /// Albedo gain and contrast (makeup, sweat).
+    pub albedo: Option<Albedo>,
+    /// An occluder in front of the face.
+    pub occluder: Option<Occluder>,
+    /// Defocus: radius of a uniform disc PSF, pixels (0: none).
+    pub defocus_px: f32,
+    pub motion_blur: Option<MotionBlur>,
+    /// Relative light loss at the farthest image corner (0: none).
+    pub vignetting: f32,
+    /// Camera response `DN = 255 x^(1/γ)`; `None`: the sRGB curve.
+    pub gamma: Option<f32>,
+    /// Each view JPEG-compressed at this quality and decoded.
+    pub jpeg_quality: Option<u8>,
 }
 
 impl Default for RenderSettings {
@@ -38,8 +60,39 @@ impl Default for RenderSettings {
         RenderSettings {
             sensor: Sensor::default(),
             background: 0.04,
+            specular: None,
+            subsurface_deg: 0.0,
+            albedo: None,
+            occluder: None,
+            defocus_px: 0.0,
+            motion_blur: None,
+            vignetting: 0.0,
+            gamma: None,
+            jpeg_quality: None,
         }
     }
+}
+
+/// GGX specular radiance for unit normal `n`, view `v` and light `l` of irradiance `e`
+/// (Schlick Fresnel, Smith–Schlick shadowing with k = α/2).
+#[inline]
+fn ggx(n: Vec3, v: Vec3, l: Vec3, e: f32, sp: &Specular) -> f32 {
+    let nl = n.dot(l);
+    let nv = n.dot(v);
+    if nl <= 0.0 || nv <= 0.0 || e <= 0.0 {
+        return 0.0;
+    }
+    let h = (l + v).normalize_or_zero();
+    let nh = n.dot(h).max(0.0);
+    let a = sp.roughness * sp.roughness;
+    let a2 = a * a;
+    let q = nh * nh * (a2 - 1.0) + 1.0;
+    let d = a2 / (std::f32::consts::PI * q * q);
+    let f = sp.f0 + (1.0 - sp.f0) * (1.0 - v.dot(h).clamp(0.0, 1.0)).powi(5);
+    let k = a / 2.0;
+    let g = (nl / (nl * (1.0 - k) + k)) * (nv / (nv * (1.0 - k) + k));
+    // BRDF D F G / (4 nl nv) times the irradiance e nl
+    e * d * f * g / (4.0 * nv)
 }
 
 /// Per-vertex irradiance of a deformed mesh under `lighting`, with the head rotated by
@@ -75,6 +128,28 @@ pub struct ViewRenderer {
     dirty: Option<Bounds>,
     background: f32,
     covered: Bounds,
+    /// The options' buffers, untouched while they are off.
+    extra: Extra,
+}
+
+/// Buffers of the render options ([`options`]).
+#[derive(Default)]
+struct Extra {
+    /// Per-vertex specular radiance of this view.
+    specular: Vec<f32>,
+    /// The radiance through the image-space optics.
+    optics: Vec<f32>,
+    optics_tmp: Vec<f32>,
+    disc_tmp: Vec<f64>,
+    /// The response table of `gamma`, for the gamma it was made for.
+    gamma: Option<(f32, Box<[f32; 4097]>)>,
+    jpeg: Vec<u8>,
+    /// The occluder of the last render, for the rig it was made for.
+    occluder: Option<(String, Occluder, OccluderShape)>,
+    capsules: Vec<occluder::ViewCapsule>,
+    /// Last render: face pixels, and those the occluder hid.
+    face_pixels: usize,
+    occluded_pixels: usize,
 }
 
 impl ViewRenderer {
@@ -146,7 +221,9 @@ impl ViewRenderer {
     }
 
     /// Renders one view of the deformed `mesh` to GRAY8 `out` (`width × height` bytes).
-    /// `shade` comes from [`shade_vertices`]; `seed` drives the sensor noise.
+    /// `shade` comes from [`shade_vertices`]; `seed` drives the sensor noise. The options
+    /// that need the light (specular, occluders) see the flat environment here: give the
+    /// frame's lighting with [`Self::render_lit`].
     #[allow(clippy::too_many_arguments)]
     pub fn render(
         &mut self,
@@ -159,12 +236,53 @@ impl ViewRenderer {
         seed: u64,
         out: &mut [u8],
     ) {
+        self.render_lit(rig, mesh, head, shade, None, cam, settings, seed, out);
+    }
+
+    /// [`Self::render`] with the frame's `lighting`, which the specular lobe and the
+    /// occluders are lit by.
+    #[allow(clippy::too_many_arguments)]
+    pub fn render_lit(
+        &mut self,
+        rig: &Rig,
+        mesh: &DeformedMesh,
+        head: &Pose,
+        shade: &[f32],
+        lighting: Option<&Lighting>,
+        cam: &Camera,
+        settings: &RenderSettings,
+        seed: u64,
+        out: &mut [u8],
+    ) {
         self.prepare(cam, settings.background);
         self.project(mesh, head, cam);
         self.visibility(rig);
         if !self.covered.is_empty() {
-            self.raster
-                .shade(rig, &self.verts, shade, &self.covered, &mut self.color);
+            if settings.specular.is_some() || settings.albedo.is_some() {
+                if let Some(sp) = &settings.specular {
+                    self.specular(mesh, head, cam, lighting, sp);
+                }
+                let extras = raster::Extras {
+                    specular: settings
+                        .specular
+                        .map(|_| self.extra.specular.as_slice()),
+                    albedo: settings.albedo,
+                };
+                self.raster.shade_with(
+                    rig,
+                    &self.verts,
+                    shade,
+                    &extras,
+                    &self.covered,
+                    &mut self.color,
+                );
+            } else {
+                self.raster
+                    .shade(rig, &self.verts, shade, &self.covered, &mut self.color);
+            }
+        }
+        if let Some(o) = settings.occluder {
+            self.occlude(rig, head, cam, lighting, o);
         }
         let taps = sensor::gaussian_taps(settings.sensor.blur);
         if !self.covered.is_empty() {
@@ -178,26 +296,182 @@ impl ViewRenderer {
                 &taps,
             );
         }
+        if settings.has_optics() {
+            self.optics(cam, settings, taps.len() / 2 + 1);
+        }
         self.encode(settings, seed, out);
+        if let Some(q) = settings.jpeg_quality {
+            self.jpeg(q, &mut out[..self.width * self.height]);
+        }
     }
 
-    /// Sensor encoding; outside the blurred covered area the radiance is the background.
-    fn encode(&self, settings: &RenderSettings, seed: u64, out: &mut [u8]) {
+    /// Per-vertex specular radiance of this view into `extra.specular`.
+    fn specular(
+        &mut self,
+        mesh: &DeformedMesh,
+        head: &Pose,
+        cam: &Camera,
+        lighting: Option<&Lighting>,
+        sp: &Specular,
+    ) {
+        let lights = lighting
+            .map(Lighting::specular_lights)
+            .unwrap_or([(Vec3::Y, 0.0); 2]);
+        let eye = cam.center();
+        let spec = &mut self.extra.specular;
+        spec.resize(mesh.positions.len(), 0.0);
+        for ((o, &p), &n) in spec.iter_mut().zip(&mesh.positions).zip(&mesh.normals) {
+            let p = head.apply(p);
+            let n = (head.rotation * n).normalize_or_zero();
+            let v = (eye - p).normalize_or_zero();
+            *o = lights.iter().map(|&(l, e)| ggx(n, v, l, e, sp)).sum();
+        }
+    }
+
+    /// Draws the occluder over the shaded view and grows the covered bounds by it.
+    fn occlude(
+        &mut self,
+        rig: &Rig,
+        head: &Pose,
+        cam: &Camera,
+        lighting: Option<&Lighting>,
+        o: Occluder,
+    ) {
+        let fresh = match &self.extra.occluder {
+            Some((name, occ, _)) => name != rig.name() || *occ != o,
+            None => true,
+        };
+        if fresh {
+            let shape = OccluderShape::new(rig, o.kind, o.scale);
+            self.extra.occluder = Some((rig.name().to_string(), o, shape));
+        }
+        let Some((_, _, shape)) = &self.extra.occluder else {
+            return;
+        };
+        occluder::view_capsules(shape, head, cam, &mut self.extra.capsules);
+        let flat = Lighting::new(Environment {
+            name: String::new(),
+            sh: [1.0 / (std::f32::consts::PI * 0.282_095), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        });
+        let light = lighting.unwrap_or(&flat);
+        let inv = Mat3::from_quat(light.rotation.inverse());
+        let (drawn, hidden) = occluder::draw(
+            &self.extra.capsules,
+            cam,
+            &self.raster.depth,
+            &mut self.color,
+            &|n| light.irradiance_with(inv, n),
+        );
+        let b = self.covered;
+        self.extra.face_pixels = if b.is_empty() {
+            0
+        } else {
+            (b.y0..b.y1)
+                .map(|y| {
+                    self.raster.depth[y * self.width + b.x0..y * self.width + b.x1]
+                        .iter()
+                        .filter(|&&d| d > 0.0)
+                        .count()
+                })
+                .sum()
+        };
+        self.extra.occluded_pixels = hidden;
+        if let Some((x0, y0, x1, y1)) = drawn {
+            self.covered.add(x0, y0, x1, y1);
+            self.dirty = Some(self.covered);
+        }
+    }
+
+    /// Defocus, motion blur and vignetting of the radiance into `extra.optics`.
+    fn optics(&mut self, cam: &Camera, settings: &RenderSettings, margin: usize) {
+        let (w, h) = (self.width, self.height);
+        let e = &mut self.extra;
+        e.optics.clear();
+        e.optics.extend_from_slice(&self.color);
+        let b = self.covered;
+        if !b.is_empty() {
+            let mut rect = (
+                b.x0.saturating_sub(margin),
+                b.y0.saturating_sub(margin),
+                (b.x1 + margin).min(w),
+                (b.y1 + margin).min(h),
+            );
+            if settings.defocus_px > 0.0 {
+                sensor::disc_blur(&mut e.optics, &mut e.disc_tmp, w, h, rect, settings.defocus_px);
+                let r = settings.defocus_px as usize;
+                rect = (
+                    rect.0.saturating_sub(r),
+                    rect.1.saturating_sub(r),
+                    (rect.2 + r).min(w),
+                    (rect.3 + r).min(h),
+                );
+            }
+            if let Some(m) = settings.motion_blur {
+                sensor::motion_blur(
+                    &mut e.optics,
+                    &mut e.optics_tmp,
+                    w,
+                    h,
+                    rect,
+                    m.length_px,
+                    m.angle_deg.to_radians(),
+                );
+            }
+        }
+        if settings.vignetting > 0.0 {
+            let k = &cam.intrinsics;
+            sensor::vignette(&mut e.optics, w, h, k.cx, k.cy, settings.vignetting);
+        }
+    }
+
+    /// Sensor encoding; outside the blurred covered area the radiance is the background
+    /// (unless the optics ran: then every pixel is encoded from their radiance).
+    fn encode(&mut self, settings: &RenderSettings, seed: u64, out: &mut [u8]) {
         let r = sensor::gaussian_taps(settings.sensor.blur).len() / 2 + 1;
         let b = self.covered;
-        let region = if b.is_empty() {
+        let region = if settings.has_optics() {
+            None
+        } else if b.is_empty() {
             Some((0, 0, 0, 0, self.width, settings.background))
         } else {
             let (x0, y0) = (b.x0.saturating_sub(r), b.y0.saturating_sub(r));
             let (x1, y1) = ((b.x1 + r).min(self.width), (b.y1 + r).min(self.height));
             Some((x0, y0, x1, y1, self.width, settings.background))
         };
-        settings.sensor.encode_region(
-            &self.color,
-            region,
-            seed,
-            &mut out[..self.width * self.height],
-        );
+        let radiance = if settings.has_optics() {
+            &self.extra.optics
+        } else {
+            &self.color
+        };
+        let out = &mut out[..self.width * self.height];
+        match settings.gamma {
+            None => settings.sensor.encode_region(radiance, region, seed, out),
+            Some(g) => {
+                if self.extra.gamma.as_ref().is_none_or(|(v, _)| *v != g) {
+                    self.extra.gamma = Some((g, sensor::gamma_table(g)));
+                }
+                if let Some((_, t)) = &self.extra.gamma {
+                    settings
+                        .sensor
+                        .encode_region_with(t, radiance, region, seed, out);
+                }
+            }
+        }
+    }
+
+    /// JPEG round trip of the encoded view. An encoder error (which a GRAY8 view of a valid
+    /// size cannot cause) leaves the view uncompressed.
+    fn jpeg(&mut self, quality: u8, view: &mut [u8]) {
+        let (w, h) = (self.width, self.height);
+        if sensor::jpeg_compress(view, w, h, quality, &mut self.extra.jpeg).is_ok() {
+            let _ = sensor::jpeg_decompress(&self.extra.jpeg, view);
+        }
+    }
+
+    /// Of the last render with an occluder: the face pixels (where the mesh is seen, before
+    /// the occluder) and how many of them the occluder hid.
+    pub fn occlusion(&self) -> (usize, usize) {
+        (self.extra.face_pixels, self.extra.occluded_pixels)
     }
 
     /// Renders depth only (1/z per pixel, 0 where empty), for visibility.
@@ -248,7 +522,12 @@ impl Renderer {
         seed: u64,
         out: &mut [u8],
     ) {
-        shade_vertices(mesh, head.rotation, lighting, &mut self.shade);
+        if settings.subsurface_deg > 0.0 {
+            let soft = lighting.softened(settings.subsurface_deg.to_radians());
+            shade_vertices(mesh, head.rotation, &soft, &mut self.shade);
+        } else {
+            shade_vertices(mesh, head.rotation, lighting, &mut self.shade);
+        }
         let (w, h) = cameras.view_size();
         let n = (w * h) as usize;
         self.views.resize_with(cameras.len(), ViewRenderer::new);
@@ -259,11 +538,12 @@ impl Renderer {
             .zip(cameras.cameras.par_iter())
             .enumerate()
             .for_each(|(c, ((view, out), cam))| {
-                view.render(
+                view.render_lit(
                     rig,
                     mesh,
                     head,
                     shade,
+                    Some(lighting),
                     cam,
                     settings,
                     seed.wrapping_add(c as u64),
@@ -413,6 +693,7 @@ mod tests {
                 blur: 0.0,
             },
             background: 0.0,
+            ..RenderSettings::default()
         };
         let mut r = Renderer::new();
         let rig_cams = CameraRig {

@@ -51,7 +51,7 @@ impl Bounds {
     pub fn is_empty(&self) -> bool {
         self.x0 >= self.x1 || self.y0 >= self.y1
     }
-    fn add(&mut self, x0: usize, y0: usize, x1: usize, y1: usize) {
+    pub(crate) fn add(&mut self, x0: usize, y0: usize, x1: usize, y1: usize) {
         self.x0 = self.x0.min(x0);
         self.y0 = self.y0.min(y0);
         self.x1 = self.x1.max(x1);
@@ -424,6 +424,21 @@ impl Raster {
         b: &Bounds,
         color: &mut [f32],
     ) {
+        self.shade_with(rig, verts, shade, &Extras::default(), b, color);
+    }
+
+    /// [`Self::shade`] with the skin options: an albedo change and an additive per-vertex
+    /// specular radiance (interpolated perspective-correctly, not multiplied by albedo).
+    /// With neither, the same arithmetic as [`Self::shade`].
+    pub fn shade_with(
+        &mut self,
+        rig: &Rig,
+        verts: &[ScreenVert],
+        shade: &[f32],
+        extras: &Extras<'_>,
+        b: &Bounds,
+        color: &mut [f32],
+    ) {
         let uvs = rig.uvs();
         let materials = rig.materials();
         let mut levels: Vec<&TextureLevel> = Vec::new();
@@ -478,15 +493,37 @@ impl Raster {
                 }
             };
             let base = m.base_luma();
+            let spec = match extras.specular {
+                Some(sp) => plane([sp[i0], sp[i1], sp[i2]]),
+                None => [0.0; 3],
+            };
+            // albedo a' = gain (μ + c (a − μ)) = A a + B, μ the texture's mean (its last
+            // mip level); untextured a = μ = 1
+            let affine = extras.albedo.map(|al| {
+                let mu = m
+                    .texture
+                    .as_deref()
+                    .filter(|_| tex != u32::MAX)
+                    .and_then(|t| t.levels.last())
+                    .map(|l| l.luma_at(0))
+                    .unwrap_or(1.0);
+                (al.gain * al.contrast, al.gain * mu * (1.0 - al.contrast))
+            });
             self.shade_tris.push(ShadeTri {
                 d: plane([1.0, 1.0, 1.0]),
                 s: plane([shade[i0] * base, shade[i1] * base, shade[i2] * base]),
                 u: plane([uv(i0).x, uv(i1).x, uv(i2).x]),
                 v: plane([uv(i0).y, uv(i1).y, uv(i2).y]),
+                p: spec,
+                affine: affine.unwrap_or((1.0, 0.0)),
                 tex,
             });
         }
         let w = self.width;
+        if extras.specular.is_some() || extras.albedo.is_some() {
+            self.shade_pixels_with_extras(&levels, b, color);
+            return;
+        }
         for y in b.y0..b.y1 {
             let yf = y as f32;
             let row = y * w;
@@ -512,14 +549,56 @@ impl Raster {
     }
 }
 
+impl Raster {
+    /// The shading loop of [`Raster::shade_with`] when the albedo changes or a specular
+    /// term is added: `s (A a + B) + p` per pixel.
+    fn shade_pixels_with_extras(&self, levels: &[&TextureLevel], b: &Bounds, color: &mut [f32]) {
+        let w = self.width;
+        for y in b.y0..b.y1 {
+            let yf = y as f32;
+            let row = y * w;
+            let depth = &self.depth[row + b.x0..row + b.x1];
+            let ids = &self.id[row + b.x0..row + b.x1];
+            let out = &mut color[row + b.x0..row + b.x1];
+            for (k, ((&d, &id), o)) in depth.iter().zip(ids).zip(out.iter_mut()).enumerate() {
+                if d <= 0.0 {
+                    continue;
+                }
+                let t = &self.shade_tris[id as usize];
+                let xf = (b.x0 + k) as f32;
+                let ev = |p: &[f32; 3]| p[0] * xf + p[1] * yf + p[2];
+                let z = 1.0 / ev(&t.d);
+                let s = ev(&t.s) * z;
+                let a = if t.tex != u32::MAX {
+                    sample_texel(levels[t.tex as usize], ev(&t.u) * z, ev(&t.v) * z)
+                } else {
+                    1.0
+                };
+                *o = s * (t.affine.0 * a + t.affine.1) + ev(&t.p) * z;
+            }
+        }
+    }
+}
+
+/// The skin options of a shading pass ([`Raster::shade_with`]).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Extras<'a> {
+    /// Per-vertex specular radiance.
+    pub specular: Option<&'a [f32]>,
+    pub albedo: Option<super::options::Albedo>,
+}
+
 /// Per winning triangle, the planes the shading loop evaluates: 1/z, and the
-/// perspective numerators of irradiance × base colour, u and v.
+/// perspective numerators of irradiance × base colour, u and v (and of the specular
+/// radiance, with the albedo's affine change, when those options are on).
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct ShadeTri {
     d: [f32; 3],
     s: [f32; 3],
     u: [f32; 3],
     v: [f32; 3],
+    p: [f32; 3],
+    affine: (f32, f32),
     /// Index of the texture level to sample, or `u32::MAX` when untextured.
     tex: u32,
 }

@@ -210,6 +210,15 @@ fn noise_table() -> &'static [f32] {
 
 const NOISE_LEN: usize = 1 << 20;
 
+/// The encoding table of a camera response `DN = 255 x^(1/γ)` (see [`encode_table`]).
+pub(crate) fn gamma_table(gamma: f32) -> Box<[f32; 4097]> {
+    let mut t = Box::new([0f32; 4097]);
+    for (i, v) in t.iter_mut().enumerate() {
+        *v = (i as f32 / 4096.0).powf(1.0 / gamma) * 255.0;
+    }
+    t
+}
+
 impl Sensor {
     /// Converts linear radiance to GRAY8: encoding, noise, quantisation. Blur must already
     /// have been applied (see [`blur_region`]). Outside `region` (x0, y0, x1, y1 of a `width`-wide image) the
@@ -221,7 +230,20 @@ impl Sensor {
         seed: u64,
         out: &mut [u8],
     ) {
-        let enc = encode_table();
+        self.encode_region_with(encode_table(), radiance, region, seed, out);
+    }
+
+    /// [`Self::encode_region`] through the response table `enc` (4097 steps of linear
+    /// [0, 1] to DN).
+    #[inline(always)]
+    pub(crate) fn encode_region_with(
+        &self,
+        enc: &[f32; 4097],
+        radiance: &[f32],
+        region: Option<(usize, usize, usize, usize, usize, f32)>,
+        seed: u64,
+        out: &mut [u8],
+    ) {
         let noise = noise_table();
         let scale = self.exposure * self.gain * 4096.0;
         let sigma = self.noise * self.gain;
@@ -291,9 +313,268 @@ impl Sensor {
     }
 }
 
+/// Uniform-disc blur (defocus) of radius `radius` px over `rect` (x0, y0, x1, y1, grown by
+/// the radius) of `img` (`w × h`): every output pixel is the mean of the input pixels whose
+/// centres lie within the radius (image borders clamp). Rows are summed with prefix sums,
+/// so a pixel costs 2r + 1 additions. `tmp` is scratch.
+pub(crate) fn disc_blur(
+    img: &mut [f32],
+    tmp: &mut Vec<f64>,
+    w: usize,
+    h: usize,
+    rect: (usize, usize, usize, usize),
+    radius: f32,
+) {
+    let r = radius.floor() as usize;
+    if r == 0 || w == 0 || h == 0 {
+        return;
+    }
+    let (x0, y0) = (rect.0.saturating_sub(r), rect.1.saturating_sub(r));
+    let (x1, y1) = ((rect.2 + r).min(w), (rect.3 + r).min(h));
+    if x0 >= x1 || y0 >= y1 {
+        return;
+    }
+    // half-widths of the disc's rows, and its pixel count
+    let rr = radius * radius;
+    let half: Vec<usize> = (0..=r)
+        .map(|dy| ((rr - (dy * dy) as f32).max(0.0)).sqrt().floor() as usize)
+        .collect();
+    let count: usize = (0..=2 * r).map(|k| 2 * half[k.abs_diff(r)] + 1).sum();
+    // prefix sums of the rows read, columns x0 − r .. x1 + r clamped to the image
+    let (ry0, ry1) = (y0.saturating_sub(r), (y1 + r).min(h));
+    let pw = x1 - x0 + 2 * r + 1;
+    tmp.clear();
+    tmp.resize(pw * (ry1 - ry0), 0.0);
+    for y in ry0..ry1 {
+        let row = &img[y * w..(y + 1) * w];
+        let pre = &mut tmp[(y - ry0) * pw..(y - ry0 + 1) * pw];
+        let mut acc = 0.0f64;
+        for (k, p) in pre.iter_mut().enumerate().skip(1) {
+            let x = (x0 + k - 1).saturating_sub(r).min(w - 1);
+            acc += row[x] as f64;
+            *p = acc;
+        }
+    }
+    let inv = 1.0 / count as f64;
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let mut sum = 0.0;
+            for (dy, hw) in (0..=2 * r).map(|k| (k, half[k.abs_diff(r)])) {
+                let yy = (y + dy).saturating_sub(r).clamp(ry0, ry1 - 1);
+                let pre = &tmp[(yy - ry0) * pw..(yy - ry0 + 1) * pw];
+                // columns x − hw ..= x + hw, at prefix offsets shifted by r
+                let (a, b) = (x - x0 + r - hw, x - x0 + r + hw + 1);
+                sum += pre[b] - pre[a];
+            }
+            img[y * w + x] = (sum * inv) as f32;
+        }
+    }
+}
+
+/// Linear motion blur over `rect` (grown by half the length): every output pixel is the
+/// mean of `n = ⌈length⌉ + 1` bilinear samples evenly spaced on a segment of `length` px
+/// through it, along `angle` (radians; 0 = +x, π/2 = +y). `tmp` is scratch.
+pub(crate) fn motion_blur(
+    img: &mut [f32],
+    tmp: &mut Vec<f32>,
+    w: usize,
+    h: usize,
+    rect: (usize, usize, usize, usize),
+    length: f32,
+    angle: f32,
+) {
+    if length <= 0.0 || w == 0 || h == 0 {
+        return;
+    }
+    let m = (length / 2.0).ceil() as usize + 1;
+    let (x0, y0) = (rect.0.saturating_sub(m), rect.1.saturating_sub(m));
+    let (x1, y1) = ((rect.2 + m).min(w), (rect.3 + m).min(h));
+    if x0 >= x1 || y0 >= y1 {
+        return;
+    }
+    tmp.clear();
+    tmp.extend_from_slice(img);
+    let n = length.ceil() as usize + 1;
+    let (dx, dy) = (angle.cos(), angle.sin());
+    let at = |x: f32, y: f32| -> f32 {
+        let x = x.clamp(0.0, (w - 1) as f32);
+        let y = y.clamp(0.0, (h - 1) as f32);
+        let (xi, yi) = (x as usize, y as usize);
+        let (fx, fy) = (x - xi as f32, y - yi as f32);
+        let (xj, yj) = ((xi + 1).min(w - 1), (yi + 1).min(h - 1));
+        let top = tmp[yi * w + xi] * (1.0 - fx) + tmp[yi * w + xj] * fx;
+        let bot = tmp[yj * w + xi] * (1.0 - fx) + tmp[yj * w + xj] * fx;
+        top * (1.0 - fy) + bot * fy
+    };
+    let offsets: Vec<f32> = (0..n)
+        .map(|k| (k as f32 / (n - 1) as f32 - 0.5) * length)
+        .collect();
+    let inv = 1.0 / n as f32;
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let s: f32 = offsets
+                .iter()
+                .map(|&o| at(x as f32 + o * dx, y as f32 + o * dy))
+                .sum();
+            img[y * w + x] = s * inv;
+        }
+    }
+}
+
+/// The vignetting gain at squared distance `r2` from the principal point, for a corner at
+/// squared distance `rc2` losing `v` of its light: the cos⁴ law `(1 + k r²/rc²)⁻²` with
+/// `k = (1 − v)^(−1/2) − 1`, so the gain is 1 at the centre and 1 − v at the corner.
+#[inline]
+pub fn vignetting_gain(v: f32, r2: f32, rc2: f32) -> f32 {
+    let k = 1.0 / (1.0 - v).sqrt() - 1.0;
+    let q = 1.0 + k * r2 / rc2;
+    1.0 / (q * q)
+}
+
+/// Vignetting over the whole of `img` (`w × h`, principal point `(cx, cy)`).
+pub(crate) fn vignette(img: &mut [f32], w: usize, h: usize, cx: f32, cy: f32, v: f32) {
+    let corners = [(0.0, 0.0), (w as f32 - 1.0, 0.0), (0.0, h as f32 - 1.0)];
+    let rc2 = corners
+        .iter()
+        .chain(&[(w as f32 - 1.0, h as f32 - 1.0)])
+        .map(|(x, y)| (x - cx).powi(2) + (y - cy).powi(2))
+        .fold(1.0f32, f32::max);
+    for (y, row) in img.chunks_mut(w).enumerate().take(h) {
+        let dy2 = (y as f32 - cy).powi(2);
+        for (x, p) in row.iter_mut().enumerate() {
+            *p *= vignetting_gain(v, (x as f32 - cx).powi(2) + dy2, rc2);
+        }
+    }
+}
+
+/// JPEG-compresses one GRAY8 view (`w × h`) at `quality` (1–100, libjpeg's table scaling)
+/// into `bytes`.
+pub fn jpeg_compress(
+    view: &[u8],
+    w: usize,
+    h: usize,
+    quality: u8,
+    bytes: &mut Vec<u8>,
+) -> crate::Result<()> {
+    use image::codecs::jpeg::JpegEncoder;
+    bytes.clear();
+    JpegEncoder::new_with_quality(&mut *bytes, quality)
+        .encode(view, w as u32, h as u32, image::ExtendedColorType::L8)
+        .map_err(|e| crate::Error::image("jpeg", e.to_string()))
+}
+
+/// Decodes a greyscale JPEG of exactly `view.len()` pixels into `view`.
+pub fn jpeg_decompress(bytes: &[u8], view: &mut [u8]) -> crate::Result<()> {
+    use image::ImageDecoder;
+    use image::codecs::jpeg::JpegDecoder;
+    let err = |m: String| crate::Error::image("jpeg", m);
+    let d = JpegDecoder::new(std::io::Cursor::new(bytes)).map_err(|e| err(e.to_string()))?;
+    if d.color_type() != image::ColorType::L8 || d.total_bytes() != view.len() as u64 {
+        return Err(err(format!(
+            "decoded {:?} of {} bytes, expected L8 of {}",
+            d.color_type(),
+            d.total_bytes(),
+            view.len()
+        )));
+    }
+    d.read_image(view).map_err(|e| err(e.to_string()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_disc_psf_is_a_uniform_disc_of_the_radius() {
+        let (w, h) = (41, 41);
+        let mut img = vec![0f32; w * h];
+        img[20 * w + 20] = 1.0;
+        let mut tmp = Vec::new();
+        disc_blur(&mut img, &mut tmp, w, h, (20, 20, 21, 21), 4.0);
+        let nz: Vec<(i32, i32, f32)> = (0..w * h)
+            .filter(|&i| img[i] > 1e-7)
+            .map(|i| ((i % w) as i32 - 20, (i / w) as i32 - 20, img[i]))
+            .collect();
+        // every pixel centre within the radius, and no other, with equal weights
+        let inside = (-4..=4i32)
+            .flat_map(|y| (-4..=4i32).map(move |x| (x, y)))
+            .filter(|(x, y)| x * x + y * y <= 16)
+            .count();
+        assert_eq!(nz.len(), inside);
+        assert!(nz.iter().all(|(x, y, _)| x * x + y * y <= 16));
+        let v0 = nz[0].2;
+        assert!(nz.iter().all(|p| (p.2 - v0).abs() < 1e-6));
+        let sum: f32 = img.iter().sum();
+        assert!((sum - 1.0).abs() < 1e-5);
+        // a constant image stays constant (borders clamp)
+        let mut flat = vec![0.3f32; w * h];
+        disc_blur(&mut flat, &mut tmp, w, h, (0, 0, w, h), 3.0);
+        assert!(flat.iter().all(|v| (v - 0.3).abs() < 1e-6));
+    }
+
+    #[test]
+    fn the_motion_psf_is_a_line_of_the_length() {
+        let (w, h) = (41, 41);
+        let moments = |angle: f32, len: f32| {
+            let mut img = vec![0f32; w * h];
+            img[20 * w + 20] = 1.0;
+            let mut tmp = Vec::new();
+            motion_blur(&mut img, &mut tmp, w, h, (20, 20, 21, 21), len, angle);
+            let (mut s, mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+            for (i, &v) in img.iter().enumerate() {
+                let (x, y) = ((i % w) as f32 - 20.0, (i / w) as f32 - 20.0);
+                s += v;
+                sxx += v * x * x;
+                syy += v * y * y;
+                sxy += v * x * y;
+            }
+            (s, sxx / s, syy / s, sxy / s)
+        };
+        // horizontal, 8 px: 9 samples at integer offsets −4..4, variance L(L+2)/12
+        let (s, vx, vy, _) = moments(0.0, 8.0);
+        assert!((s - 1.0).abs() < 1e-5);
+        assert!((vx - 8.0 * 10.0 / 12.0).abs() < 1e-4 && vy < 1e-6, "{vx} {vy}");
+        // vertical
+        let (_, vx, vy, _) = moments(std::f32::consts::FRAC_PI_2, 8.0);
+        assert!((vy - 8.0 * 10.0 / 12.0).abs() < 1e-3 && vx < 1e-3, "{vx} {vy}");
+        // 45°: spread along the diagonal, equally in x and y, correlated
+        let (_, vx, vy, cxy) = moments(std::f32::consts::FRAC_PI_4, 10.0);
+        assert!((vx - vy).abs() < 1e-3 && cxy > 0.9 * vx, "{vx} {vy} {cxy}");
+    }
+
+    #[test]
+    fn vignetting_falls_to_its_corner_value() {
+        let (w, h) = (65, 33);
+        let mut img = vec![1.0f32; w * h];
+        vignette(&mut img, w, h, 32.0, 16.0, 0.4);
+        assert!((img[16 * w + 32] - 1.0).abs() < 1e-6);
+        for i in [0, w - 1, (h - 1) * w, h * w - 1] {
+            assert!((img[i] - 0.6).abs() < 1e-5, "{}", img[i]);
+        }
+        // the cos⁴ profile in between: at half the corner distance (1 + k/4)⁻²
+        let k = 1.0 / 0.6f32.sqrt() - 1.0;
+        let half = img[8 * w + 16];
+        assert!((half - 1.0 / (1.0 + k / 4.0).powi(2)).abs() < 1e-5, "{half}");
+        assert!(img[16 * w + 48] > half && img[16 * w + 48] < 1.0);
+    }
+
+    #[test]
+    fn the_gamma_response_is_a_power_curve() {
+        let t = gamma_table(1.8);
+        assert_eq!(t[0], 0.0);
+        assert!((t[4096] - 255.0).abs() < 1e-3);
+        assert!((t[1024] - 255.0 * 0.25f32.powf(1.0 / 1.8)).abs() < 1e-3);
+        let s = Sensor {
+            exposure: 1.0,
+            gain: 1.0,
+            noise: 0.0,
+            blur: 0.0,
+        };
+        let mut out = vec![0u8; 4];
+        s.encode_region_with(&t, &[0.0, 0.1, 0.5, 1.0], None, 1, &mut out);
+        let expect = [0.0f32, 0.1, 0.5, 1.0].map(|x| (255.0 * x.powf(1.0 / 1.8)).round() as u8);
+        assert_eq!(out, expect);
+    }
 
     #[test]
     fn noise_has_the_requested_sigma() {
