@@ -21,6 +21,7 @@ pub mod regress;
 pub mod render;
 pub mod rig;
 pub mod rng;
+pub mod robustness;
 pub mod state;
 pub mod take;
 pub mod timecode;

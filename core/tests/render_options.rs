@@ -200,6 +200,30 @@ fn the_specular_peak_is_ggx_at_its_roughness() {
     // rougher is dimmer and wider: the peak falls as roughness⁻⁴
     let ratio = peak(0.3) / peak(0.6);
     assert!((ratio / 16.0 - 1.0).abs() < 0.05, "{ratio}");
+    // the environment reflected: a uniform one (radiance 1/π) gives F(n·v)/π, F0 at normal
+    // incidence and more toward grazing (Fresnel)
+    let flat = Lighting::load("flat").unwrap();
+    let s = RenderSettings {
+        specular: Some(ferncap_core::render::Specular {
+            f0: 0.04,
+            roughness: 0.5,
+        }),
+        ..clean()
+    };
+    let (plain, _, _) = view(&rig, &cam, &flat, &clean(), &[0.0]);
+    let (shiny, _, _) = view(&rig, &cam, &flat, &s, &[0.0]);
+    let c = 100 * 200 + 100;
+    let d = shiny[c] - plain[c];
+    assert!((d - 0.04 / std::f32::consts::PI).abs() < 2e-4, "{d}");
+    let mut oblique = cam.clone();
+    oblique.pose =
+        Pose::look_at(Vec3::new(0.0, 170.0, 105.0), Vec3::ZERO, Vec3::NEG_Y).unwrap();
+    let (p2, _, _) = view(&rig, &oblique, &flat, &clean(), &[0.0]);
+    let (s2, _, _) = view(&rig, &oblique, &flat, &s, &[0.0]);
+    let nv = 105.0 / (170.0f32 * 170.0 + 105.0 * 105.0).sqrt();
+    let expect = (0.04 + 0.96 * (1.0 - nv).powi(5)) / std::f32::consts::PI;
+    let d2 = s2[c] - p2[c];
+    assert!(d2 > 1.5 * d && (d2 / expect - 1.0).abs() < 0.03, "{d2} vs {expect}");
 }
 
 #[test]
@@ -399,7 +423,7 @@ fn jpeg_compression_has_its_quality() {
 }
 
 #[test]
-fn occluders_hide_part_of_the_face_in_every_view() {
+fn occluders_hide_part_of_the_face() {
     let rig = Rig::default_actor();
     let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
     let light = Lighting::load("studio").unwrap();

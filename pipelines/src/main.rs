@@ -26,8 +26,12 @@ enum Command {
     /// Inspect trained models: settings, training report, observability.
     #[command(subcommand)]
     Model(cmd::model::ModelCommand),
-    /// Render a rig through a camera rig to a stacked multi-view PNG.
+    /// Render a rig through a camera rig to a stacked multi-view PNG, or a performance to a
+    /// folder of frames.
     Render(cmd::render::RenderArgs),
+    /// Test performances as truth state files, for other renderers.
+    #[command(subcommand)]
+    Performance(cmd::performance::PerformanceCommand),
     /// Render an actor's training set and train its regressor.
     Train(cmd::train::TrainArgs),
     /// Track a test performance and measure the error against the truth.
@@ -52,6 +56,7 @@ fn main() -> ExitCode {
         Command::Rig(c) => cmd::rig::run(c),
         Command::Model(c) => cmd::model::run(c),
         Command::Render(a) => cmd::render::run(a),
+        Command::Performance(c) => cmd::performance::run(c),
         Command::Train(a) => cmd::train::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::Bench(a) => cmd::bench::run(a),

@@ -39,17 +39,22 @@ pub fn performance_noise_seed(i: usize) -> u64 {
 
 /// A sequence of stacked GRAY8 frames.
 pub trait FrameSource {
-    /// Number of frames the source delivers.
-    fn len(&self) -> usize;
-
-    fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
+    /// Number of frames the source delivers, when it is known before reading them (a
+    /// decoder learns it at the end of the stream).
+    fn len(&self) -> Option<usize>;
 
     /// Writes frames `start`, `start + 1`, … into `out`, one stacked frame of `frame_len`
     /// bytes after another (`out.len()` is a multiple of `frame_len`). Calls come with
-    /// increasing `start`, each continuing where the last ended.
+    /// increasing `start`, each continuing where the last ended. A source that ends before
+    /// the frames asked is an error saying so.
     fn fill(&mut self, start: usize, frame_len: usize, out: &mut [u8]) -> Result<()>;
+
+    /// Called after the last frame was read: an error when the source has frames left
+    /// (more frames than the truth has states).
+    fn finish(&mut self, read: usize) -> Result<()> {
+        let _ = read;
+        Ok(())
+    }
 }
 
 /// ferncap's own renders of a performance, several frames in parallel.
@@ -98,8 +103,8 @@ impl<'a> RenderedFrames<'a> {
 }
 
 impl FrameSource for RenderedFrames<'_> {
-    fn len(&self) -> usize {
-        self.perf.len()
+    fn len(&self) -> Option<usize> {
+        Some(self.perf.len())
     }
 
     fn fill(&mut self, start: usize, frame_len: usize, out: &mut [u8]) -> Result<()> {
@@ -296,8 +301,8 @@ impl ImageFolder {
 }
 
 impl FrameSource for ImageFolder {
-    fn len(&self) -> usize {
-        self.frames.len()
+    fn len(&self) -> Option<usize> {
+        Some(self.frames.len())
     }
 
     fn fill(&mut self, start: usize, frame_len: usize, out: &mut [u8]) -> Result<()> {
@@ -384,8 +389,8 @@ mod tests {
         std::fs::write(stacked.join("truth.jsonl"), "").unwrap();
         let mut a = ImageFolder::open(&stacked, &cams).unwrap();
         let mut b = ImageFolder::open(&views, &cams).unwrap();
-        assert_eq!((a.len(), a.first_number(), a.per_view()), (3, 10, false));
-        assert_eq!((b.len(), b.first_number(), b.per_view()), (3, 0, true));
+        assert_eq!((a.len(), a.first_number(), a.per_view()), (Some(3), 10, false));
+        assert_eq!((b.len(), b.first_number(), b.per_view()), (Some(3), 0, true));
         let mut out = vec![0u8; 2 * 24];
         a.fill(1, 24, &mut out).unwrap();
         assert!(out[..24].iter().all(|&v| v == 10) && out[24..].iter().all(|&v| v == 20));

@@ -370,12 +370,13 @@ pub fn evaluate_frames(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<EvalReport> {
     check_rig(&model, rig)?;
-    if source.len() != truth.len() {
+    if let Some(n) = source.len()
+        && n != truth.len()
+    {
         return Err(Error::invalid(
             "evaluation",
             format!(
-                "{} frames against a truth of {} states: they must be as many",
-                source.len(),
+                "{n} frames against a truth of {} states: they must be as many",
                 truth.len()
             ),
         ));
@@ -465,6 +466,7 @@ pub fn evaluate_frames(
         }
         progress(end, perf.len());
     }
+    source.finish(perf.len())?;
     let raw = acc_raw.summary();
     let rest = acc_rest.summary();
     let _ = Quat::IDENTITY;

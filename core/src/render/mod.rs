@@ -317,6 +317,16 @@ impl ViewRenderer {
         let lights = lighting
             .map(Lighting::specular_lights)
             .unwrap_or([(Vec3::Y, 0.0); 2]);
+        // the environment's radiance, blurred by the lobe: SH band l × exp(−l(l+1)α²/2)
+        let a = sp.roughness * sp.roughness;
+        let g = |l: f32| (-l * (l + 1.0) * a * a / 2.0).exp();
+        let env = lighting.map(|l| {
+            let mut c = l.environment.sh;
+            for (i, v) in c.iter_mut().enumerate() {
+                *v *= l.intensity * [1.0, g(1.0), g(1.0), g(1.0), g(2.0), g(2.0), g(2.0), g(2.0), g(2.0)][i];
+            }
+            (Mat3::from_quat(l.rotation.inverse()), c)
+        });
         let eye = cam.center();
         let spec = &mut self.extra.specular;
         spec.resize(mesh.positions.len(), 0.0);
@@ -324,7 +334,23 @@ impl ViewRenderer {
             let p = head.apply(p);
             let n = (head.rotation * n).normalize_or_zero();
             let v = (eye - p).normalize_or_zero();
-            *o = lights.iter().map(|&(l, e)| ggx(n, v, l, e, sp)).sum();
+            let direct: f32 = lights.iter().map(|&(l, e)| ggx(n, v, l, e, sp)).sum();
+            let reflected = match &env {
+                Some((inv, c)) => {
+                    let nv = n.dot(v);
+                    if nv > 0.0 {
+                        let r = *inv * (2.0 * nv * n - v);
+                        let y = light::sh9_basis(r);
+                        let radiance: f32 = (0..9).map(|i| c[i] * y[i]).sum();
+                        let f = sp.f0 + (1.0 - sp.f0) * (1.0 - nv).powi(5);
+                        f * radiance.max(0.0)
+                    } else {
+                        0.0
+                    }
+                }
+                None => 0.0,
+            };
+            *o = direct + reflected;
         }
     }
 

@@ -162,30 +162,30 @@ impl OccluderShape {
         let mut shape = OccluderShape::default();
         match kind {
             OccluderKind::Hand => {
-                const SKIN: f32 = 0.32;
-                // Palm on the jaw, fingers up over the cheek toward the eye, just above the
-                // skin.
-                let palm_r = 16.0 * k;
-                let palm = a.jaw_left + Vec3::new(4.0 * k, -6.0 * k, palm_r + 2.0 * k);
+                const SKIN: f32 = 0.22;
+                // The palm on the jaw, four fingers side by side up over the cheek toward
+                // the eye, just above the skin.
+                let palm_r = 20.0 * k;
+                let up = (a.eye_left - a.jaw_left).normalize_or(Vec3::Y);
+                let side = Vec3::new(up.y, -up.x, 0.0).normalize_or(Vec3::X);
+                let palm = a.jaw_left + Vec3::new(2.0 * k, -8.0 * k, palm_r + 2.0 * k);
                 shape.head.push(Capsule {
-                    a: palm,
-                    b: palm + Vec3::new(-16.0 * k, -14.0 * k, 0.0),
+                    a: palm - side * 18.0 * k,
+                    b: palm + side * 18.0 * k,
                     radius: palm_r,
                     albedo: SKIN,
                 });
-                let up = (a.eye_left - a.jaw_left).normalize_or(Vec3::Y);
+                let finger_r = 7.5 * k;
                 for f in 0..4 {
-                    let off = (f as f32 - 1.5) * 17.0 * k;
-                    let side = Vec3::new(up.y, -up.x, 0.0).normalize_or(Vec3::X);
-                    let base = palm + side * off;
-                    let len = (62.0 - 6.0 * (f as f32 - 1.5).abs()) * k;
+                    let off = (f as f32 - 1.5) * 2.05 * finger_r;
+                    let base = palm + side * off + up * (0.6 * palm_r);
+                    let len = (58.0 - 7.0 * (f as f32 - 1.2).abs()) * k;
                     let tip = base + up * len;
-                    let lift = 8.0 * k + 2.0;
                     let surf = surface_at(rig, tip.x, tip.y);
                     shape.head.push(Capsule {
                         a: base,
-                        b: Vec3::new(tip.x, tip.y, surf.z + lift),
-                        radius: 7.5 * k,
+                        b: Vec3::new(tip.x, tip.y, surf.z + finger_r + 2.0 * k),
+                        radius: finger_r,
                         albedo: SKIN,
                     });
                 }

@@ -9,7 +9,7 @@
 //!
 //! | key | unit, range | what |
 //! |---|---|---|
-//! | `specular` | F0 in (0, 1] | a GGX specular lobe with Schlick Fresnel (F0 = 0.028 is skin), lit by the environment's dominant direction and the key light, per vertex and per view |
+//! | `specular` | F0 in (0, 1] | a GGX specular lobe with Schlick Fresnel (F0 = 0.028 is skin): a sharp highlight of the environment's dominant direction and of the key light, and the environment's SH radiance in the mirror direction (blurred by the lobe), per vertex and per view |
 //! | `roughness` | (0.02, 1], default 0.35 | the lobe's perceptual roughness (GGX α = roughness²) |
 //! | `subsurface` | degrees, [0, 90] | subsurface-like softening: the irradiance convolved with a spherical Gaussian of this width (SH band l damped by exp(−l(l+1)σ²/2)) |
 //! | `albedo-gain` | > 0 | albedo × gain (makeup, a tint in grey) |

@@ -1,12 +1,14 @@
-//! `ferncap eval`: track a test performance and measure the error against the truth.
+//! `ferncap eval`: track a test performance, or footage with its truth, and measure the
+//! error against the truth.
 
 use std::path::PathBuf;
 use std::sync::Arc;
 
 use clap::Args;
+use ferncap_core::camera::CameraRig;
 use ferncap_core::dataset::design::Design;
 use ferncap_core::dataset::performance::{Performance, PerformanceSpec};
-use ferncap_core::eval::evaluate;
+use ferncap_core::eval::{FrameSource, ImageFolder, RenderedFrames, evaluate_frames};
 use ferncap_core::filter::{FilterMethod, FilterSettings, OneEuro};
 use ferncap_core::regress::{Model, model_file};
 use ferncap_core::render::{Lighting, RenderSettings};
@@ -32,9 +34,27 @@ pub struct EvalArgs {
     /// Light of the performance: a preset or probe (default: the performance's own).
     #[arg(long)]
     light: Option<String>,
-    /// Frames of a generated performance.
-    #[arg(long, default_value_t = 830)]
-    frames: usize,
+    /// Frames of a generated performance (a number), or footage to score against --truth: a
+    /// recording (Matroska/FFV1 of stacked GRAY8 views, as the record template writes, or
+    /// any video GStreamer decodes) or a folder of images (NNNNNN.png stacked views, or
+    /// NNNNNN_V.png one per view).
+    #[arg(long, default_value = "830")]
+    frames: Frames,
+    /// The truth of --frames footage: a state file (JSON lines of states, one per frame, as
+    /// `ferncap performance export` writes).
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    /// The cameras the frames were taken with, where they are not the model's (as many
+    /// views): tracking samples through them.
+    #[arg(long)]
+    cameras: Option<String>,
+    /// Rendered frames: what real capture adds, `key=value,…` (see the README).
+    #[arg(long, default_value = "")]
+    render_options: String,
+    /// Rendered frames: render through these cameras, not the ones tracking uses (a
+    /// calibration error).
+    #[arg(long)]
+    render_cameras: Option<String>,
     /// le: expression seeds per frame.
     #[arg(long, default_value_t = 10)]
     le: usize,
@@ -69,6 +89,26 @@ pub struct EvalArgs {
     /// Print only the summary lines, not the per-blendshape table.
     #[arg(long)]
     brief: bool,
+}
+
+/// `--frames`: a frame count, or footage.
+#[derive(Clone, Debug)]
+pub enum Frames {
+    Count(usize),
+    Footage(PathBuf),
+}
+
+impl std::str::FromStr for Frames {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s.is_empty() {
+            return Err("expected a frame count or a recording or folder".into());
+        }
+        Ok(match s.parse::<usize>() {
+            Ok(n) => Frames::Count(n),
+            Err(_) => Frames::Footage(PathBuf::from(s)),
+        })
+    }
 }
 
 /// The temporal filter, shared by `eval` and `experiment`.
@@ -167,7 +207,6 @@ pub fn run(a: EvalArgs) -> CliResult {
     if a.all_blendshapes {
         model.observability.clear();
     }
-    let model = Arc::new(model);
     let rig_spec = a.rig.clone().unwrap_or_else(|| model.rig_source.clone());
     let rig = Rig::load(&rig_spec).map_err(|e| {
         format!(
@@ -175,11 +214,21 @@ pub fn run(a: EvalArgs) -> CliResult {
             model.rig_source
         )
     })?;
-    let perf = performance(&a.performance, a.frames, &model)?;
-    if let Some(p) = &a.write_performance {
-        std::fs::write(p, perf.to_json()).map_err(|e| format!("{}: {e}", p.display()))?;
+    if let Some(spec) = &a.cameras {
+        let cams = CameraRig::load(spec, rig.face_center())
+            .and_then(|c| c.validate().map(|_| c))
+            .map_err(|e| format!("--cameras: {e}"))?;
+        if cams.len() != model.cameras.len() {
+            return Err(format!(
+                "--cameras {spec}: {} cameras, but the model was trained for {}",
+                cams.len(),
+                model.cameras.len()
+            )
+            .into());
+        }
+        model.cameras = cams;
     }
-    let light = Lighting::load(a.light.as_deref().unwrap_or(&perf.light))?;
+    let model = Arc::new(model);
     let track = TrackSettings {
         le: a.le,
         lt: a.lt,
@@ -191,19 +240,74 @@ pub fn run(a: EvalArgs) -> CliResult {
         refine: a.refine,
         ..TrackSettings::default()
     };
-    let filter = a.filter.settings()?;
-    let pb = bar(perf.len() as u64, "eval");
-    let r = evaluate(
-        model.clone(),
-        &rig,
-        &perf,
-        &light,
-        &RenderSettings::default(),
-        track,
-        filter,
-        &|d, _| pb.set_position(d as u64),
-    )?;
-    pb.finish();
+    let mut filter = a.filter.settings()?;
+    let names = rig.blendshape_names();
+    let r = match (&a.frames, &a.truth) {
+        (Frames::Footage(path), Some(truth)) => {
+            let truth = Performance::load_truth(truth, &names, "(footage)")?;
+            filter.fps = truth.fps;
+            let mut source: Box<dyn FrameSource> = if path.is_dir() {
+                Box::new(ImageFolder::open(path, &model.cameras)?)
+            } else {
+                Box::new(super::frames::DecodedFrames::open(path, &model.cameras)?)
+            };
+            let pb = bar(truth.len() as u64, "eval");
+            let r = evaluate_frames(
+                model.clone(),
+                &rig,
+                &truth,
+                &mut *source,
+                track,
+                filter,
+                &|d, _| pb.set_position(d as u64),
+            )?;
+            pb.finish();
+            r
+        }
+        (Frames::Footage(p), None) => {
+            return Err(format!(
+                "--frames {}: footage needs its truth (--truth states.jsonl)",
+                p.display()
+            )
+            .into());
+        }
+        (Frames::Count(_), Some(_)) => {
+            return Err("--truth scores footage: give the recording or folder with --frames".into());
+        }
+        (Frames::Count(n), None) => {
+            let perf = performance(&a.performance, *n, &model)?;
+            if let Some(p) = &a.write_performance {
+                std::fs::write(p, perf.to_json()).map_err(|e| format!("{}: {e}", p.display()))?;
+            }
+            let light = Lighting::load(a.light.as_deref().unwrap_or(&perf.light))?;
+            let settings: RenderSettings = a
+                .render_options
+                .parse()
+                .map_err(|e| format!("--render-options: {e}"))?;
+            let cams = match &a.render_cameras {
+                Some(spec) => CameraRig::load(spec, rig.face_center())?,
+                None => model.cameras.clone(),
+            };
+            if cams.len() != model.cameras.len() || cams.view_size() != model.cameras.view_size() {
+                return Err("--render-cameras must have the model's views and view size".into());
+            }
+            let perf = perf.for_rig(&names)?;
+            let lights = [light];
+            let mut source = RenderedFrames::new(&rig, &perf, &cams, &lights, &settings)?;
+            let pb = bar(perf.len() as u64, "eval");
+            let r = evaluate_frames(
+                model.clone(),
+                &rig,
+                &perf,
+                &mut source,
+                track,
+                filter,
+                &|d, _| pb.set_position(d as u64),
+            )?;
+            pb.finish();
+            r
+        }
+    };
     if let Some(p) = &a.json {
         std::fs::write(p, serde_json::to_string_pretty(&r)?)
             .map_err(|e| format!("{}: {e}", p.display()))?;
@@ -240,6 +344,11 @@ pub fn run(a: EvalArgs) -> CliResult {
         r.track_ms,
         r.raw.weight_mae,
         r.rest.weight_mae
+    );
+    println!(
+        "confidence: mean {:.3}; Spearman ρ with the per-frame error {} (−1: confidence falls as the error rises)",
+        r.confidence.mean,
+        opt(r.confidence.spearman_error, 3)
     );
     print_weights(&r, a.brief);
     if let Some(p) = &a.plot {

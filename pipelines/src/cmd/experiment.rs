@@ -13,8 +13,11 @@ use super::train::{DesignArgs, RegressorArgs};
 
 #[derive(Args)]
 pub struct ExperimentArgs {
-    /// mono-vs-stereo (Fig. 5), baselines (Fig. 8) or features (multi-view vs stacked).
+    /// mono-vs-stereo (Fig. 5), baselines (Fig. 8), features (multi-view vs stacked) or
+    /// robustness (a model on perturbed renders).
     name: String,
+    #[command(flatten)]
+    robustness: super::robustness::RobustnessArgs,
     /// Rig: a .glb/.gltf file, or `default`.
     #[arg(long, default_value = "default")]
     rig: String,
@@ -34,6 +37,9 @@ pub struct ExperimentArgs {
 }
 
 pub fn run(a: ExperimentArgs) -> CliResult {
+    if a.name == "robustness" {
+        return super::robustness::run(&a.robustness, a.frames, &a.design.light, a.out_dir);
+    }
     let rig = Rig::load(&a.rig)?;
     let design = a.design.design(1)?;
     let exp = Experiment::new(&a.name, &a.regressor.settings(1), &design)?;

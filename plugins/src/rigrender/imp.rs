@@ -67,6 +67,7 @@ struct Settings {
     framerate: gst::Fraction,
     /// The framerate was set explicitly (it then overrides a performance's fps).
     framerate_set: bool,
+    render_options: Option<String>,
 }
 
 impl Default for Settings {
@@ -89,6 +90,7 @@ impl Default for Settings {
             weights: None,
             framerate: DEFAULT_FRAMERATE,
             framerate_set: false,
+            render_options: None,
         }
     }
 }
@@ -313,6 +315,19 @@ impl ObjectImpl for RigRender {
                     )
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecString::builder("render-options")
+                    .nick("Render options")
+                    .blurb(
+                        "What real capture adds to the renderer, key=value items separated by \
+                         commas, all off when unset: specular=F0 and roughness=R (a GGX lobe), \
+                         subsurface=DEG, albedo-gain, albedo-contrast, occluder=hand|microphone|\
+                         hair and occluder-scale, defocus=PX (disc radius), motion=PX and \
+                         motion-angle=DEG, vignetting=FRACTION (corner loss), gamma (response), \
+                         jpeg=QUALITY, and the sensor's exposure, gain, noise (DN), blur (px) \
+                         and background (see the README)",
+                    )
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecString::builder("design")
                     .nick("Training-set design")
                     .blurb(
@@ -484,6 +499,7 @@ impl ObjectImpl for RigRender {
             "rig" => s.rig = string().unwrap_or_else(|| DEFAULT_RIG.to_string()),
             "cameras" => s.cameras = string().unwrap_or_else(|| DEFAULT_CAMERAS.to_string()),
             "lights" => s.lights = string(),
+            "render-options" => s.render_options = string(),
             "design" => s.design = string(),
             "viewpoints" => s.viewpoints = value.get().unwrap_or(DEFAULT_VIEWPOINTS),
             "illuminations" => s.illuminations = value.get().unwrap_or(DEFAULT_ILLUMINATIONS),
@@ -517,6 +533,7 @@ impl ObjectImpl for RigRender {
             "rig" => s.rig.to_value(),
             "cameras" => s.cameras.to_value(),
             "lights" => s.lights.to_value(),
+            "render-options" => s.render_options.to_value(),
             "design" => s.design.to_value(),
             "viewpoints" => s.viewpoints.to_value(),
             "illuminations" => s.illuminations.to_value(),
@@ -682,6 +699,12 @@ impl RigRender {
             )));
         }
 
+        let render_settings: RenderSettings = s
+            .render_options
+            .as_deref()
+            .unwrap_or("")
+            .parse()
+            .map_err(|e| core_error("render-options", e))?;
         let rig = Rig::load(&s.rig).map_err(|e| core_error("rig", e))?;
         let cams =
             CameraRig::load(&s.cameras, rig.face_center()).map_err(|e| core_error("cameras", e))?;
@@ -899,7 +922,7 @@ impl RigRender {
             work: Work {
                 renderer: Renderer::new(),
                 mesh,
-                settings: RenderSettings::default(),
+                settings: render_settings,
                 scratch: Vec::new(),
             },
             rig_event: Some(event),
