@@ -52,6 +52,20 @@ pub struct DesignArgs {
     /// when present, else the built-in presets).
     #[arg(long, default_value = "")]
     pub light_pool: String,
+    /// What the training renderer adds, `key=value,…` (specular, subsurface, albedo-gain,
+    /// occluder, defocus, motion, vignetting, gamma, jpeg, exposure, noise, …; see the
+    /// README). Default: none, the paper's Lambertian renders.
+    #[arg(long, default_value = "")]
+    pub render_options: String,
+}
+
+impl DesignArgs {
+    /// The training renderer's settings (`--render-options`).
+    pub fn render_settings(&self) -> Result<RenderSettings, Box<dyn std::error::Error>> {
+        self.render_options
+            .parse()
+            .map_err(|e| format!("--render-options: {e}").into())
+    }
 }
 
 impl DesignArgs {
@@ -237,6 +251,8 @@ pub struct TrainJob<'a> {
     pub design: Design,
     pub settings: TrainSettings,
     pub out: &'a std::path::Path,
+    /// rigrender's render-options (empty: none).
+    pub render_options: String,
 }
 
 /// What the training graph reported.
@@ -287,6 +303,9 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
     }
     if !steps.is_empty() {
         src.set_property_from_str("steps", &steps.join(","));
+    }
+    if !job.render_options.is_empty() {
+        src.set_property("render-options", &job.render_options);
     }
     if !(d.kind != DesignKind::Lit && d.light == "studio"
         || d.kind == DesignKind::Lit && d.light_pool.is_empty())
@@ -387,6 +406,7 @@ pub fn train_graph(
         design: design.unwrap_or_else(|| Design::new(DesignKind::Basic)),
         settings: TrainSettings::default(),
         out,
+        render_options: String::new(),
     };
     train_job(&job)
 }
@@ -395,8 +415,9 @@ pub fn run(a: TrainArgs) -> CliResult {
     let design = a.design.design(a.seed)?;
     let settings = a.regressor.settings(a.seed);
     settings.validate()?;
+    let render = a.design.render_settings()?;
     if a.direct {
-        return run_direct(a, design, settings);
+        return run_direct(a, design, settings, render);
     }
     let job = TrainJob {
         rig: &a.rig,
@@ -404,6 +425,7 @@ pub fn run(a: TrainArgs) -> CliResult {
         design,
         settings,
         out: &a.out,
+        render_options: render.to_string(),
     };
     let o = train_job(&job)?;
     let size = std::fs::metadata(&a.out).map(|m| m.len()).unwrap_or(0);
@@ -412,6 +434,7 @@ pub fn run(a: TrainArgs) -> CliResult {
         "rig": a.rig,
         "cameras": a.cameras,
         "design": job.design.kind,
+        "render_options": job.render_options,
         "pairs": o.pairs,
         "samples": o.samples,
         "render_seconds": o.total_seconds - o.train_seconds,
@@ -438,7 +461,12 @@ pub fn run(a: TrainArgs) -> CliResult {
 }
 
 /// `--direct`: the same in-process, without GStreamer (render, then train).
-fn run_direct(a: TrainArgs, design: Design, settings: TrainSettings) -> CliResult {
+fn run_direct(
+    a: TrainArgs,
+    design: Design,
+    settings: TrainSettings,
+    render: RenderSettings,
+) -> CliResult {
     let rig = Rig::load(&a.rig)?;
     let cams = CameraRig::load(&a.cameras, rig.face_center())?;
     let t0 = Instant::now();
@@ -448,7 +476,7 @@ fn run_direct(a: TrainArgs, design: Design, settings: TrainSettings) -> CliResul
         &rig,
         &cams,
         &design,
-        &RenderSettings::default(),
+        &render,
         settings.sample_level,
         &|d, _| pb.set_position(d as u64),
     )?;
@@ -468,7 +496,7 @@ fn run_direct(a: TrainArgs, design: Design, settings: TrainSettings) -> CliResul
         &rig,
         &cams,
         &design,
-        &RenderSettings::default(),
+        &render,
         settings.sample_level,
     )?;
     model.observability = ferncap_core::regress::observe::measure(
@@ -484,6 +512,7 @@ fn run_direct(a: TrainArgs, design: Design, settings: TrainSettings) -> CliResul
         "rig": rig.name(),
         "cameras": cams.name,
         "design": design.kind,
+        "render_options": render.to_string(),
         "pairs": model.report.pairs,
         "samples": model.report.samples,
         "render_seconds": render_s,
