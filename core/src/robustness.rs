@@ -211,7 +211,11 @@ pub fn default_suite(trained: &str, clean: &RenderSettings) -> Vec<Perturbation>
             r(&|s| s.occluder = Some(Occluder { kind, scale: 1.0 })),
         ));
     }
-    v.push(p("calibration", "focal +1 %", Change::Focal { scale: 1.01 }));
+    v.push(p(
+        "calibration",
+        "focal +1 %",
+        Change::Focal { scale: 1.01 },
+    ));
     v.push(p(
         "calibration",
         "camera 0 yaw 0.5°",
@@ -270,8 +274,8 @@ fn scene(
             lights = (0..perf.len())
                 .map(|i| {
                     let t = i as f32 / perf.fps;
-                    let a = amplitude_deg.to_radians()
-                        * (std::f32::consts::TAU * t / period_s).sin();
+                    let a =
+                        amplitude_deg.to_radians() * (std::f32::consts::TAU * t / period_s).sin();
                     let mut l = light.clone();
                     l.rotation = Quat::from_rotation_y(a) * light.rotation;
                     l
@@ -531,7 +535,19 @@ mod tests {
         let ang = axis(a).angle_between(axis(b)).to_degrees();
         assert!((ang - 0.5).abs() < 1e-3, "{ang}");
         assert_eq!(r.cameras[1], cams.cameras[1]);
-        assert!(scene(&Change::CameraRotation { camera: 5, deg: 1.0 }, &cams, &perf, &light, &d).is_err());
+        assert!(
+            scene(
+                &Change::CameraRotation {
+                    camera: 5,
+                    deg: 1.0
+                },
+                &cams,
+                &perf,
+                &light,
+                &d
+            )
+            .is_err()
+        );
         // a moving light: one lighting per frame, swinging by the amplitude
         let mut perf = perf;
         perf.frames = vec![

@@ -10,9 +10,7 @@ use glam::{Quat, Vec3};
 /// under `light`, the head slightly turned, default settings, noise seed 1.
 fn default_render_crc(rig: &Rig, light: &str) -> u32 {
     let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
-    let weights = rig
-        .parse_weights("jawOpen=0.4,mouthSmile_L=0.6")
-        .unwrap();
+    let weights = rig.parse_weights("jawOpen=0.4,mouthSmile_L=0.6").unwrap();
     let mesh = rig.deformed(&weights);
     let head = Pose::from_quat(Quat::from_rotation_y(0.03), Vec3::new(0.5, -0.3, 1.0));
     let (w, h) = cams.view_size();
@@ -35,7 +33,11 @@ fn a_default_render_is_unchanged() {
     // Measured on the renderer before any option existed (main at a1e44f2).
     let rig = Rig::default_actor();
     assert_eq!(default_render_crc(&rig, "studio"), 0x16D8_E884, "studio");
-    assert_eq!(default_render_crc(&rig, "side-left"), 0x7D5B_A1D1, "side-left");
+    assert_eq!(
+        default_render_crc(&rig, "side-left"),
+        0x7D5B_A1D1,
+        "side-left"
+    );
 }
 
 #[test]
@@ -44,7 +46,11 @@ fn a_default_render_of_an_ict_rig_is_unchanged() {
         return;
     };
     let rig = Rig::load(p.to_str().unwrap()).unwrap();
-    assert_eq!(default_render_crc(&rig, "studio"), 0x7BBC_F71D, "ict-actor-b");
+    assert_eq!(
+        default_render_crc(&rig, "studio"),
+        0x7BBC_F71D,
+        "ict-actor-b"
+    );
 }
 
 // --- each option on a small case, its parameter measured ---
@@ -195,7 +201,10 @@ fn the_specular_peak_is_ggx_at_its_roughness() {
         let a = rough * rough;
         let expect = 2.0 * 0.04 / (4.0 * std::f32::consts::PI * a * a);
         let got = peak(rough);
-        assert!((got / expect - 1.0).abs() < 0.03, "roughness {rough}: {got} vs {expect}");
+        assert!(
+            (got / expect - 1.0).abs() < 0.03,
+            "roughness {rough}: {got} vs {expect}"
+        );
     }
     // rougher is dimmer and wider: the peak falls as roughness⁻⁴
     let ratio = peak(0.3) / peak(0.6);
@@ -216,14 +225,16 @@ fn the_specular_peak_is_ggx_at_its_roughness() {
     let d = shiny[c] - plain[c];
     assert!((d - 0.04 / std::f32::consts::PI).abs() < 2e-4, "{d}");
     let mut oblique = cam.clone();
-    oblique.pose =
-        Pose::look_at(Vec3::new(0.0, 170.0, 105.0), Vec3::ZERO, Vec3::NEG_Y).unwrap();
+    oblique.pose = Pose::look_at(Vec3::new(0.0, 170.0, 105.0), Vec3::ZERO, Vec3::NEG_Y).unwrap();
     let (p2, _, _) = view(&rig, &oblique, &flat, &clean(), &[0.0]);
     let (s2, _, _) = view(&rig, &oblique, &flat, &s, &[0.0]);
     let nv = 105.0 / (170.0f32 * 170.0 + 105.0 * 105.0).sqrt();
     let expect = (0.04 + 0.96 * (1.0 - nv).powi(5)) / std::f32::consts::PI;
     let d2 = s2[c] - p2[c];
-    assert!(d2 > 1.5 * d && (d2 / expect - 1.0).abs() < 0.03, "{d2} vs {expect}");
+    assert!(
+        d2 > 1.5 * d && (d2 / expect - 1.0).abs() < 0.03,
+        "{d2} vs {expect}"
+    );
 }
 
 #[test]
@@ -240,18 +251,30 @@ fn albedo_gain_scales_and_contrast_is_affine_about_the_mean() {
         view(&rig, &cams.cameras[0], &light, &s, &w).0
     };
     let (plain, _, _) = view(&rig, &cams.cameras[0], &light, &clean(), &w);
-    let (one, g, c0, c1, c2) = (at(1.0, 1.0), at(1.5, 1.0), at(1.0, 0.0), at(1.0, 1.0), at(1.0, 2.0));
+    let (one, g, c0, c1, c2) = (
+        at(1.0, 1.0),
+        at(1.5, 1.0),
+        at(1.0, 0.0),
+        at(1.0, 1.0),
+        at(1.0, 2.0),
+    );
     let lit: Vec<usize> = (0..plain.len()).filter(|&i| plain[i] > 0.01).collect();
     assert!(lit.len() > 10_000);
     let mut textured = 0;
     for &i in &lit {
-        assert!((one[i] - plain[i]).abs() < 1e-5 * plain[i].max(1.0), "gain 1 is neutral");
+        assert!(
+            (one[i] - plain[i]).abs() < 1e-5 * plain[i].max(1.0),
+            "gain 1 is neutral"
+        );
         assert!((g[i] - 1.5 * plain[i]).abs() < 1e-4, "gain");
         // r(c) = r(0) + c (r(1) − r(0))
         assert!((c2[i] - (2.0 * c1[i] - c0[i])).abs() < 1e-4, "contrast");
         textured += usize::from((c1[i] - c0[i]).abs() > 1e-3);
     }
-    assert!(textured > lit.len() / 4, "contrast acts on the texture: {textured}");
+    assert!(
+        textured > lit.len() / 4,
+        "contrast acts on the texture: {textured}"
+    );
 }
 
 #[test]
@@ -259,8 +282,12 @@ fn exposure_doubles_per_stop_and_noise_has_its_sigma_and_gamma_its_curve() {
     let rig = grid_square(5);
     // a camera that looks away: the whole view is background
     let mut cam = front_camera(200);
-    cam.pose = Pose::look_at(Vec3::new(0.0, 0.0, 200.0), Vec3::new(0.0, 0.0, 400.0), Vec3::NEG_Y)
-        .unwrap();
+    cam.pose = Pose::look_at(
+        Vec3::new(0.0, 0.0, 200.0),
+        Vec3::new(0.0, 0.0, 400.0),
+        Vec3::NEG_Y,
+    )
+    .unwrap();
     let light = Lighting::load("flat").unwrap();
     let bg = |s: RenderSettings| view(&rig, &cam, &light, &s, &[0.0]).1;
     let mean = |v: &[u8]| v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64;
@@ -296,7 +323,10 @@ fn exposure_doubles_per_stop_and_noise_has_its_sigma_and_gamma_its_curve() {
         });
         let m = mean(&v);
         let sd = (v.iter().map(|&x| (x as f64 - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
-        assert!((sd - sigma as f64).abs() < 0.05 * sigma as f64 + 0.1, "σ {sigma}: {sd}");
+        assert!(
+            (sd - sigma as f64).abs() < 0.05 * sigma as f64 + 0.1,
+            "σ {sigma}: {sd}"
+        );
     }
     // response curves: DN = 255 x^(1/γ), and the default sRGB curve
     for g in [1.8f32, 2.6] {
@@ -304,9 +334,15 @@ fn exposure_doubles_per_stop_and_noise_has_its_sigma_and_gamma_its_curve() {
             gamma: Some(g),
             ..base
         }));
-        assert!((v - 255.0 * 0.2f64.powf(1.0 / g as f64)).abs() < 0.6, "γ {g}: {v}");
+        assert!(
+            (v - 255.0 * 0.2f64.powf(1.0 / g as f64)).abs() < 0.6,
+            "γ {g}: {v}"
+        );
     }
-    let srgb = mean(&bg(RenderSettings { gamma: None, ..base }));
+    let srgb = mean(&bg(RenderSettings {
+        gamma: None,
+        ..base
+    }));
     assert!((srgb - 255.0 * (1.055 * 0.2f64.powf(1.0 / 2.4) - 0.055)).abs() < 0.6);
 }
 
@@ -317,8 +353,12 @@ fn vignetting_defocus_and_motion_blur_act_on_the_render() {
     let light = Lighting::load("flat").unwrap();
     // vignetting of a flat background: the corner loses v of its light
     let mut away = cam.clone();
-    away.pose = Pose::look_at(Vec3::new(0.0, 0.0, 200.0), Vec3::new(0.0, 0.0, 400.0), Vec3::NEG_Y)
-        .unwrap();
+    away.pose = Pose::look_at(
+        Vec3::new(0.0, 0.0, 200.0),
+        Vec3::new(0.0, 0.0, 400.0),
+        Vec3::NEG_Y,
+    )
+    .unwrap();
     let s = RenderSettings {
         background: 0.8,
         vignetting: 0.3,
@@ -328,7 +368,11 @@ fn vignetting_defocus_and_motion_blur_act_on_the_render() {
     let centre = px[100 * 200 + 100] as f32;
     assert!((centre - 204.0).abs() <= 1.0, "{centre}");
     for i in [0, 199, 199 * 200, 200 * 200 - 1] {
-        assert!((px[i] as f32 / centre - 0.7).abs() < 0.01, "corner {}", px[i]);
+        assert!(
+            (px[i] as f32 / centre - 0.7).abs() < 0.01,
+            "corner {}",
+            px[i]
+        );
     }
     // defocus and motion blur soften the square's edge by their PSF's extent
     let edge = |s: &RenderSettings| {
@@ -363,10 +407,9 @@ fn vignetting_defocus_and_motion_blur_act_on_the_render() {
 /// Annex K table it is.
 fn jpeg_quality(bytes: &[u8]) -> Option<u8> {
     const ANNEX_K: [u32; 64] = [
-        16, 11, 10, 16, 24, 40, 51, 61, 12, 12, 14, 19, 26, 58, 60, 55, 14, 13, 16, 24, 40, 57,
-        69, 56, 14, 17, 22, 29, 51, 87, 80, 62, 18, 22, 37, 56, 68, 109, 103, 77, 24, 35, 55,
-        64, 81, 104, 113, 92, 49, 64, 78, 87, 103, 121, 120, 101, 72, 92, 95, 98, 112, 100, 103,
-        99,
+        16, 11, 10, 16, 24, 40, 51, 61, 12, 12, 14, 19, 26, 58, 60, 55, 14, 13, 16, 24, 40, 57, 69,
+        56, 14, 17, 22, 29, 51, 87, 80, 62, 18, 22, 37, 56, 68, 109, 103, 77, 24, 35, 55, 64, 81,
+        104, 113, 92, 49, 64, 78, 87, 103, 121, 120, 101, 72, 92, 95, 98, 112, 100, 103, 99,
     ];
     let i = bytes.windows(2).position(|w| w == [0xFF, 0xDB])?;
     // marker, length (2), Pq/Tq (1), 64 entries
@@ -405,7 +448,11 @@ fn jpeg_compression_has_its_quality() {
     for q in [95u8, 80, 50, 20] {
         let mut bytes = Vec::new();
         jpeg_compress(&clean_px, vw as usize, vh as usize, q, &mut bytes).unwrap();
-        assert_eq!(jpeg_quality(&bytes), Some(q), "the file's tables are quality {q}'s");
+        assert_eq!(
+            jpeg_quality(&bytes),
+            Some(q),
+            "the file's tables are quality {q}'s"
+        );
         let mut back = vec![0u8; clean_px.len()];
         jpeg_decompress(&bytes, &mut back).unwrap();
         // the render option gives exactly this round trip
@@ -451,10 +498,19 @@ fn occluders_hide_part_of_the_face() {
         assert!(f.iter().any(|&x| x > lo), "{kind}: {f:?}");
         assert!(f.iter().all(|&x| x < hi), "{kind}: {f:?}");
         let big = frac(1.5);
-        assert!(big.iter().sum::<f32>() > f.iter().sum::<f32>(), "{kind}: scale");
+        assert!(
+            big.iter().sum::<f32>() > f.iter().sum::<f32>(),
+            "{kind}: scale"
+        );
     }
     // no occluder, nothing hidden; the face pixels are counted only with one
-    let (_, _, o) = view(&rig, &cams.cameras[0], &light, &RenderSettings::default(), &w);
+    let (_, _, o) = view(
+        &rig,
+        &cams.cameras[0],
+        &light,
+        &RenderSettings::default(),
+        &w,
+    );
     assert_eq!(o, (0, 0));
 }
 

@@ -42,23 +42,69 @@ fn footage_through_files_scores_as_the_rendered_performance() {
     let p = |n: &str| dir.join(n).display().to_string();
     // the rendered path
     ferncap(
-        &["eval", "--model", m, "--performance", "seed=3", "--frames", FRAMES, "--json", &p("rendered.json"), "--brief"],
+        &[
+            "eval",
+            "--model",
+            m,
+            "--performance",
+            "seed=3",
+            "--frames",
+            FRAMES,
+            "--json",
+            &p("rendered.json"),
+            "--brief",
+        ],
         "ferncap eval (rendered)",
     );
     // the truth, and ferncap's renders of it as files: stacked, per view, recorded
     ferncap(
-        &["performance", "export", "seed=3", "--model", m, "--frames", FRAMES, "--out", &p("truth.jsonl")],
+        &[
+            "performance",
+            "export",
+            "seed=3",
+            "--model",
+            m,
+            "--frames",
+            FRAMES,
+            "--out",
+            &p("truth.jsonl"),
+        ],
         "ferncap performance export",
     );
     let truth = std::fs::read_to_string(dir.join("truth.jsonl")).unwrap();
     assert_eq!(truth.lines().count(), 24);
-    assert!(truth.lines().all(|l| l.contains("\"pts_ns\"") && l.contains("\"tracking\":true")));
+    assert!(
+        truth
+            .lines()
+            .all(|l| l.contains("\"pts_ns\"") && l.contains("\"tracking\":true"))
+    );
     ferncap(
-        &["render", "--performance", "seed=3", "--model", m, "--frames", FRAMES, "--out-dir", &p("stacked")],
+        &[
+            "render",
+            "--performance",
+            "seed=3",
+            "--model",
+            m,
+            "--frames",
+            FRAMES,
+            "--out-dir",
+            &p("stacked"),
+        ],
         "ferncap render --performance",
     );
     ferncap(
-        &["render", "--performance", "seed=3", "--model", m, "--frames", FRAMES, "--per-view", "--out-dir", &p("views")],
+        &[
+            "render",
+            "--performance",
+            "seed=3",
+            "--model",
+            m,
+            "--frames",
+            FRAMES,
+            "--per-view",
+            "--out-dir",
+            &p("views"),
+        ],
         "ferncap render --performance --per-view",
     );
     assert!(dir.join("stacked/000023.png").is_file() && dir.join("views/000023_1.png").is_file());
@@ -75,11 +121,26 @@ fn footage_through_files_scores_as_the_rendered_performance() {
     for footage in ["stacked", "views", "take.mkv"] {
         let json = p(&format!("{footage}.json"));
         let out = ferncap(
-            &["eval", "--model", m, "--frames", &p(footage), "--truth", &p("truth.jsonl"), "--json", &json, "--brief"],
+            &[
+                "eval",
+                "--model",
+                m,
+                "--frames",
+                &p(footage),
+                "--truth",
+                &p("truth.jsonl"),
+                "--json",
+                &json,
+                "--brief",
+            ],
             &format!("ferncap eval --frames {footage}"),
         );
         assert!(out.contains("Spearman"), "{out}");
-        assert_eq!(scores(Path::new(&json)), rendered, "{footage} scores as rendered");
+        assert_eq!(
+            scores(Path::new(&json)),
+            rendered,
+            "{footage} scores as rendered"
+        );
     }
     let r = &rendered;
     assert!(r["confidence"]["mean"].as_f64().unwrap() > 0.0);
@@ -87,14 +148,38 @@ fn footage_through_files_scores_as_the_rendered_performance() {
     // footage and truth must match, frame for frame
     let short: String = truth.lines().take(20).map(|l| format!("{l}\n")).collect();
     std::fs::write(dir.join("short.jsonl"), short).unwrap();
-    let e = ferncap_fails(&["eval", "--model", m, "--frames", &p("take.mkv"), "--truth", &p("short.jsonl")]);
+    let e = ferncap_fails(&[
+        "eval",
+        "--model",
+        m,
+        "--frames",
+        &p("take.mkv"),
+        "--truth",
+        &p("short.jsonl"),
+    ]);
     assert!(e.contains("more frames than the truth's 20"), "{e}");
-    let e = ferncap_fails(&["eval", "--model", m, "--frames", &p("stacked"), "--truth", &p("short.jsonl")]);
+    let e = ferncap_fails(&[
+        "eval",
+        "--model",
+        m,
+        "--frames",
+        &p("stacked"),
+        "--truth",
+        &p("short.jsonl"),
+    ]);
     assert!(e.contains("24 frames against a truth of 20"), "{e}");
     let e = ferncap_fails(&["eval", "--model", m, "--frames", &p("stacked")]);
     assert!(e.contains("--truth"), "{e}");
     std::fs::remove_file(dir.join("stacked/000007.png")).unwrap();
-    let e = ferncap_fails(&["eval", "--model", m, "--frames", &p("stacked"), "--truth", &p("truth.jsonl")]);
+    let e = ferncap_fails(&[
+        "eval",
+        "--model",
+        m,
+        "--frames",
+        &p("stacked"),
+        "--truth",
+        &p("truth.jsonl"),
+    ]);
     assert!(e.contains("frame 7 is missing"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -116,7 +201,15 @@ fn rigrender_renders_with_its_render_options() {
     assert_ne!(plain, jpeg);
     // a bad option is an error naming it, at start
     let mut c = gst_command("gst-launch-1.0");
-    c.args(["-q", "rigrender", "weights=jawOpen=0.5", "num-buffers=1", "render-options=shiny=1", "!", "fakesink"]);
+    c.args([
+        "-q",
+        "rigrender",
+        "weights=jawOpen=0.5",
+        "num-buffers=1",
+        "render-options=shiny=1",
+        "!",
+        "fakesink",
+    ]);
     let out = c.output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("shiny"), "{err}");
@@ -130,8 +223,16 @@ fn the_robustness_suite_reports_every_perturbation_against_the_clean_run() {
     let dir = scratch("robustness");
     let out = ferncap(
         &[
-            "experiment", "robustness", "--model", model.to_str().unwrap(), "--frames", "12",
-            "--only", "jpeg,occlusion,calibration", "--out-dir", dir.to_str().unwrap(),
+            "experiment",
+            "robustness",
+            "--model",
+            model.to_str().unwrap(),
+            "--frames",
+            "12",
+            "--only",
+            "jpeg,occlusion,calibration",
+            "--out-dir",
+            dir.to_str().unwrap(),
         ],
         "ferncap experiment robustness",
     );
@@ -140,10 +241,23 @@ fn the_robustness_suite_reports_every_perturbation_against_the_clean_run() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("robustness.json")).unwrap())
             .unwrap();
     let rows = v[0]["rows"].as_array().unwrap();
-    let names: Vec<&str> = rows.iter().map(|r| r["perturbation"].as_str().unwrap()).collect();
+    let names: Vec<&str> = rows
+        .iter()
+        .map(|r| r["perturbation"].as_str().unwrap())
+        .collect();
     assert_eq!(
         names,
-        ["clean", "jpeg", "jpeg", "jpeg", "occlusion", "occlusion", "occlusion", "calibration", "calibration"]
+        [
+            "clean",
+            "jpeg",
+            "jpeg",
+            "jpeg",
+            "occlusion",
+            "occlusion",
+            "occlusion",
+            "calibration",
+            "calibration"
+        ]
     );
     assert_eq!(rows[0]["mean_ratio"].as_f64(), Some(1.0));
     for r in rows {

@@ -41,7 +41,7 @@ pub fn performance_noise_seed(i: usize) -> u64 {
 pub trait FrameSource {
     /// Number of frames the source delivers, when it is known before reading them (a
     /// decoder learns it at the end of the stream).
-    fn len(&self) -> Option<usize>;
+    fn frame_count(&self) -> Option<usize>;
 
     /// Writes frames `start`, `start + 1`, … into `out`, one stacked frame of `frame_len`
     /// bytes after another (`out.len()` is a multiple of `frame_len`). Calls come with
@@ -103,7 +103,7 @@ impl<'a> RenderedFrames<'a> {
 }
 
 impl FrameSource for RenderedFrames<'_> {
-    fn len(&self) -> Option<usize> {
+    fn frame_count(&self) -> Option<usize> {
         Some(self.perf.len())
     }
 
@@ -170,7 +170,10 @@ fn parse_name(name: &str) -> Option<(u64, Option<usize>)> {
     if !digits(num) || view.is_some_and(|v| !digits(v)) {
         return None;
     }
-    Some((num.parse().ok()?, view.map(|v| v.parse().ok()).unwrap_or(None)))
+    Some((
+        num.parse().ok()?,
+        view.map(|v| v.parse().ok()).unwrap_or(None),
+    ))
 }
 
 impl ImageFolder {
@@ -301,7 +304,7 @@ impl ImageFolder {
 }
 
 impl FrameSource for ImageFolder {
-    fn len(&self) -> Option<usize> {
+    fn frame_count(&self) -> Option<usize> {
         Some(self.frames.len())
     }
 
@@ -389,8 +392,14 @@ mod tests {
         std::fs::write(stacked.join("truth.jsonl"), "").unwrap();
         let mut a = ImageFolder::open(&stacked, &cams).unwrap();
         let mut b = ImageFolder::open(&views, &cams).unwrap();
-        assert_eq!((a.len(), a.first_number(), a.per_view()), (Some(3), 10, false));
-        assert_eq!((b.len(), b.first_number(), b.per_view()), (Some(3), 0, true));
+        assert_eq!(
+            (a.frame_count(), a.first_number(), a.per_view()),
+            (Some(3), 10, false)
+        );
+        assert_eq!(
+            (b.frame_count(), b.first_number(), b.per_view()),
+            (Some(3), 0, true)
+        );
         let mut out = vec![0u8; 2 * 24];
         a.fill(1, 24, &mut out).unwrap();
         assert!(out[..24].iter().all(|&v| v == 10) && out[24..].iter().all(|&v| v == 20));
@@ -402,7 +411,10 @@ mod tests {
         assert!(e.contains("000011.png") && e.contains("5×6"), "{e}");
         // gaps
         std::fs::remove_file(stacked.join("000011.png")).unwrap();
-        let e = ImageFolder::open(&stacked, &cams).err().unwrap().to_string();
+        let e = ImageFolder::open(&stacked, &cams)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("frame 11 is missing"), "{e}");
         std::fs::remove_file(views.join("000001_1.png")).unwrap();
         let e = ImageFolder::open(&views, &cams).err().unwrap().to_string();

@@ -334,13 +334,8 @@ pub fn evaluate(
     check_rig(&model, rig)?;
     let perf = perf.for_rig(&rig.blendshape_names())?;
     let cams = model.cameras.clone();
-    let mut frames = RenderedFrames::new(
-        rig,
-        &perf,
-        &cams,
-        std::slice::from_ref(lighting),
-        render,
-    )?;
+    let mut frames =
+        RenderedFrames::new(rig, &perf, &cams, std::slice::from_ref(lighting), render)?;
     evaluate_frames(model, rig, &perf, &mut frames, track, filter, progress)
 }
 
@@ -370,7 +365,7 @@ pub fn evaluate_frames(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<EvalReport> {
     check_rig(&model, rig)?;
-    if let Some(n) = source.len()
+    if let Some(n) = source.frame_count()
         && n != truth.len()
     {
         return Err(Error::invalid(

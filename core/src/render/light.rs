@@ -284,8 +284,8 @@ impl Lighting {
         {
             let d = self.rotation.inverse() * k.direction.normalize_or(Vec3::Y);
             let y = sh9_basis(d);
-            for i in 0..9 {
-                env.sh[i] += k.intensity / self.intensity * y[i];
+            for (c, y) in env.sh.iter_mut().zip(y) {
+                *c += k.intensity / self.intensity * y;
             }
         }
         let g = |l: f32| (-l * (l + 1.0) * sigma * sigma / 2.0).exp();

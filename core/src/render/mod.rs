@@ -263,9 +263,7 @@ impl ViewRenderer {
                     self.specular(mesh, head, cam, lighting, sp);
                 }
                 let extras = raster::Extras {
-                    specular: settings
-                        .specular
-                        .map(|_| self.extra.specular.as_slice()),
+                    specular: settings.specular.map(|_| self.extra.specular.as_slice()),
                     albedo: settings.albedo,
                 };
                 self.raster.shade_with(
@@ -323,7 +321,18 @@ impl ViewRenderer {
         let env = lighting.map(|l| {
             let mut c = l.environment.sh;
             for (i, v) in c.iter_mut().enumerate() {
-                *v *= l.intensity * [1.0, g(1.0), g(1.0), g(1.0), g(2.0), g(2.0), g(2.0), g(2.0), g(2.0)][i];
+                *v *= l.intensity
+                    * [
+                        1.0,
+                        g(1.0),
+                        g(1.0),
+                        g(1.0),
+                        g(2.0),
+                        g(2.0),
+                        g(2.0),
+                        g(2.0),
+                        g(2.0),
+                    ][i];
             }
             (Mat3::from_quat(l.rotation.inverse()), c)
         });
@@ -377,7 +386,17 @@ impl ViewRenderer {
         occluder::view_capsules(shape, head, cam, &mut self.extra.capsules);
         let flat = Lighting::new(Environment {
             name: String::new(),
-            sh: [1.0 / (std::f32::consts::PI * 0.282_095), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            sh: [
+                1.0 / (std::f32::consts::PI * 0.282_095),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
         });
         let light = lighting.unwrap_or(&flat);
         let inv = Mat3::from_quat(light.rotation.inverse());
@@ -423,7 +442,14 @@ impl ViewRenderer {
                 (b.y1 + margin).min(h),
             );
             if settings.defocus_px > 0.0 {
-                sensor::disc_blur(&mut e.optics, &mut e.disc_tmp, w, h, rect, settings.defocus_px);
+                sensor::disc_blur(
+                    &mut e.optics,
+                    &mut e.disc_tmp,
+                    w,
+                    h,
+                    rect,
+                    settings.defocus_px,
+                );
                 let r = settings.defocus_px as usize;
                 rect = (
                     rect.0.saturating_sub(r),

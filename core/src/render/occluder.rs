@@ -314,7 +314,10 @@ pub(crate) fn view_capsules(
     out: &mut Vec<ViewCapsule>,
 ) {
     out.clear();
-    let (w, h) = (cam.intrinsics.width as usize, cam.intrinsics.height as usize);
+    let (w, h) = (
+        cam.intrinsics.width as usize,
+        cam.intrinsics.height as usize,
+    );
     let to_cam_head = cam.pose.compose(head);
     let k = &cam.intrinsics;
     let caps = shape
@@ -382,10 +385,11 @@ pub(crate) fn draw(
     if caps.is_empty() {
         return (None, 0);
     }
-    let (x0, y0, x1, y1) = caps.iter().fold(
-        (usize::MAX, usize::MAX, 0, 0),
-        |(a, b, c, d), v| (a.min(v.x0), b.min(v.y0), c.max(v.x1), d.max(v.y1)),
-    );
+    let (x0, y0, x1, y1) = caps
+        .iter()
+        .fold((usize::MAX, usize::MAX, 0, 0), |(a, b, c, d), v| {
+            (a.min(v.x0), b.min(v.y0), c.max(v.x1), d.max(v.y1))
+        });
     for y in y0..=y1 {
         for x in x0..=x1 {
             let mut best: Option<(f32, &Capsule, Vec3)> = None;
@@ -446,7 +450,10 @@ mod tests {
         let p = d * t;
         assert!(((p - c.b).length() - 5.0).abs() < 1e-3, "{p}");
         let n = normal(&c, p);
-        assert!(n.x > 0.0 && n.z < 0.0 && (n.length() - 1.0).abs() < 1e-5, "{n}");
+        assert!(
+            n.x > 0.0 && n.z < 0.0 && (n.length() - 1.0).abs() < 1e-5,
+            "{n}"
+        );
         // misses: above the radius, beyond the cap
         assert!(hit(Vec3::new(0.0, 6.0, 100.0).normalize(), &c).is_none());
         assert!(hit(Vec3::new(16.0, 0.0, 100.0).normalize(), &c).is_none());

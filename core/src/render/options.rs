@@ -216,7 +216,10 @@ impl FromStr for RenderSettings {
                 "gamma" => s.gamma = Some(num()?),
                 "jpeg" => {
                     s.jpeg_quality = Some(v.parse::<u8>().map_err(|_| {
-                        Error::invalid("render option jpeg", format!("{v:?} is not a quality 1–100"))
+                        Error::invalid(
+                            "render option jpeg",
+                            format!("{v:?} is not a quality 1–100"),
+                        )
                     })?)
                 }
                 "background" => s.background = num()?,

@@ -533,10 +533,16 @@ mod tests {
         // horizontal, 8 px: 9 samples at integer offsets −4..4, variance L(L+2)/12
         let (s, vx, vy, _) = moments(0.0, 8.0);
         assert!((s - 1.0).abs() < 1e-5);
-        assert!((vx - 8.0 * 10.0 / 12.0).abs() < 1e-4 && vy < 1e-6, "{vx} {vy}");
+        assert!(
+            (vx - 8.0 * 10.0 / 12.0).abs() < 1e-4 && vy < 1e-6,
+            "{vx} {vy}"
+        );
         // vertical
         let (_, vx, vy, _) = moments(std::f32::consts::FRAC_PI_2, 8.0);
-        assert!((vy - 8.0 * 10.0 / 12.0).abs() < 1e-3 && vx < 1e-3, "{vx} {vy}");
+        assert!(
+            (vy - 8.0 * 10.0 / 12.0).abs() < 1e-3 && vx < 1e-3,
+            "{vx} {vy}"
+        );
         // 45°: spread along the diagonal, equally in x and y, correlated
         let (_, vx, vy, cxy) = moments(std::f32::consts::FRAC_PI_4, 10.0);
         assert!((vx - vy).abs() < 1e-3 && cxy > 0.9 * vx, "{vx} {vy} {cxy}");
@@ -554,7 +560,10 @@ mod tests {
         // the cos⁴ profile in between: at half the corner distance (1 + k/4)⁻²
         let k = 1.0 / 0.6f32.sqrt() - 1.0;
         let half = img[8 * w + 16];
-        assert!((half - 1.0 / (1.0 + k / 4.0).powi(2)).abs() < 1e-5, "{half}");
+        assert!(
+            (half - 1.0 / (1.0 + k / 4.0).powi(2)).abs() < 1e-5,
+            "{half}"
+        );
         assert!(img[16 * w + 48] > half && img[16 * w + 48] < 1.0);
     }
 

@@ -272,7 +272,9 @@ pub fn run(a: EvalArgs) -> CliResult {
             .into());
         }
         (Frames::Count(_), Some(_)) => {
-            return Err("--truth scores footage: give the recording or folder with --frames".into());
+            return Err(
+                "--truth scores footage: give the recording or folder with --frames".into(),
+            );
         }
         (Frames::Count(n), None) => {
             let perf = performance(&a.performance, *n, &model)?;

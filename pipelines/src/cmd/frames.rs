@@ -99,16 +99,11 @@ impl Drop for DecodedFrames {
 }
 
 impl FrameSource for DecodedFrames {
-    fn len(&self) -> Option<usize> {
+    fn frame_count(&self) -> Option<usize> {
         None
     }
 
-    fn fill(
-        &mut self,
-        start: usize,
-        frame_len: usize,
-        out: &mut [u8],
-    ) -> ferncap_core::Result<()> {
+    fn fill(&mut self, start: usize, frame_len: usize, out: &mut [u8]) -> ferncap_core::Result<()> {
         let (w, h) = (self.width as usize, self.height as usize);
         if frame_len != w * h || start != self.read {
             return Err(self.err(format!(
@@ -165,9 +160,7 @@ impl FrameSource for DecodedFrames {
 
     fn finish(&mut self, read: usize) -> ferncap_core::Result<()> {
         match self.next()? {
-            Some(_) => Err(self.err(format!(
-                "has more frames than the truth's {read} states"
-            ))),
+            Some(_) => Err(self.err(format!("has more frames than the truth's {read} states"))),
             None => Ok(()),
         }
     }

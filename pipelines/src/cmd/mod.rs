@@ -10,8 +10,8 @@ pub mod model;
 pub mod performance;
 mod plot;
 pub mod render;
-pub mod robustness;
 pub mod rig;
+pub mod robustness;
 pub mod run;
 pub mod train;
 

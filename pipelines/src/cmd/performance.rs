@@ -68,7 +68,11 @@ impl PerformanceArgs {
         &self,
         spec: &str,
     ) -> Result<(Rig, CameraRig, Performance), Box<dyn std::error::Error>> {
-        let model = self.model.as_ref().map(|p| model_file::load(p)).transpose()?;
+        let model = self
+            .model
+            .as_ref()
+            .map(|p| model_file::load(p))
+            .transpose()?;
         let rig_spec = self
             .rig
             .clone()

@@ -106,14 +106,7 @@ pub fn run(a: RenderArgs) -> CliResult {
     let mut out = vec![0u8; (w * h) as usize * cams.len()];
     let mut renderer = Renderer::new();
     renderer.render(
-        &rig,
-        &mesh,
-        &head,
-        &cams,
-        &light,
-        &settings,
-        a.seed,
-        &mut out,
+        &rig, &mesh, &head, &cams, &light, &settings, a.seed, &mut out,
     );
     image::save_buffer(&a.out, &out, w, h * cams.len() as u32, image::ColorType::L8)
         .map_err(|e| format!("{}: {e}", a.out.display()))?;

@@ -51,7 +51,9 @@ struct ModelSuite {
 
 pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathBuf>) -> CliResult {
     if a.model.is_empty() {
-        return Err("experiment robustness needs --model M (several: --model a.ferns,b.ferns)".into());
+        return Err(
+            "experiment robustness needs --model M (several: --model a.ferns,b.ferns)".into(),
+        );
     }
     let clean: RenderSettings = a
         .clean_options
@@ -120,7 +122,14 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
     }
     let md: String = all
         .iter()
-        .map(|m| format!("{} ({})\n\n{}\n", m.model, m.rig, robustness::table(&m.rows)))
+        .map(|m| {
+            format!(
+                "{} ({})\n\n{}\n",
+                m.model,
+                m.rig,
+                robustness::table(&m.rows)
+            )
+        })
         .collect();
     std::fs::write(dir.join("robustness.md"), md)?;
     std::fs::write(

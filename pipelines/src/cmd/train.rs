@@ -492,13 +492,7 @@ fn run_direct(
     pb.finish();
     let train_s = t1.elapsed().as_secs_f64();
     let mut model = model;
-    let val = render_validation_set(
-        &rig,
-        &cams,
-        &design,
-        &render,
-        settings.sample_level,
-    )?;
+    let val = render_validation_set(&rig, &cams, &design, &render, settings.sample_level)?;
     model.observability = ferncap_core::regress::observe::measure(
         &model,
         &val.states,
