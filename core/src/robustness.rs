@@ -411,13 +411,26 @@ pub fn run(
             filter,
             &|f, total| progress(k, n, f, total),
         )?;
-        let clean_row = rows.first();
-        let ratio = |v: f32, of: fn(&SuiteRow) -> f32| match clean_row {
+        rows.push(SuiteRow::new(pert, measured, report, rows.first()));
+    }
+    Ok(rows)
+}
+
+impl SuiteRow {
+    /// The row of `pert` from its evaluation, with ratios to `clean` (none: this is the
+    /// clean run, ratios 1).
+    pub fn new(
+        pert: &Perturbation,
+        measured: Option<String>,
+        report: EvalReport,
+        clean: Option<&SuiteRow>,
+    ) -> Self {
+        let ratio = |v: f32, of: fn(&SuiteRow) -> f32| match clean {
             Some(c) if of(c) > 0.0 => v / of(c),
             Some(_) => 0.0,
             None => 1.0,
         };
-        rows.push(SuiteRow {
+        SuiteRow {
             perturbation: pert.name.clone(),
             parameter: pert.parameter.clone(),
             measured,
@@ -432,9 +445,8 @@ pub fn run(
             spearman: report.confidence.spearman_error,
             lost_frames: report.lost_frames,
             report,
-        });
+        }
     }
-    Ok(rows)
 }
 
 /// The rows as a Markdown table.

@@ -5,12 +5,15 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use clap::Args;
+use ferncap_core::dataset::performance::Performance;
+use ferncap_core::eval::{FrameSource, RenderedFrames, evaluate_frames};
 use ferncap_core::filter::FilterSettings;
-use ferncap_core::regress::model_file;
+use ferncap_core::regress::{Model, model_file};
 use ferncap_core::render::{Lighting, RenderSettings};
 use ferncap_core::rig::Rig;
-use ferncap_core::robustness::{self, SuiteRow};
+use ferncap_core::robustness::{self, Change, Perturbation, SuiteRow};
 use ferncap_core::track::TrackSettings;
+use gst::prelude::*;
 use indicatif::ProgressBar;
 
 use super::CliResult;
@@ -26,8 +29,9 @@ pub struct RobustnessArgs {
     #[arg(long, default_value = "seed=1")]
     performance: String,
     /// robustness: only these perturbations, comma separated (specular, subsurface, light,
-    /// moving light, exposure, response, vignetting, defocus, motion blur, noise, jpeg,
-    /// albedo, occlusion, calibration); the clean run is always made.
+    /// moving light, exposure, response, vignetting, defocus, motion blur, noise, jpeg, h264,
+    /// albedo, occlusion, calibration); the clean run is always made. h264 needs GStreamer's
+    /// x264enc (Debian: gstreamer1.0-plugins-ugly) and is left out without it.
     #[arg(long, default_value = "")]
     only: String,
     /// robustness: the clean run's render options (`key=value,…`), which every perturbation
@@ -62,7 +66,29 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
     let dir = out_dir.unwrap_or_else(|| PathBuf::from("experiments/robustness"));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let lighting = Lighting::load(light)?;
-    let suite = robustness::select(robustness::default_suite(light, &clean), &a.only)?;
+    let wanted: Vec<&str> = a.only.split(',').map(str::trim).filter(|s| !s.is_empty()).collect();
+    let h264 = wanted.is_empty() || wanted.contains(&"h264");
+    let others: Vec<&str> = wanted.iter().copied().filter(|w| *w != "h264").collect();
+    let suite = if !wanted.is_empty() && others.is_empty() {
+        robustness::select(robustness::default_suite(light, &clean), "clean")?
+    } else {
+        robustness::select(robustness::default_suite(light, &clean), &others.join(","))?
+    };
+    let h264 = h264 && {
+        super::run::init_gst()?;
+        let found = gst::ElementFactory::find("x264enc").is_some();
+        if !found && !wanted.is_empty() {
+            return Err("--only h264: GStreamer has no x264enc (Debian: apt-get install \
+                        gstreamer1.0-plugins-ugly)"
+                .into());
+        }
+        if !found {
+            println!(
+                "h264: left out, GStreamer has no x264enc (Debian: gstreamer1.0-plugins-ugly)"
+            );
+        }
+        found
+    };
     let mut all = Vec::new();
     for path in &a.model {
         let model = Arc::new(model_file::load(path)?);
@@ -75,7 +101,7 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
         })?;
         let perf = super::eval::performance(&a.performance, frames, &model)?;
         let pb = ProgressBar::new_spinner();
-        let rows = robustness::run(
+        let mut rows = robustness::run(
             model.clone(),
             &rig,
             &perf,
@@ -94,6 +120,20 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
                 ))
             },
         )?;
+        if h264 {
+            for kbps in H264_KBPS {
+                pb.set_message(format!("{}: h264 {kbps} kbit/s", path.display()));
+                let file = dir.join(format!("h264-{kbps}.mkv"));
+                let row = h264_row(&model, &rig, &perf, &lighting, &clean, kbps, &file, &rows[0]);
+                let _ = std::fs::remove_file(&file);
+                // beside the other codec
+                let at = rows
+                    .iter()
+                    .rposition(|r| r.perturbation == "jpeg" || r.perturbation == "h264")
+                    .map_or(rows.len(), |i| i + 1);
+                rows.insert(at, row?);
+            }
+        }
         pb.finish_and_clear();
         println!(
             "{} ({} on {}), {} frames of {} under {light}{}:",
@@ -138,4 +178,98 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
     )?;
     println!("wrote {}", dir.join("robustness.json").display());
     Ok(())
+}
+
+/// The bit rates of the H.264 rows, kbit/s for the stacked frame (helmet cameras stream a
+/// few Mbit/s each).
+const H264_KBPS: [u32; 2] = [8000, 2000];
+
+/// The clean renders through x264enc (`tune=zerolatency`, `speed-preset=veryfast`, a key
+/// frame a second) into a Matroska file, decoded back and scored.
+#[allow(clippy::too_many_arguments)]
+fn h264_row(
+    model: &Arc<Model>,
+    rig: &Rig,
+    perf: &Performance,
+    light: &Lighting,
+    clean: &RenderSettings,
+    kbps: u32,
+    file: &std::path::Path,
+    clean_row: &SuiteRow,
+) -> Result<SuiteRow, Box<dyn std::error::Error>> {
+    let perf = perf.for_rig(&rig.blendshape_names())?;
+    let cams = &model.cameras;
+    let (w, h) = cams.view_size();
+    let fps = perf.fps.round().max(1.0) as i32;
+    let pipeline = gst::parse::launch(&format!(
+        "appsrc name=src format=time block=true max-bytes=50000000 \
+           caps=video/x-raw,format=GRAY8,width={w},height={},framerate={fps}/1 \
+         ! videoconvert ! x264enc bitrate={kbps} speed-preset=veryfast tune=zerolatency \
+           key-int-max={fps} ! matroskamux ! filesink name=sink",
+        h * cams.len() as u32
+    ))?
+    .downcast::<gst::Pipeline>()
+    .map_err(|_| "the encoding pipeline is not a pipeline")?;
+    pipeline
+        .by_name("sink")
+        .ok_or("no filesink")?
+        .set_property("location", file.to_string_lossy().as_ref());
+    let src = pipeline
+        .by_name("src")
+        .and_then(|s| s.downcast::<gst_app::AppSrc>().ok())
+        .ok_or("no appsrc")?;
+    pipeline.set_state(gst::State::Playing)?;
+    let lights = [light.clone()];
+    let mut frames = RenderedFrames::new(rig, &perf, cams, &lights, clean)?;
+    let frame_len = (w * h) as usize * cams.len();
+    let batch = 16;
+    let mut buf = vec![0u8; frame_len * batch];
+    let dt = 1_000_000_000u64 / fps as u64;
+    for start in (0..perf.len()).step_by(batch) {
+        let n = batch.min(perf.len() - start);
+        frames.fill(start, frame_len, &mut buf[..n * frame_len])?;
+        for (k, f) in buf[..n * frame_len].chunks(frame_len).enumerate() {
+            let mut b = gst::Buffer::from_slice(f.to_vec());
+            if let Some(b) = b.get_mut() {
+                b.set_pts(gst::ClockTime::from_nseconds((start + k) as u64 * dt));
+                b.set_duration(gst::ClockTime::from_nseconds(dt));
+            }
+            src.push_buffer(b)
+                .map_err(|e| format!("h264: the encoder refused a frame: {e:?}"))?;
+        }
+    }
+    src.end_of_stream()
+        .map_err(|e| format!("h264: cannot end the stream: {e:?}"))?;
+    let bus = pipeline.bus().ok_or("no bus")?;
+    let mut failure = None;
+    for msg in bus.iter_timed(gst::ClockTime::from_seconds(600)) {
+        match msg.view() {
+            gst::MessageView::Eos(_) => break,
+            gst::MessageView::Error(e) => {
+                failure = Some(format!("h264: encoding failed: {}", e.error()));
+                break;
+            }
+            _ => {}
+        }
+    }
+    pipeline.set_state(gst::State::Null)?;
+    if let Some(f) = failure {
+        return Err(f.into());
+    }
+    let mut source = super::frames::DecodedFrames::open(file, cams)?;
+    let report = evaluate_frames(
+        model.clone(),
+        rig,
+        &perf,
+        &mut source,
+        TrackSettings::default(),
+        FilterSettings::default(),
+        &|_, _| {},
+    )?;
+    let pert = Perturbation {
+        name: "h264".into(),
+        parameter: format!("x264 {kbps} kbit/s"),
+        change: Change::None,
+    };
+    Ok(SuiteRow::new(&pert, None, report, Some(clean_row)))
 }
