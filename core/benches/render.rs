@@ -1,7 +1,8 @@
 //! Renderer and deformation benchmarks.
 //!
 //! `render_view`: one 1280×720 helmet view of ict-generic (per-vertex shading included),
-//! on ONE core (a one-thread rayon pool). Target: 15 ms median or less.
+//! on ONE core (a one-thread rayon pool). Target: 15 ms median or less. Then the same view
+//! with each render option on, one at a time.
 //! Falls back to the built-in actor when the shared assets are missing (and says so).
 
 use std::hint::black_box;
@@ -63,6 +64,48 @@ fn benches(c: &mut Criterion) {
             })
         });
     });
+    // The render options (off in the view above), one at a time: what each costs.
+    for spec in [
+        "specular=0.028,roughness=0.3",
+        "subsurface=30",
+        "albedo-contrast=1.5",
+        "occluder=hand",
+        "occluder=hair",
+        "defocus=4",
+        "motion=12,motion-angle=90",
+        "vignetting=0.3",
+        "gamma=2.6",
+        "jpeg=80",
+    ] {
+        let options: RenderSettings = spec.parse().unwrap();
+        let lit = if options.subsurface_deg > 0.0 {
+            light.softened(options.subsurface_deg.to_radians())
+        } else {
+            light.clone()
+        };
+        g.bench_function(format!("render_view_1core_{spec}"), |b| {
+            let mut view = ViewRenderer::new();
+            let mut shade = Vec::new();
+            let mut out = vec![0u8; 1280 * 720];
+            one.install(|| {
+                b.iter(|| {
+                    shade_vertices(&mesh, Pose::IDENTITY.rotation, &lit, &mut shade);
+                    view.render_lit(
+                        &rig,
+                        &mesh,
+                        &Pose::IDENTITY,
+                        &shade,
+                        Some(&light),
+                        &cams.cameras[0],
+                        &options,
+                        1,
+                        &mut out,
+                    );
+                    black_box(&out);
+                })
+            });
+        });
+    }
     g.finish();
 }
 

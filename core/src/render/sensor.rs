@@ -315,8 +315,8 @@ impl Sensor {
 
 /// Uniform-disc blur (defocus) of radius `radius` px over `rect` (x0, y0, x1, y1, grown by
 /// the radius) of `img` (`w × h`): every output pixel is the mean of the input pixels whose
-/// centres lie within the radius (image borders clamp). Rows are summed with prefix sums,
-/// so a pixel costs 2r + 1 additions. `tmp` is scratch.
+/// centres lie within the radius (image borders clamp). Rows are summed with prefix sums, so
+/// a pixel costs 2r + 1 differences, in loops over contiguous rows. `tmp` is scratch.
 pub(crate) fn disc_blur(
     img: &mut [f32],
     tmp: &mut Vec<f64>,
@@ -340,40 +340,48 @@ pub(crate) fn disc_blur(
         .map(|dy| ((rr - (dy * dy) as f32).max(0.0)).sqrt().floor() as usize)
         .collect();
     let count: usize = (0..=2 * r).map(|k| 2 * half[k.abs_diff(r)] + 1).sum();
-    // prefix sums of the rows read, columns x0 − r .. x1 + r clamped to the image
+    // prefix sums of the rows read, columns x0 − r .. x1 + r clamped to the image; then one
+    // accumulator row
     let (ry0, ry1) = (y0.saturating_sub(r), (y1 + r).min(h));
-    let pw = x1 - x0 + 2 * r + 1;
+    let rw = x1 - x0;
+    let pw = rw + 2 * r + 1;
     tmp.clear();
-    tmp.resize(pw * (ry1 - ry0), 0.0);
+    tmp.resize(pw * (ry1 - ry0) + rw, 0.0);
+    let (pre, acc) = tmp.split_at_mut(pw * (ry1 - ry0));
     for y in ry0..ry1 {
         let row = &img[y * w..(y + 1) * w];
-        let pre = &mut tmp[(y - ry0) * pw..(y - ry0 + 1) * pw];
-        let mut acc = 0.0f64;
-        for (k, p) in pre.iter_mut().enumerate().skip(1) {
+        let p = &mut pre[(y - ry0) * pw..(y - ry0 + 1) * pw];
+        let mut sum = 0.0f64;
+        for (k, v) in p.iter_mut().enumerate().skip(1) {
             let x = (x0 + k - 1).saturating_sub(r).min(w - 1);
-            acc += row[x] as f64;
-            *p = acc;
+            sum += row[x] as f64;
+            *v = sum;
         }
     }
     let inv = 1.0 / count as f64;
     for y in y0..y1 {
-        for x in x0..x1 {
-            let mut sum = 0.0;
-            for (dy, hw) in (0..=2 * r).map(|k| (k, half[k.abs_diff(r)])) {
-                let yy = (y + dy).saturating_sub(r).clamp(ry0, ry1 - 1);
-                let pre = &tmp[(yy - ry0) * pw..(yy - ry0 + 1) * pw];
-                // columns x − hw ..= x + hw, at prefix offsets shifted by r
-                let (a, b) = (x - x0 + r - hw, x - x0 + r + hw + 1);
-                sum += pre[b] - pre[a];
+        acc.fill(0.0);
+        for k in 0..=2 * r {
+            let hw = half[k.abs_diff(r)];
+            let yy = (y + k).saturating_sub(r).clamp(ry0, ry1 - 1);
+            let p = &pre[(yy - ry0) * pw..(yy - ry0 + 1) * pw];
+            // output column i sums prefix entries (i + r − hw, i + r + hw + 1]
+            let (lo, hi) = (&p[r - hw..r - hw + rw], &p[r + hw + 1..r + hw + 1 + rw]);
+            for ((a, l), h) in acc.iter_mut().zip(lo).zip(hi) {
+                *a += h - l;
             }
-            img[y * w + x] = (sum * inv) as f32;
+        }
+        for (o, a) in img[y * w + x0..y * w + x1].iter_mut().zip(acc.iter()) {
+            *o = (a * inv) as f32;
         }
     }
 }
 
 /// Linear motion blur over `rect` (grown by half the length): every output pixel is the
 /// mean of `n = ⌈length⌉ + 1` bilinear samples evenly spaced on a segment of `length` px
-/// through it, along `angle` (radians; 0 = +x, π/2 = +y). `tmp` is scratch.
+/// through it, along `angle` (radians; 0 = +x, π/2 = +y). The samples sit at the same
+/// sub-pixel offsets for every pixel, so the PSF is a fixed kernel of at most 4n taps,
+/// applied row by row to a clamped copy of the region. `tmp` is scratch.
 pub(crate) fn motion_blur(
     img: &mut [f32],
     tmp: &mut Vec<f32>,
@@ -392,31 +400,59 @@ pub(crate) fn motion_blur(
     if x0 >= x1 || y0 >= y1 {
         return;
     }
-    tmp.clear();
-    tmp.extend_from_slice(img);
+    // the kernel: (dx, dy, weight), taps merged
     let n = length.ceil() as usize + 1;
-    let (dx, dy) = (angle.cos(), angle.sin());
-    let at = |x: f32, y: f32| -> f32 {
-        let x = x.clamp(0.0, (w - 1) as f32);
-        let y = y.clamp(0.0, (h - 1) as f32);
-        let (xi, yi) = (x as usize, y as usize);
-        let (fx, fy) = (x - xi as f32, y - yi as f32);
-        let (xj, yj) = ((xi + 1).min(w - 1), (yi + 1).min(h - 1));
-        let top = tmp[yi * w + xi] * (1.0 - fx) + tmp[yi * w + xj] * fx;
-        let bot = tmp[yj * w + xi] * (1.0 - fx) + tmp[yj * w + xj] * fx;
-        top * (1.0 - fy) + bot * fy
-    };
-    let offsets: Vec<f32> = (0..n)
-        .map(|k| (k as f32 / (n - 1) as f32 - 0.5) * length)
-        .collect();
-    let inv = 1.0 / n as f32;
+    let (cx, cy) = (angle.cos(), angle.sin());
+    let mut taps: Vec<(i32, i32, f32)> = Vec::with_capacity(4 * n);
+    for k in 0..n {
+        let o = (k as f32 / (n - 1) as f32 - 0.5) * length;
+        let (px, py) = (o * cx, o * cy);
+        let (ix, iy) = (px.floor(), py.floor());
+        let (fx, fy) = (px - ix, py - iy);
+        for (dx, dy, wt) in [
+            (0, 0, (1.0 - fx) * (1.0 - fy)),
+            (1, 0, fx * (1.0 - fy)),
+            (0, 1, (1.0 - fx) * fy),
+            (1, 1, fx * fy),
+        ] {
+            if wt <= 1e-7 {
+                continue;
+            }
+            let t = (ix as i32 + dx, iy as i32 + dy);
+            match taps.iter_mut().find(|(a, b, _)| (*a, *b) == t) {
+                Some(e) => e.2 += wt / n as f32,
+                None => taps.push((t.0, t.1, wt / n as f32)),
+            }
+        }
+    }
+    let reach = taps
+        .iter()
+        .map(|t| t.0.unsigned_abs().max(t.1.unsigned_abs()) as usize)
+        .max()
+        .unwrap_or(0);
+    // the region grown by the reach, borders clamped
+    let pw = x1 - x0 + 2 * reach;
+    let ph = y1 - y0 + 2 * reach;
+    tmp.clear();
+    tmp.resize(pw * ph, 0.0);
+    for py in 0..ph {
+        let y = (y0 + py).saturating_sub(reach).min(h - 1);
+        let row = &img[y * w..(y + 1) * w];
+        for (px, v) in tmp[py * pw..(py + 1) * pw].iter_mut().enumerate() {
+            *v = row[(x0 + px).saturating_sub(reach).min(w - 1)];
+        }
+    }
+    let rw = x1 - x0;
     for y in y0..y1 {
-        for x in x0..x1 {
-            let s: f32 = offsets
-                .iter()
-                .map(|&o| at(x as f32 + o * dx, y as f32 + o * dy))
-                .sum();
-            img[y * w + x] = s * inv;
+        let out = &mut img[y * w + x0..y * w + x1];
+        out.fill(0.0);
+        for &(dx, dy, wt) in &taps {
+            let py = (y - y0 + reach) as i32 + dy;
+            let px = reach as i32 + dx;
+            let src = &tmp[py as usize * pw + px as usize..][..rw];
+            for (o, &v) in out.iter_mut().zip(src) {
+                *o += wt * v;
+            }
         }
     }
 }

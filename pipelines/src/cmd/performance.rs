@@ -138,7 +138,7 @@ fn export(a: ExportArgs) -> CliResult {
     let (rig, cams, perf) = a.source.load(&a.performance)?;
     perf.save_truth(&a.out)?;
     println!(
-        "wrote {}: {} ({} frames at {} fps, {} blendshapes of {}, {} segments; cameras {})",
+        "wrote {}: {} ({} frames at {} fps, {} blendshapes of {}, tracked as {} run(s); cameras {})",
         a.out.display(),
         perf.name,
         perf.len(),
