@@ -156,6 +156,78 @@ pub fn sample(img: &[u8], w: usize, h: usize, x: f32, y: f32) -> f32 {
     top + fy * (bot - top)
 }
 
+/// How sampled intensities become feature values.
+///
+/// `Linear` is the paper's: the 8-bit value itself, so a feature is a difference of
+/// intensities and moves with every change of gain, exposure or illumination. `Log` is
+/// [`LOG_SCALE`]·ln(v + [`LOG_OFFSET`]): a feature is then a log ratio of two nearby
+/// points' intensities, unchanged by a gain that multiplies both (exposure, the camera's
+/// gain, the strength of a light, and to first order a change of light that reaches both
+/// points alike). Sampling stays bilinear in the 8-bit image; the value is mapped after.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Intensity {
+    Linear,
+    Log,
+}
+
+/// `Log` intensities: LOG_SCALE · ln(v + LOG_OFFSET), v the 8-bit value.
+pub const LOG_SCALE: f32 = 40.0;
+/// Keeps dark pixels (noise-dominated) from swinging the log, in 8-bit steps.
+pub const LOG_OFFSET: f32 = 8.0;
+/// Entries per 8-bit step of the log table.
+const LOG_STEPS: f32 = 16.0;
+
+/// The log table: entry i holds the `Log` value of i / 16 (0 ≤ v ≤ 255.9375).
+pub fn log_table() -> &'static [f32] {
+    static TABLE: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        (0..=(256.0 * LOG_STEPS) as usize)
+            .map(|i| LOG_SCALE * (i as f32 / LOG_STEPS + LOG_OFFSET).ln())
+            .collect()
+    })
+}
+
+impl Intensity {
+    /// The feature value of a sampled 8-bit intensity `v` (in [0, 255]).
+    #[inline(always)]
+    pub fn map(self, v: f32) -> f32 {
+        match self {
+            Intensity::Linear => v,
+            Intensity::Log => log_table()[log_index(v)],
+        }
+    }
+}
+
+/// Index of `v` in [`log_table`].
+#[inline(always)]
+pub fn log_index(v: f32) -> usize {
+    ((v * LOG_STEPS) as usize).min((256.0 * LOG_STEPS) as usize)
+}
+
+impl std::fmt::Display for Intensity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Intensity::Linear => "linear",
+            Intensity::Log => "log",
+        })
+    }
+}
+
+impl std::str::FromStr for Intensity {
+    type Err = crate::Error;
+    fn from_str(s: &str) -> crate::Result<Self> {
+        match s {
+            "linear" => Ok(Intensity::Linear),
+            "log" => Ok(Intensity::Log),
+            _ => Err(crate::Error::invalid(
+                "intensity",
+                format!("{s:?}: expected linear or log"),
+            )),
+        }
+    }
+}
+
 /// Full-resolution pixel coordinate → coordinate at pyramid `level`.
 #[inline(always)]
 pub fn to_level(p: f32, level: u32) -> f32 {
@@ -166,6 +238,22 @@ pub fn to_level(p: f32, level: u32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn log_features_ignore_a_common_gain() {
+        // two nearby points, then both under a gain of 1.6 (about two thirds of a stop): the
+        // log feature moves by 3 % (the offset's share), the linear one by 60 %
+        let (a, b, g) = (120.0f32, 80.0f32, 1.6f32);
+        let d0 = Intensity::Log.map(a) - Intensity::Log.map(b);
+        let d1 = Intensity::Log.map(g * a) - Intensity::Log.map(g * b);
+        assert!((d1 / d0 - 1.0).abs() < 0.05, "{d0} {d1}");
+        // linear differences scale with the gain
+        let l0 = a - b;
+        let l1 = g * a - g * b;
+        assert!((l1 / l0 - g).abs() < 1e-6);
+        assert_eq!(Intensity::Linear.map(37.5), 37.5);
+        assert!(Intensity::Log.map(300.0).is_finite() && Intensity::Log.map(-5.0).is_finite());
+    }
 
     #[test]
     fn pyramid_and_sampling() {

@@ -59,6 +59,9 @@ pub struct TrackSettings {
     /// ARKit-style consumers). Never applied mid-cascade, only to the final fused state.
     pub clamp_weights: bool,
     pub fusion: Fusion,
+    /// Cascade passes of every regression, each from the previous pass's result (1: the
+    /// paper's).
+    pub passes: usize,
     /// Regressions run again from the fused state, each refining the previous one (0: the
     /// paper's single pass).
     pub refine: usize,
@@ -75,6 +78,7 @@ impl Default for TrackSettings {
             undistorted_input: false,
             clamp_weights: true,
             fusion: Fusion::Mean,
+            passes: 1,
             refine: 0,
         }
     }
@@ -373,11 +377,16 @@ impl Tracker {
         }
         // Regressions in parallel: one batch per thread, each run stage by stage.
         let fast = &self.fast;
+        let passes = self.settings.passes.max(1);
         let per = n.div_ceil(self.work.len());
         self.states[..n]
             .par_chunks_mut(per)
             .zip(self.work.par_iter_mut())
-            .for_each(|(batch, work)| fast.run_batch(views, batch, work));
+            .for_each(|(batch, work)| {
+                for _ in 0..passes {
+                    fast.run_batch(views, batch, work)
+                }
+            });
         // Fusion: per-variable mean, quaternions sign-aligned first.
         self.mean.iter_mut().for_each(|v| *v = 0.0);
         let q0 = Quat::from_slice(&self.states[0][b..b + 4]);

@@ -43,13 +43,41 @@ pub fn register_truth_meta() {
     }
 }
 
+/// Field of the truth meta's structure flagging a held-out validation render (boolean;
+/// absent means a training or test frame).
+const VALIDATION_FIELD: &str = "validation";
+
 /// Attaches the true state to a buffer.
 pub fn set_truth(buffer: &mut gst::BufferRef, record: &StateRecord) -> Result<(), glib::BoolError> {
+    set_truth_flagged(buffer, record, false)
+}
+
+/// Attaches the true state to a buffer, flagged as a held-out validation render when
+/// `validation` (a trainer measures observability on those instead of training on them).
+pub fn set_truth_flagged(
+    buffer: &mut gst::BufferRef,
+    record: &StateRecord,
+    validation: bool,
+) -> Result<(), glib::BoolError> {
     register_truth_meta();
     let mut meta = gst::meta::CustomMeta::add(buffer, TRUTH_META)?;
-    meta.mut_structure()
-        .set(TRUTH_FIELD, record.to_line().trim_end());
+    let s = meta.mut_structure();
+    s.set(TRUTH_FIELD, record.to_line().trim_end());
+    if validation {
+        s.set(VALIDATION_FIELD, true);
+    }
     Ok(())
+}
+
+/// Whether a buffer's truth meta flags it as a held-out validation render.
+pub fn is_validation(buffer: &gst::BufferRef) -> bool {
+    if !gst::meta::CustomMeta::is_registered(TRUTH_META) {
+        return false;
+    }
+    gst::meta::CustomMeta::from_buffer(buffer, TRUTH_META)
+        .ok()
+        .and_then(|m| m.structure().get::<bool>(VALIDATION_FIELD).ok())
+        .unwrap_or(false)
 }
 
 /// The true state attached to a buffer: `None` without the meta, `Some(Err)` when the meta

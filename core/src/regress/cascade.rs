@@ -9,7 +9,7 @@ use glam::{Mat3, Quat, Vec2, Vec3};
 
 use super::{Model, Stage};
 use crate::camera::Camera;
-use crate::imgproc::{Views, sample, to_level};
+use crate::imgproc::{Intensity, Views, sample, to_level};
 
 /// A stage's ferns, flattened.
 #[derive(Clone, Debug)]
@@ -30,6 +30,7 @@ pub struct Compiled {
     pub ferns: usize,
     pub dim: usize,
     pub level: u32,
+    pub intensity: Intensity,
 }
 
 impl Compiled {
@@ -66,6 +67,7 @@ impl Compiled {
             ferns: model.settings.ferns,
             dim: model.dim(),
             level: model.settings.sample_level,
+            intensity: model.settings.intensity,
         }
     }
 }
@@ -101,10 +103,12 @@ pub fn camera_transforms(cams: &[Camera], q: Quat, t: Vec3) -> Vec<(Mat3, Vec3)>
 
 /// The appearance vector g (`[u][c]`, 0 where a point is not visible in a camera) of `stage`
 /// under the flat state `state`, sampled from `views` at pyramid level `level`.
+#[allow(clippy::too_many_arguments)]
 pub fn appearance(
     stage: &Stage,
     cams: &[Camera],
     level: u32,
+    intensity: Intensity,
     state: &[f32],
     views: &Views,
     pos: &mut Vec<f32>,
@@ -131,7 +135,13 @@ pub fn appearance(
             let x = *m * p + *tr;
             let z = x.z.max(1e-3);
             let px = k.to_pixel(k.distort_normalized(Vec2::new(x.x / z, x.y / z)));
-            *out = sample(img, w, h, to_level(px.x, level), to_level(px.y, level));
+            *out = intensity.map(sample(
+                img,
+                w,
+                h,
+                to_level(px.x, level),
+                to_level(px.y, level),
+            ));
         }
     }
 }
@@ -202,6 +212,7 @@ pub fn run(
             stage,
             &model.cameras.cameras,
             comp.level,
+            comp.intensity,
             state,
             views,
             &mut scratch.pos,

@@ -165,6 +165,10 @@ pub struct TrainSettings {
     /// Fraction of each stage's U points drawn on the eyeballs (iris, sclera), so the ferns
     /// can see gaze; used only for rigs with a gaze model ([`crate::rig::gaze`]).
     pub eye_fraction: f32,
+    /// How sampled intensities become feature values ([`crate::imgproc::Intensity`]):
+    /// `linear` (the paper's intensity differences) or `log` (log ratios, unchanged by a
+    /// common gain).
+    pub intensity: crate::imgproc::Intensity,
     pub seed: u64,
 }
 
@@ -186,6 +190,7 @@ impl Default for TrainSettings {
             split: Split::Correlated,
             beta_balance: 0.0,
             eye_fraction: 0.0,
+            intensity: crate::imgproc::Intensity::Linear,
             seed: 1,
         }
     }

@@ -62,6 +62,8 @@ struct LevelCam {
 #[derive(Clone, Debug)]
 pub struct FastModel {
     stages: Vec<FastStage>,
+    /// The log table when features are log intensities.
+    log: Option<&'static [f32]>,
     cams: Vec<LevelCam>,
     blendshapes: usize,
     dim: usize,
@@ -258,6 +260,8 @@ impl FastModel {
             .collect();
         FastModel {
             stages,
+            log: (model.settings.intensity == crate::imgproc::Intensity::Log)
+                .then(crate::imgproc::log_table),
             cams,
             blendshapes: b,
             dim: model.dim(),
@@ -349,6 +353,7 @@ impl FastModel {
                             views.view(c),
                             views.width,
                             views.height,
+                            self.log,
                             out,
                             lane,
                         );
@@ -504,6 +509,7 @@ fn project_sample(
     img: &[u8],
     w: usize,
     h: usize,
+    log: Option<&[f32]>,
     out: &mut [f32],
     lane: usize,
 ) {
@@ -555,8 +561,17 @@ fn project_sample(
         let top = fu.mul_add(b - a, a);
         let bot = fu.mul_add(d - c, c);
         let val = fv.mul_add(bot - top, top).to_array();
-        for (l, v) in val.iter().enumerate() {
-            out[(i + l) * 8 + lane] = *v;
+        match log {
+            None => {
+                for (l, v) in val.iter().enumerate() {
+                    out[(i + l) * 8 + lane] = *v;
+                }
+            }
+            Some(table) => {
+                for (l, v) in val.iter().enumerate() {
+                    out[(i + l) * 8 + lane] = table[crate::imgproc::log_index(*v)];
+                }
+            }
         }
     }
 }

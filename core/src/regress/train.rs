@@ -302,6 +302,7 @@ pub fn train(
                     &stage,
                     &cams.cameras,
                     settings.sample_level,
+                    settings.intensity,
                     s,
                     &set.images[sample.pair],
                     pos,

@@ -53,6 +53,9 @@ pub struct EvalArgs {
     /// Refinement regressions from the fused state (0: the paper's single pass).
     #[arg(long, default_value_t = TrackSettings::default().refine)]
     refine: usize,
+    /// Cascade passes of every regression (1: the paper's).
+    #[arg(long, default_value_t = TrackSettings::default().passes)]
+    passes: usize,
     /// Write the summary as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -189,6 +192,7 @@ pub fn run(a: EvalArgs) -> CliResult {
             f => return Err(format!("--fusion {f:?}: expected mean or median").into()),
         },
         refine: a.refine,
+        passes: a.passes,
         ..TrackSettings::default()
     };
     let filter = a.filter.settings()?;

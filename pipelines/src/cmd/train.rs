@@ -161,6 +161,10 @@ pub struct RegressorArgs {
     /// eyeball meshes and eyeLook* shapes).
     #[arg(long, default_value_t = TrainSettings::default().eye_fraction)]
     pub eye_fraction: f32,
+    /// Feature values: linear (the paper's intensity differences) or log (log ratios,
+    /// unchanged by a common gain: exposure, light strength).
+    #[arg(long, default_value_t = TrainSettings::default().intensity)]
+    pub intensity: ferncap_core::imgproc::Intensity,
 }
 
 impl RegressorArgs {
@@ -177,6 +181,7 @@ impl RegressorArgs {
             split: self.split,
             beta_balance: self.beta_balance,
             eye_fraction: self.eye_fraction,
+            intensity: self.intensity,
             seed,
             ..TrainSettings::default()
         };

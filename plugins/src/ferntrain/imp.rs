@@ -7,6 +7,8 @@ use std::time::{Duration, Instant};
 
 use ferncap_core::camera::CameraRig;
 use ferncap_core::dataset::design::TrainingSet;
+use ferncap_core::regress::observe;
+use ferncap_core::track::TrackSettings;
 use ferncap_core::regress::train::{TrainProgress, train};
 use ferncap_core::regress::{ShakeRange, TrainSettings, model_file};
 use ferncap_core::rig::Rig;
@@ -138,6 +140,8 @@ struct Collect {
     /// The event it was set up from, if any (a later, different one is an error).
     info: Option<RigInfo>,
     set: TrainingSet,
+    /// Held-out validation renders (flagged in their truth meta), for observability.
+    validation: TrainingSet,
 }
 
 /// Everything that exists between `start()` and `stop()`.
@@ -632,6 +636,7 @@ impl FernTrain {
         );
         Ok(Collect {
             set: TrainingSet::new(st.train.sample_level, w as usize, h as usize),
+            validation: TrainingSet::new(st.train.sample_level, w as usize, h as usize),
             rig,
             cams,
             names,
@@ -733,7 +738,12 @@ impl FernTrain {
             }
             &st.scratch
         };
-        c.set
+        let target = if common::is_validation(buffer) {
+            &mut c.validation
+        } else {
+            &mut c.set
+        };
+        target
             .push_frame(tight, views, state)
             .map_err(|e| Refusal::format(format!("frame {n}: {e}")))?;
         st.frames += 1;
@@ -851,6 +861,46 @@ impl FernTrain {
                 return false;
             }
         };
+        let mut model = model;
+        if c.validation.is_empty() {
+            gst::warning!(
+                CAT,
+                imp = self,
+                "no validation renders in the stream: observability not measured, every \
+                 blendshape will be tracked"
+            );
+        } else {
+            match observe::measure(
+                &model,
+                &c.validation.states,
+                &c.validation.images,
+                TrackSettings::default(),
+            ) {
+                Ok(o) => {
+                    let unobserved: Vec<&str> = o
+                        .iter()
+                        .filter(|o| !o.observed)
+                        .map(|o| o.name.as_str())
+                        .collect();
+                    gst::info!(
+                        CAT,
+                        imp = self,
+                        "observability on {} validation renders: unobserved {:?}",
+                        c.validation.len(),
+                        unobserved
+                    );
+                    model.observability = o;
+                }
+                Err(e) => {
+                    gst::element_imp_error!(
+                        self,
+                        gst::LibraryError::Failed,
+                        ("Measuring observability failed: {}", e)
+                    );
+                    return false;
+                }
+            }
+        }
         if let Err(e) = model_file::save(&model, &location) {
             gst::element_imp_error!(
                 self,

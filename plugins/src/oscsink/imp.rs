@@ -36,6 +36,7 @@ const MIN_BUNDLE_SIZE: u32 = 128;
 /// The largest UDP payload over IPv4.
 const MAX_BUNDLE_SIZE: u32 = 65507;
 const DEFAULT_SEND_POSE: bool = true;
+const DEFAULT_SEND_EYES: bool = true;
 const DEFAULT_NAMES_INTERVAL: u32 = 0;
 
 #[derive(Debug, Clone)]
@@ -46,6 +47,7 @@ struct Settings {
     mapping: Option<PathBuf>,
     bundle_size: u32,
     send_pose: bool,
+    send_eyes: bool,
     names_interval: u32,
 }
 
@@ -58,6 +60,7 @@ impl Default for Settings {
             mapping: None,
             bundle_size: DEFAULT_BUNDLE_SIZE,
             send_pose: DEFAULT_SEND_POSE,
+            send_eyes: DEFAULT_SEND_EYES,
             names_interval: DEFAULT_NAMES_INTERVAL,
         }
     }
@@ -71,9 +74,13 @@ struct Started {
     mapping: Mapping,
     max_datagram: usize,
     send_pose: bool,
+    send_eyes: bool,
     names_interval: u32,
     /// The blendshape names of the last frame, and how each is sent (vmc).
     names: Vec<String>,
+    /// Their gaze shapes (vmc eye bones), and the frame's weights in order.
+    gaze: Option<[ferncap_core::rig::gaze::GazeShapes; 2]>,
+    values: Vec<f32>,
     rules: Vec<Option<Rule>>,
     frames: u64,
     /// Frames rendered since `/ferncap/names` was last sent.
@@ -165,6 +172,17 @@ impl ObjectImpl for OscSink {
                     .default_value(DEFAULT_SEND_POSE)
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecBoolean::builder("send-eyes")
+                    .nick("Send eye bones")
+                    .blurb(
+                        "protocol=vmc: also send the eyeballs' rotation each frame as \
+                         /VMC/Ext/Bone/Pos \"LeftEye\" and \"RightEye\" (relative to the head, \
+                         from the eyeLook* weights, whose ARKit meaning ferncap's gaze model \
+                         follows); only for rigs with eyeLook* shapes",
+                    )
+                    .default_value(DEFAULT_SEND_EYES)
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecUInt::builder("names-interval")
                     .nick("Names interval")
                     .blurb(
@@ -230,6 +248,9 @@ impl ObjectImpl for OscSink {
             "send-pose" => {
                 settings.send_pose = value.get().unwrap_or(DEFAULT_SEND_POSE);
             }
+            "send-eyes" => {
+                settings.send_eyes = value.get().expect("type checked upstream");
+            }
             "names-interval" => {
                 settings.names_interval = value.get().unwrap_or(DEFAULT_NAMES_INTERVAL);
             }
@@ -252,6 +273,7 @@ impl ObjectImpl for OscSink {
                 .to_value(),
             "bundle-size" => settings.bundle_size.to_value(),
             "send-pose" => settings.send_pose.to_value(),
+            "send-eyes" => settings.send_eyes.to_value(),
             "names-interval" => settings.names_interval.to_value(),
             "sent" => self.sent.load(Ordering::Relaxed).to_value(),
             "send-errors" => self.send_errors.load(Ordering::Relaxed).to_value(),
@@ -362,6 +384,7 @@ impl OscSink {
         if names_changed {
             st.names = rec.names();
             st.rules = st.names.iter().map(|n| st.mapping.rule(n)).collect();
+            st.gaze = vmc::gaze_shapes(&st.names);
             gst::info!(
                 CAT,
                 imp = self,
@@ -409,7 +432,18 @@ impl OscSink {
                     rec.weights.iter().zip(&st.rules).filter_map(|((_, v), r)| {
                         r.as_ref().map(|r| (r.name.as_str(), r.apply(*v)))
                     });
-                Ok(vmc::frame_messages(weights, head.as_ref(), time_s))
+                st.values.clear();
+                st.values.extend(rec.weights.iter().map(|(_, v)| *v));
+                let eyes = match (&st.gaze, st.send_eyes) {
+                    (Some(g), true) => Some(vmc::eye_rotations(g, &st.values)),
+                    _ => None,
+                };
+                Ok(vmc::frame_messages(
+                    weights,
+                    head.as_ref(),
+                    eyes.as_ref(),
+                    time_s,
+                ))
             }
             Protocol::Raw => {
                 let due = st.names_interval > 0
@@ -565,8 +599,11 @@ impl BaseSinkImpl for OscSink {
             mapping,
             max_datagram: settings.bundle_size as usize,
             send_pose: settings.send_pose,
+            send_eyes: settings.send_eyes,
             names_interval: settings.names_interval,
             names: Vec::new(),
+            gaze: None,
+            values: Vec::new(),
             rules: Vec::new(),
             frames: 0,
             frames_since_names: 0,

@@ -8,6 +8,7 @@
 //! | `/VMC/Ext/Blend/Val` | `s name, f value` | one per blendshape not dropped by the mapping, rig order |
 //! | `/VMC/Ext/Blend/Apply` | none | after the last `Blend/Val` of the frame |
 //! | `/VMC/Ext/Bone/Pos` | `s "Head", f px, f py, f pz, f qx, f qy, f qz, f qw` | head pose, Unity frame, metres (`send-pose`) |
+//! | `/VMC/Ext/Bone/Pos` | `s "LeftEye"` / `"RightEye"`, `f 0, 0, 0, f qx, qy, qz, qw` | eyeball rotation relative to the head, Unity frame, from the `eyeLook*` weights (`send-eyes`, rigs with gaze shapes) |
 //! | `/VMC/Ext/OK` | `i 1` | "loaded": the model's data is being sent |
 //! | `/VMC/Ext/T` | `f seconds` | the frame's time: its SMPTE timecode as seconds since midnight (frames since midnight / rate) when the state has one, else the state's `pts_ns`, else the buffer's PTS; without any, the time since the element started |
 //!
@@ -65,6 +66,52 @@ pub const ADDR_TIME: &str = "/VMC/Ext/T";
 
 /// The bone the head pose is sent as.
 pub const HEAD_BONE: &str = "Head";
+/// The bones the eyeball rotations are sent as (the avatar's left eye is the subject's left).
+pub const LEFT_EYE_BONE: &str = "LeftEye";
+pub const RIGHT_EYE_BONE: &str = "RightEye";
+
+/// The gaze shapes of the left and right eye among `names`; `None` when there are none.
+pub fn gaze_shapes(names: &[String]) -> Option<[ferncap_core::rig::gaze::GazeShapes; 2]> {
+    use ferncap_core::rig::gaze::{Eye, GazeShapes};
+    let s = [
+        GazeShapes::find(names, Eye::Left),
+        GazeShapes::find(names, Eye::Right),
+    ];
+    (s != [GazeShapes::default(); 2]).then_some(s)
+}
+
+/// The eye bones' rotations (Unity frame, x, y, z, w) from blend weights in the order the
+/// `shapes` index: the gaze the `eyeLook*` weights mean ([`ferncap_core::rig::gaze`]),
+/// mirrored into Unity's frame like the head.
+pub fn eye_rotations(
+    shapes: &[ferncap_core::rig::gaze::GazeShapes; 2],
+    weights: &[f32],
+) -> [[f32; 4]; 2] {
+    use ferncap_core::rig::gaze::{Eye, eye_angles, rotation};
+    let mut out = [[0.0; 4]; 2];
+    for (k, eye) in [Eye::Left, Eye::Right].into_iter().enumerate() {
+        let q = rotation(eye_angles(&shapes[k], eye, weights));
+        out[k] = [q.x, -q.y, -q.z, q.w];
+    }
+    out
+}
+
+/// `/VMC/Ext/Bone/Pos (s "LeftEye"/"RightEye", 0, 0, 0, qx, qy, qz, qw)` for eye rotations.
+pub fn eye_messages(eyes: &[[f32; 4]; 2]) -> Vec<OscMessage> {
+    [LEFT_EYE_BONE, RIGHT_EYE_BONE]
+        .iter()
+        .zip(eyes)
+        .map(|(bone, q)| {
+            let mut args = vec![OscType::String(bone.to_string())];
+            args.extend([0.0f32; 3].iter().map(|&v| OscType::Float(v)));
+            args.extend(q.iter().map(|&v| OscType::Float(v)));
+            OscMessage {
+                addr: ADDR_BONE_POS.to_string(),
+                args,
+            }
+        })
+        .collect()
+}
 
 /// A pose in the VMC (Unity) frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -134,15 +181,19 @@ pub fn status_messages(time_s: f32) -> Vec<OscMessage> {
 }
 
 /// All of a frame's messages in protocol order: blend values, apply, head pose (when given),
-/// OK, time.
+/// eye bones (when given), OK, time.
 pub fn frame_messages<'a>(
     weights: impl IntoIterator<Item = (&'a str, f32)>,
     head: Option<&UnityPose>,
+    eyes: Option<&[[f32; 4]; 2]>,
     time_s: f32,
 ) -> Vec<OscMessage> {
     let mut out = blend_messages(weights);
     if let Some(p) = head {
         out.push(head_message(p));
+    }
+    if let Some(e) = eyes {
+        out.extend(eye_messages(e));
     }
     out.extend(status_messages(time_s));
     out
@@ -302,7 +353,12 @@ mod tests {
             position: [0.1, 0.2, 0.3],
             rotation: [0.0, 0.0, 0.0, 1.0],
         };
-        let msgs = frame_messages([("JawOpen", 0.5), ("EyeBlinkLeft", 0.25)], Some(&pose), 1.5);
+        let msgs = frame_messages(
+            [("JawOpen", 0.5), ("EyeBlinkLeft", 0.25)],
+            Some(&pose),
+            None,
+            1.5,
+        );
         let addrs: Vec<&str> = msgs.iter().map(|m| m.addr.as_str()).collect();
         assert_eq!(
             addrs,
@@ -326,8 +382,31 @@ mod tests {
         assert_eq!(msgs[3].args[7], OscType::Float(1.0));
         assert_eq!(msgs[4].args, vec![OscType::Int(1)]);
         assert_eq!(msgs[5].args, vec![OscType::Float(1.5)]);
-        let no_pose = frame_messages([], None, 0.0);
+        let no_pose = frame_messages([], None, None, 0.0);
         assert_eq!(no_pose.len(), 3);
         assert_eq!(no_pose[0].addr, ADDR_BLEND_APPLY);
+    }
+
+    #[test]
+    fn eye_bones_follow_the_gaze_weights_mirrored_into_unity() {
+        let names: Vec<String> = ["jawOpen", "eyeLookOut_L", "eyeLookIn_L", "eyeLookOut_R"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        // the left eye looks out (toward the subject's left, ferncap +X)
+        let shapes = gaze_shapes(&names).unwrap();
+        let e = eye_rotations(&shapes, &[0.0, 1.0, 0.0, 0.0]);
+        let q = Quat::from_array(e[0]);
+        // Unity's +Z forward turns toward the avatar's left, Unity −X
+        let d = q * Vec3::Z;
+        assert!(d.x < -0.4 && d.z > 0.8, "{d:?}");
+        assert!((Quat::from_array(e[1]).angle_between(Quat::IDENTITY)) < 1e-6);
+        let msgs = eye_messages(&e);
+        assert_eq!(msgs.len(), 2);
+        assert_eq!(msgs[0].args[0], OscType::String("LeftEye".into()));
+        assert_eq!(msgs[1].args[0], OscType::String("RightEye".into()));
+        assert_eq!(msgs[0].args.len(), 8);
+        // no gaze shapes, no eye bones
+        assert!(gaze_shapes(&names[..1]).is_none());
     }
 }

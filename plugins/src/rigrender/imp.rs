@@ -44,6 +44,8 @@ const DEFAULT_IS_LIVE: bool = false;
 const DEFAULT_FRAMERATE: gst::Fraction = gst::Fraction::from_integer(60);
 /// The light of weights mode, as of designs and performances.
 const DEFAULT_LIGHT: &str = "studio";
+/// Designs append their validation renders by default.
+const DEFAULT_VALIDATION: bool = true;
 /// The sensor-noise seeds `ferncap eval` renders performances with.
 const PERFORMANCE_NOISE_SEED: u64 = 0x5EED_0000;
 
@@ -67,6 +69,8 @@ struct Settings {
     framerate: gst::Fraction,
     /// The framerate was set explicitly (it then overrides a performance's fps).
     framerate_set: bool,
+    /// design: append the held-out validation renders.
+    validation: bool,
 }
 
 impl Default for Settings {
@@ -89,6 +93,7 @@ impl Default for Settings {
             weights: None,
             framerate: DEFAULT_FRAMERATE,
             framerate_set: false,
+            validation: DEFAULT_VALIDATION,
         }
     }
 }
@@ -100,6 +105,9 @@ enum Source {
         pairs: Vec<(FaceState, usize)>,
         lightings: Vec<Lighting>,
         seed: u64,
+        /// Held-out validation states, rendered after the pairs under the first lighting
+        /// (see `ferncap_core::regress::observe`).
+        validation: Vec<FaceState>,
     },
     Performance {
         perf: Performance,
@@ -117,7 +125,9 @@ impl Source {
     /// Frames in the stream; `None` when unbounded.
     fn len(&self) -> Option<u64> {
         match self {
-            Source::Design { pairs, .. } => Some(pairs.len() as u64),
+            Source::Design {
+                pairs, validation, ..
+            } => Some((pairs.len() + validation.len()) as u64),
             Source::Performance { perf, .. } => Some(perf.len() as u64),
             Source::Weights { .. } => None,
         }
@@ -142,7 +152,14 @@ impl Scene {
                 pairs,
                 lightings,
                 seed,
+                validation,
             } => {
+                if let Some(v) = k.checked_sub(pairs.len()) {
+                    // As `render_validation_set` renders validation state v.
+                    let state = validation.get(v)?;
+                    let noise = ferncap_core::dataset::design::validation_seed(*seed, v);
+                    return Some((Cow::Borrowed(state), lightings.first()?, noise));
+                }
                 let (state, li) = pairs.get(k)?;
                 // As `render_training_set` seeds the sensor noise of pair k.
                 let noise = seed.wrapping_mul(7919).wrapping_add(i.wrapping_mul(31));
@@ -164,6 +181,16 @@ impl Scene {
                 let noise = seed.wrapping_mul(7919).wrapping_add(i.wrapping_mul(31));
                 Some((Cow::Borrowed(state), lighting, noise))
             }
+        }
+    }
+}
+
+impl Scene {
+    /// Whether frame `i` is a held-out validation render of a design.
+    fn is_validation(&self, i: u64) -> bool {
+        match &self.source {
+            Source::Design { pairs, .. } => i >= pairs.len() as u64,
+            _ => false,
         }
     }
 }
@@ -364,6 +391,17 @@ impl ObjectImpl for RigRender {
                     )
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecBoolean::builder("validation")
+                    .nick("Validation renders")
+                    .blurb(
+                        "design: after the training pairs, render held-out validation frames \
+                         (every blendshape alone at 0.5 and 1, two neutral faces, with new \
+                         noise), flagged in their truth meta; ferntrain measures each \
+                         blendshape's observability on them",
+                    )
+                    .default_value(DEFAULT_VALIDATION)
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecUInt64::builder("seed")
                     .nick("Seed")
                     .blurb(
@@ -490,6 +528,7 @@ impl ObjectImpl for RigRender {
             "combinations" => s.combinations = value.get().unwrap_or(DEFAULT_COMBINATIONS),
             "steps" => s.steps = string(),
             "seed" => s.seed = value.get().unwrap_or(DEFAULT_SEED),
+            "validation" => s.validation = value.get().expect("type checked upstream"),
             "rotation-deg" => s.rotation_deg = value.get().unwrap_or(DEFAULT_ROTATION_DEG),
             "lateral-mm" => s.lateral_mm = value.get().unwrap_or(DEFAULT_LATERAL_MM),
             "depth-mm" => s.depth_mm = value.get().unwrap_or(DEFAULT_DEPTH_MM),
@@ -523,6 +562,7 @@ impl ObjectImpl for RigRender {
             "combinations" => s.combinations.to_value(),
             "steps" => s.steps.to_value(),
             "seed" => s.seed.to_value(),
+            "validation" => s.validation.to_value(),
             "rotation-deg" => s.rotation_deg.to_value(),
             "lateral-mm" => s.lateral_mm.to_value(),
             "depth-mm" => s.depth_mm.to_value(),
@@ -738,10 +778,20 @@ impl RigRender {
                 pairs.len(),
                 lightings.len()
             );
+            let validation = if s.validation {
+                ferncap_core::regress::observe::validation_states(
+                    names.len(),
+                    &d,
+                    cams.depth_axis(),
+                )
+            } else {
+                Vec::new()
+            };
             Source::Design {
                 pairs,
                 lightings,
                 seed: d.seed,
+                validation,
             }
         } else if let Some(spec) = &s.performance {
             let mut perf = match PerformanceSpec::parse(spec) {
@@ -1118,7 +1168,8 @@ impl PushSrcImpl for RigRender {
         buffer.set_offset(i);
         buffer.set_offset_end(i + 1);
         let record = StateRecord::new(i, Some(pts.nseconds()), &st.scene.names, &state, 1.0, true);
-        if let Err(e) = common::set_truth(buffer, &record) {
+        let validation = st.scene.is_validation(i);
+        if let Err(e) = common::set_truth_flagged(buffer, &record, validation) {
             drop(guard);
             gst::element_imp_error!(
                 self,
