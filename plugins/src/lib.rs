@@ -12,6 +12,7 @@ mod fernregress;
 mod ferntrain;
 mod multicamsync;
 mod oscsink;
+mod retarget;
 mod rigrender;
 mod undistort;
 
@@ -24,6 +25,7 @@ fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     ferntrain::register(plugin)?;
     fernregress::register(plugin)?;
     facefilter::register(plugin)?;
+    retarget::register(plugin)?;
     Ok(())
 }
 

@@ -14,7 +14,7 @@ use ferncap_core::state::{FaceState, StateRecord};
 use ferncap_tests::*;
 use gst::prelude::*;
 
-const ELEMENTS: [&str; 7] = [
+const ELEMENTS: [&str; 8] = [
     "multicamsync",
     "undistort",
     "fernregress",
@@ -22,10 +22,11 @@ const ELEMENTS: [&str; 7] = [
     "oscsink",
     "rigrender",
     "ferntrain",
+    "retarget",
 ];
 
 #[test]
-fn gst_inspect_lists_the_seven_elements_with_descriptions() {
+fn gst_inspect_lists_the_elements_with_descriptions() {
     let mut c = gst_command("gst-inspect-1.0");
     c.arg(plugin_path());
     let out = run_ok(c, "gst-inspect-1.0 libgstferncap.so");
