@@ -6,6 +6,7 @@
 // `!(x > 0.0)` is used on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod align;
 pub mod assets;
 pub mod camera;
 pub mod dataset;

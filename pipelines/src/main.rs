@@ -37,6 +37,9 @@ enum Command {
     Run(cmd::run::RunArgs),
     /// Train the built-in actor (cached) and run the live demo for about 20 s.
     Demo(cmd::demo::DemoArgs),
+    /// Find the actor's head placement in the camera rig from neutral frames; write the
+    /// aligned camera rig.
+    Align(cmd::align::AlignArgs),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +53,7 @@ fn main() -> ExitCode {
         Command::Experiment(a) => cmd::experiment::run(a),
         Command::Run(a) => cmd::run::run(a),
         Command::Demo(a) => cmd::demo::run(a),
+        Command::Align(a) => cmd::align::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,5 +1,6 @@
 //! Subcommands.
 
+pub mod align;
 pub mod bench;
 pub mod demo;
 pub mod eval;

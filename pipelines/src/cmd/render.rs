@@ -28,11 +28,11 @@ pub struct RenderArgs {
     /// Rotation of the light about the vertical axis, degrees.
     #[arg(long, default_value_t = 0.0)]
     light_rotation: f32,
-    /// Head rotation in the rig, degrees about x, y, z.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, 0.0])]
+    /// Head rotation in the rig, degrees about x, y, z (XYZ Euler angles): `rx,ry,rz`.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, default_values_t = [0.0, 0.0, 0.0])]
     rotation_deg: Vec<f32>,
-    /// Head translation in the rig, mm.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, 0.0])]
+    /// Head translation in the rig, mm: `tx,ty,tz`.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, default_values_t = [0.0, 0.0, 0.0])]
     translation_mm: Vec<f32>,
     /// Sensor noise seed.
     #[arg(long, default_value_t = 1)]
@@ -48,6 +48,9 @@ pub fn run(a: RenderArgs) -> CliResult {
     let weights = rig.parse_weights(&a.weights)?;
     let mut light = Lighting::load(&a.light)?;
     light.rotation = Quat::from_rotation_y(a.light_rotation.to_radians());
+    if a.rotation_deg.len() != 3 || a.translation_mm.len() != 3 {
+        return Err("--rotation-deg and --translation-mm take three comma-separated values".into());
+    }
     let r = &a.rotation_deg;
     let q = Quat::from_euler(
         glam::EulerRot::XYZ,

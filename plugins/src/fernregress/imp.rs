@@ -23,6 +23,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, LazyLock, Mutex};
 use std::time::{Duration, Instant};
 
+use ferncap_core::align::range_fraction;
 use ferncap_core::regress::{Model, model_file};
 use ferncap_core::state::{FaceState, StateRecord};
 use ferncap_core::track::{TrackSettings, Tracker};
@@ -53,6 +54,14 @@ const DEFAULT_QUEUE_SIZE: u32 = 2;
 const MAX_QUEUE_SIZE: u32 = 64;
 /// At most one drop warning in the debug log per this interval.
 const DROP_WARNING_INTERVAL: Duration = Duration::from_secs(1);
+/// Element message posted when the tracked pose has sat at the edge of the trained range
+/// (`range_fraction` ≥ `RANGE_EDGE`) for `RANGE_EDGE_TIME`: the head is probably not where
+/// the regressor was trained to expect it, and `ferncap align` should be run again. Posted
+/// once per episode; an episode ends when the pose is back below `RANGE_EDGE_CLEAR`.
+pub const RANGE_EDGE_MSG: &str = "fernregress-range-edge";
+const RANGE_EDGE: f32 = 0.9;
+const RANGE_EDGE_CLEAR: f32 = 0.75;
+const RANGE_EDGE_TIME: Duration = Duration::from_secs(1);
 
 #[derive(Debug, Clone)]
 struct Settings {
@@ -107,6 +116,35 @@ struct Stream {
     /// The last caps refused: a sticky caps event is retried with every later event or
     /// buffer, and its error is posted once.
     refused: Option<gst::Caps>,
+    /// The model's camera-rig depth axis (for where a pose sits in the trained range).
+    depth_axis: glam::Vec3,
+    /// The current range-edge episode: when it began (PTS, else arrival) and whether its
+    /// message was posted.
+    edge: Option<(EdgeClock, bool)>,
+}
+
+/// When a range-edge episode began: the buffer's PTS, or the wall clock without one.
+#[derive(Clone, Copy, Debug)]
+enum EdgeClock {
+    Pts(gst::ClockTime),
+    Wall(Instant),
+}
+
+impl EdgeClock {
+    fn now(pts: Option<gst::ClockTime>) -> Self {
+        pts.map_or_else(|| EdgeClock::Wall(Instant::now()), EdgeClock::Pts)
+    }
+
+    /// Time since `self`, measured like `now`.
+    fn since(&self, now: &EdgeClock) -> Duration {
+        match (self, now) {
+            (EdgeClock::Pts(a), EdgeClock::Pts(b)) => {
+                Duration::from_nanos(b.nseconds().saturating_sub(a.nseconds()))
+            }
+            (EdgeClock::Wall(a), _) => a.elapsed(),
+            (EdgeClock::Pts(_), EdgeClock::Wall(_)) => Duration::ZERO,
+        }
+    }
 }
 
 /// What travels from the chain function to the source pad task, in stream order.
@@ -657,12 +695,14 @@ impl FernRegress {
         }
         *lock(&self.stream) = Some(Stream {
             path,
-            model,
             tracker,
             info: None,
             scratch: Vec::new(),
             frame: 0,
             refused: None,
+            depth_axis: model.cameras.depth_axis(),
+            edge: None,
+            model,
         });
         Ok(())
     }
@@ -895,7 +935,13 @@ impl FernRegress {
             res.confidence,
             res.tracking,
         );
+        let edge = Self::range_edge(st, &res.state, res.tracking, buffer.pts(), frame_no);
         drop(guard);
+        if let Some(msg) = edge {
+            gst::info!(CAT, imp = self, "{msg}");
+            let obj = self.obj();
+            let _ = obj.post_message(gst::message::Element::builder(msg).src(&*obj).build());
+        }
 
         self.frames.fetch_add(1, Ordering::Relaxed);
         self.track_ns.fetch_add(
@@ -932,6 +978,58 @@ impl FernRegress {
             common::copy_truth(buffer, o);
         }
         Ok(out)
+    }
+
+    /// Follows how long the pose has sat at the edge of the trained range; the
+    /// `fernregress-range-edge` structure to post when an episode passes `RANGE_EDGE_TIME`.
+    fn range_edge(
+        st: &mut Stream,
+        state: &FaceState,
+        tracking: bool,
+        pts: Option<gst::ClockTime>,
+        frame: u64,
+    ) -> Option<gst::Structure> {
+        let fraction = if tracking {
+            range_fraction(&state.pose(), &st.model.shake, st.depth_axis)
+        } else {
+            0.0
+        };
+        if fraction < RANGE_EDGE_CLEAR || !tracking {
+            st.edge = None;
+            return None;
+        }
+        if st.edge.is_none() && fraction < RANGE_EDGE {
+            return None;
+        }
+        let now = EdgeClock::now(pts);
+        let (since, posted) = st.edge.get_or_insert((now, false));
+        let held = since.since(&now);
+        if fraction < RANGE_EDGE || *posted || held < RANGE_EDGE_TIME {
+            return None;
+        }
+        *posted = true;
+        let (rx, ry, rz) = state.rotation.to_euler(glam::EulerRot::XYZ);
+        let t = state.translation;
+        Some(
+            gst::Structure::builder(RANGE_EDGE_MSG)
+                .field("frame", frame)
+                .field("fraction", f64::from(fraction))
+                .field("seconds", held.as_secs_f64())
+                .field(
+                    "rotation-deg",
+                    gst::Array::new([rx, ry, rz].map(|a| f64::from(a.to_degrees()))),
+                )
+                .field(
+                    "translation-mm",
+                    gst::Array::new([t.x, t.y, t.z].map(f64::from)),
+                )
+                .field(
+                    "advice",
+                    "the tracked head pose has sat at the edge of the trained range: run \
+                     `ferncap align` on neutral frames and retrain on the aligned camera rig",
+                )
+                .build(),
+        )
     }
 
     /// Hands a state to the source pad task, dropping the oldest waiting state or waiting for

@@ -25,6 +25,13 @@
 //! EOS, tags, gaps) travel through the same queue and keep their order with the states;
 //! flushes clear it and reset the tracker.
 //!
+//! When the tracked pose sits at the edge of the trained range (90 % of the model's rotation,
+//! lateral or depth shake range, [`range_fraction`]) for more than a second of stream time, an
+//! element message `fernregress-range-edge` is posted once (fields `frame`, `fraction`,
+//! `seconds`, `rotation-deg`, `translation-mm`, `advice`): the actor probably sits elsewhere
+//! in the helmet than the model was trained for, and `ferncap align` should be run again. The
+//! episode ends when the pose is back below 75 % or tracking is lost.
+//!
 //! LATENCY queries answer upstream's latency plus `processing-latency`, the per-frame budget.
 //! The `reset` action signal makes the next frame start again from neutral at identity.
 //!
@@ -34,6 +41,7 @@
 //!
 //! [`StateRecord`]: ferncap_core::state::StateRecord
 //! [`Tracker::track_frame`]: ferncap_core::track::Tracker::track_frame
+//! [`range_fraction`]: ferncap_core::align::range_fraction
 
 use gst::glib;
 use gst::prelude::*;

@@ -1,0 +1,865 @@
+//! The actor's head placement in the camera rig (alignment), from frames of a neutral face.
+//!
+//! A regressor is trained around a nominal head placement (the rig transform T = identity)
+//! within a shake range (by default ±3°, ±4 mm lateral, ±8 mm depth). A real actor in a real
+//! helmet sits wherever the helmet puts them. [`align`] finds the head pose P (head → camera
+//! rig: a head point x is at `R x + t`, mm) that best explains a few seconds of neutral face,
+//! and [`aligned_rig`] moves the camera rig so that P becomes its identity: each camera's
+//! rig → camera transform becomes `E_c ∘ P`, so training on the aligned rig centres its shake
+//! range on where the head really is.
+//!
+//! The method is analysis by synthesis with the renderer in the loop:
+//!
+//! 1. The frames are averaged (noise falls with their number) and reduced, in floating point,
+//!    to a box pyramid ([`crate::imgproc`]'s geometry: a full-resolution pixel p lies at
+//!    `(p + 0.5) / 2^L − 0.5` at level L).
+//! 2. The neutral rig is rendered through cameras scaled to level L − `supersample` and box
+//!    reduced to level L, so that a sub-pixel change of pose changes the image smoothly. The
+//!    comparison is, per view, the normalised cross-correlation (NCC) between render and
+//!    observation over the pixels the face fully covers in the render, so an unknown exposure,
+//!    gain or black level does not matter and the background is never compared.
+//! 3. A coarse search at the top level: a grid over translation, then a pattern search over
+//!    all six parameters with halving steps.
+//! 4. Levenberg–Marquardt on the normalised residuals at each finer level, with central
+//!    finite differences (the render is not differentiated) and the mask fixed per iteration.
+//!
+//! Parameters are a rotation about the face centre c (the neutral sample region's centroid)
+//! and the displacement of that centre: `x ↦ R (x − c) + c + d`, so that rotation and
+//! translation are nearly uncorrelated; the result is returned as the rig transform
+//! (R, d + c − R c). The residual reported per view is the RMS difference in 8-bit levels
+//! between the observation and the render after a least-squares gain and offset.
+
+use glam::{EulerRot, Mat3, Quat, Vec3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Camera, CameraRig, Pose};
+use crate::regress::ShakeRange;
+use crate::render::{Lighting, RenderSettings, Renderer, Sensor};
+use crate::rig::{DeformedMesh, Rig};
+use crate::{Error, Result};
+
+/// Alignment settings; the defaults suit 1280×720 helmet cameras at about 200 mm.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AlignSettings {
+    /// Pyramid level of the coarse search and the first refinement.
+    pub coarse_level: u32,
+    /// Finest pyramid level refined (the result's precision).
+    pub fine_level: u32,
+    /// Renders are made this many levels finer than compared (2: 4×4 supersampling).
+    pub supersample: u32,
+    /// Translation grid of the coarse search: ± this many mm (in steps of `grid_step_mm`).
+    pub search_translation_mm: f32,
+    pub grid_step_mm: f32,
+    /// Largest rotation step of the pattern search, degrees.
+    pub search_rotation_deg: f32,
+    /// Levenberg–Marquardt iterations per level, at most.
+    pub iterations: usize,
+    /// At most this many frames are averaged (evenly spaced).
+    pub max_frames: usize,
+}
+
+impl Default for AlignSettings {
+    fn default() -> Self {
+        AlignSettings {
+            coarse_level: 4,
+            fine_level: 2,
+            supersample: 2,
+            search_translation_mm: 12.0,
+            grid_step_mm: 4.0,
+            search_rotation_deg: 6.0,
+            iterations: 12,
+            max_frames: 120,
+        }
+    }
+}
+
+impl AlignSettings {
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: &str| Err(Error::invalid("align settings", m.to_string()));
+        if self.fine_level > self.coarse_level || self.coarse_level > 6 {
+            return bad("levels must satisfy fine ≤ coarse ≤ 6");
+        }
+        if self.supersample > 3 {
+            return bad("supersample must be ≤ 3");
+        }
+        if !(self.search_translation_mm >= 0.0
+            && self.grid_step_mm > 0.0
+            && self.search_rotation_deg > 0.0)
+        {
+            return bad("search ranges must be positive");
+        }
+        if self.search_translation_mm / self.grid_step_mm > 10.0 {
+            return bad("the translation grid has more than 21 steps per axis");
+        }
+        if self.max_frames == 0 {
+            return bad("max_frames must be ≥ 1");
+        }
+        Ok(())
+    }
+}
+
+/// What [`align`] found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AlignReport {
+    /// The head pose in the camera rig (the rig transform): quaternion (x, y, z, w).
+    pub rotation: [f32; 4],
+    /// Its rotation as XYZ Euler angles, degrees (as `ferncap render --rotation-deg` takes).
+    pub rotation_deg: [f32; 3],
+    /// Its translation, mm.
+    pub translation_mm: [f32; 3],
+    /// Rotation angle from the nominal placement, degrees.
+    pub angle_deg: f32,
+    /// Displacement of the face centre from its nominal place, mm.
+    pub face_offset_mm: f32,
+    /// Per view at the finest level: NCC between render and observation (1 = identical).
+    pub ncc: Vec<f32>,
+    /// Per view: RMS residual in 8-bit levels after a least-squares gain and offset.
+    pub residual_dn: Vec<f32>,
+    /// Frames averaged.
+    pub frames: usize,
+    /// Renders made.
+    pub renders: usize,
+}
+
+impl AlignReport {
+    /// The pose found (head → rig).
+    pub fn pose(&self) -> Pose {
+        Pose::from_quat(
+            Quat::from_array(self.rotation).normalize(),
+            Vec3::from_array(self.translation_mm),
+        )
+    }
+
+    /// Where the pose sits in a trained range (1 = at its edge): see [`range_fraction`].
+    pub fn range_fraction(&self, shake: &ShakeRange, depth_axis: Vec3) -> f32 {
+        range_fraction(&self.pose(), shake, depth_axis)
+    }
+}
+
+/// Where a head pose (the rig transform) sits in a trained range: the largest of |Euler angle
+/// about each axis| over the rotation range, and the translation's components along the two
+/// lateral axes and the depth axis over theirs. Training samples each of these uniformly
+/// within its range ([`crate::dataset::design::Design::sample_transform`]), so this is 1 at
+/// the edge of what the regressor saw.
+pub fn range_fraction(pose: &Pose, shake: &ShakeRange, depth_axis: Vec3) -> f32 {
+    let q = Quat::from_mat3(&pose.rotation);
+    let (a, b, c) = q.to_euler(EulerRot::XYZ);
+    let rot = a.abs().max(b.abs()).max(c.abs()).to_degrees() / shake.rotation_deg.max(0.1);
+    let t = pose.translation;
+    let (e1, e2) = depth_axis.any_orthonormal_pair();
+    let lateral = t.dot(e1).abs().max(t.dot(e2).abs());
+    rot.max(lateral / shake.lateral_mm.max(0.1))
+        .max(t.dot(depth_axis).abs() / shake.depth_mm.max(0.1))
+}
+
+/// The camera rig moved so that `pose` (the head's pose in `cams`) is its nominal placement:
+/// every camera's rig → camera transform becomes `E_c ∘ pose`.
+pub fn aligned_rig(cams: &CameraRig, pose: &Pose) -> CameraRig {
+    CameraRig {
+        name: format!("{}-aligned", cams.name),
+        cameras: cams
+            .cameras
+            .iter()
+            .map(|c| Camera {
+                pose: c.pose.compose(pose),
+                ..c.clone()
+            })
+            .collect(),
+    }
+}
+
+/// The head pose in `from` that `to`'s nominal placement corresponds to, when `to` is `from`
+/// moved by [`aligned_rig`] (`E_to = E_from ∘ A` for every camera). Errors when the rigs
+/// differ in anything but such a common move (more than 0.01 mm or 0.01°).
+pub fn rig_offset(from: &CameraRig, to: &CameraRig) -> Result<Pose> {
+    if from.len() != to.len() || from.is_empty() {
+        return Err(Error::camera(
+            &to.name,
+            format!(
+                "has {} cameras, {} has {}: not an aligned copy",
+                to.len(),
+                from.name,
+                from.len()
+            ),
+        ));
+    }
+    let first = from.cameras[0].pose.inverse().compose(&to.cameras[0].pose);
+    for (a, b) in from.cameras.iter().zip(&to.cameras) {
+        let o = a.pose.inverse().compose(&b.pose);
+        let dr = Quat::from_mat3(&o.rotation).angle_between(Quat::from_mat3(&first.rotation));
+        let dt = (o.translation - first.translation).length();
+        if dr.to_degrees() > 0.01 || dt > 0.01 || a.intrinsics != b.intrinsics {
+            return Err(Error::camera(
+                &to.name,
+                format!(
+                    "camera {:?} is not camera {:?} of {} moved with the others",
+                    b.name, a.name, from.name
+                ),
+            ));
+        }
+    }
+    Ok(first)
+}
+
+/// One view at one pyramid level, floating point.
+#[derive(Clone, Debug, Default)]
+struct Plane {
+    w: usize,
+    h: usize,
+    data: Vec<f32>,
+}
+
+impl Plane {
+    /// 2×2 box average (odd trailing row/column dropped, as [`crate::imgproc::half`]).
+    fn half(&self) -> Plane {
+        let (w, h) = ((self.w / 2).max(1), (self.h / 2).max(1));
+        if self.w < 2 || self.h < 2 {
+            return self.clone();
+        }
+        let mut data = vec![0.0; w * h];
+        for (y, row) in data.chunks_mut(w).enumerate() {
+            let r0 = &self.data[2 * y * self.w..];
+            let r1 = &self.data[(2 * y + 1) * self.w..];
+            for (x, o) in row.iter_mut().enumerate() {
+                *o = 0.25 * (r0[2 * x] + r0[2 * x + 1] + r1[2 * x] + r1[2 * x + 1]);
+            }
+        }
+        Plane { w, h, data }
+    }
+
+    fn down(mut self, levels: u32) -> Plane {
+        for _ in 0..levels {
+            self = self.half();
+        }
+        self
+    }
+}
+
+/// A camera at pyramid level `level` (same lens, pixels 2^level times larger).
+fn level_camera(c: &Camera, level: u32) -> Camera {
+    let s = (1u32 << level) as f32;
+    let mut k = c.intrinsics;
+    let (mut w, mut h) = (k.width, k.height);
+    for _ in 0..level {
+        w = (w / 2).max(1);
+        h = (h / 2).max(1);
+    }
+    k.width = w;
+    k.height = h;
+    k.fx /= s;
+    k.fy /= s;
+    k.cx = (k.cx + 0.5) / s - 0.5;
+    k.cy = (k.cy + 0.5) / s - 0.5;
+    Camera {
+        intrinsics: k,
+        ..c.clone()
+    }
+}
+
+/// The optimisation variables: rotation about the face centre and its displacement.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Params {
+    rotation: Quat,
+    /// Displacement of the face centre, mm.
+    offset: Vec3,
+}
+
+impl Params {
+    fn pose(&self, c: Vec3) -> Pose {
+        let r = Mat3::from_quat(self.rotation);
+        Pose::new(r, self.offset + c - r * c)
+    }
+
+    /// Applies a step: `d[0..3]` a rotation vector in degrees (rig frame), `d[3..6]` mm.
+    fn step(&self, d: &[f64; 6]) -> Params {
+        let w = Vec3::new(d[0] as f32, d[1] as f32, d[2] as f32) * (std::f32::consts::PI / 180.0);
+        Params {
+            rotation: (Quat::from_scaled_axis(w) * self.rotation).normalize(),
+            offset: self.offset + Vec3::new(d[3] as f32, d[4] as f32, d[5] as f32),
+        }
+    }
+}
+
+/// Renders the neutral rig at poses and compares it with the observation, at one level.
+struct Level<'a> {
+    rig: &'a Rig,
+    mesh: &'a DeformedMesh,
+    lighting: &'a Lighting,
+    settings: RenderSettings,
+    /// Cameras at the render level.
+    cams: CameraRig,
+    supersample: u32,
+    observed: Vec<Plane>,
+    face_center: Vec3,
+}
+
+/// A render reduced to the comparison level, with its full-coverage mask.
+struct Rendered {
+    views: Vec<Plane>,
+    masks: Vec<Vec<bool>>,
+}
+
+impl Level<'_> {
+    fn render(&self, p: &Params, renderer: &mut Renderer, buf: &mut Vec<u8>) -> Rendered {
+        let (w, h) = self.cams.view_size();
+        let n = (w * h) as usize;
+        buf.resize(n * self.cams.len(), 0);
+        renderer.render(
+            self.rig,
+            self.mesh,
+            &p.pose(self.face_center),
+            &self.cams,
+            self.lighting,
+            &self.settings,
+            0,
+            buf,
+        );
+        let mut views = Vec::with_capacity(self.cams.len());
+        let mut masks = Vec::with_capacity(self.cams.len());
+        for (c, view) in renderer.views().iter().enumerate() {
+            let img = Plane {
+                w: w as usize,
+                h: h as usize,
+                data: buf[c * n..(c + 1) * n].iter().map(|&v| v as f32).collect(),
+            };
+            let cov = Plane {
+                w: w as usize,
+                h: h as usize,
+                data: view
+                    .depth()
+                    .iter()
+                    .map(|&d| if d > 0.0 { 1.0 } else { 0.0 })
+                    .collect(),
+            };
+            views.push(img.down(self.supersample));
+            masks.push(
+                cov.down(self.supersample)
+                    .data
+                    .iter()
+                    .map(|&v| v > 0.999)
+                    .collect(),
+            );
+        }
+        Rendered { views, masks }
+    }
+
+    /// Normalised residuals (observation − render, each zero-mean, unit-variance over the
+    /// mask, divided by √count) of every view, concatenated; Σ r² = Σ_views 2 (1 − NCC).
+    /// `None` when a view has too few masked pixels or no contrast.
+    fn residuals(&self, r: &Rendered, masks: &[Vec<bool>], out: &mut Vec<f64>) -> Option<()> {
+        out.clear();
+        for ((s, o), m) in r.views.iter().zip(&self.observed).zip(masks) {
+            let mm = moments(s, o, m)?;
+            let (ss, so) = (mm.vs.sqrt(), mm.vo.sqrt());
+            let k = 1.0 / (mm.n as f64).sqrt();
+            for ((&a, &b), &keep) in s.data.iter().zip(&o.data).zip(m) {
+                if keep {
+                    out.push(k * ((b as f64 - mm.mo) / so - (a as f64 - mm.ms) / ss));
+                }
+            }
+        }
+        Some(())
+    }
+
+    /// Mean NCC over views, each over the render's own mask (the coarse search's score).
+    fn score(&self, r: &Rendered) -> f64 {
+        let mut total = 0.0;
+        for ((s, o), m) in r.views.iter().zip(&self.observed).zip(&r.masks) {
+            total += ncc(s, o, m).unwrap_or(-1.0);
+        }
+        total / r.views.len().max(1) as f64
+    }
+}
+
+/// Means and variances of a render s and an observation o over a mask.
+struct Moments {
+    ms: f64,
+    vs: f64,
+    mo: f64,
+    vo: f64,
+    n: usize,
+}
+
+/// [`Moments`] over the mask; `None` with fewer than 50 pixels or no contrast.
+fn moments(s: &Plane, o: &Plane, m: &[bool]) -> Option<Moments> {
+    let (mut n, mut ss, mut so, mut ss2, mut so2) = (0usize, 0.0, 0.0, 0.0, 0.0);
+    for ((&a, &b), &keep) in s.data.iter().zip(&o.data).zip(m) {
+        if keep {
+            let (a, b) = (a as f64, b as f64);
+            n += 1;
+            ss += a;
+            so += b;
+            ss2 += a * a;
+            so2 += b * b;
+        }
+    }
+    if n < 50 {
+        return None;
+    }
+    let nf = n as f64;
+    let (ms, mo) = (ss / nf, so / nf);
+    let (vs, vo) = (ss2 / nf - ms * ms, so2 / nf - mo * mo);
+    if !(vs > 1e-6 && vo > 1e-6) {
+        return None;
+    }
+    Some(Moments { ms, vs, mo, vo, n })
+}
+
+fn ncc(s: &Plane, o: &Plane, m: &[bool]) -> Option<f64> {
+    let mm = moments(s, o, m)?;
+    let mut c = 0.0;
+    for ((&a, &b), &keep) in s.data.iter().zip(&o.data).zip(m) {
+        if keep {
+            c += (a as f64 - mm.ms) * (b as f64 - mm.mo);
+        }
+    }
+    Some(c / mm.n as f64 / (mm.vs * mm.vo).sqrt())
+}
+
+/// RMS of observation − (gain · render + offset), least squares over the mask, in DN.
+fn residual_dn(s: &Plane, o: &Plane, m: &[bool]) -> Option<f32> {
+    let vo = moments(s, o, m)?.vo;
+    let r = ncc(s, o, m)?;
+    // the residual variance of the regression of o on s is vo (1 − r²)
+    Some((vo * (1.0 - r * r)).max(0.0).sqrt() as f32)
+}
+
+/// Mean of `frames` (stacked GRAY8, `views` views of `w × h`), per view, at full resolution.
+fn mean_views(frames: &[&[u8]], w: usize, h: usize, views: usize) -> Vec<Plane> {
+    let n = w * h;
+    (0..views)
+        .into_par_iter()
+        .map(|c| {
+            let mut acc = vec![0u32; n];
+            for f in frames {
+                for (a, &v) in acc.iter_mut().zip(&f[c * n..(c + 1) * n]) {
+                    *a += v as u32;
+                }
+            }
+            let k = 1.0 / frames.len() as f32;
+            Plane {
+                w,
+                h,
+                data: acc.iter().map(|&a| a as f32 * k).collect(),
+            }
+        })
+        .collect()
+}
+
+/// Solves the 6×6 system `a x = b` (Gaussian elimination with partial pivoting).
+#[allow(clippy::needless_range_loop)] // index form mirrors the elimination's algebra
+fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
+    for col in 0..6 {
+        let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[piv][col].abs() < 1e-12 {
+            return None;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        for row in col + 1..6 {
+            let f = a[row][col] / a[col][col];
+            for k in col..6 {
+                a[row][k] -= f * a[col][k];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; 6];
+    for row in (0..6).rev() {
+        let mut s = b[row];
+        for k in row + 1..6 {
+            s -= a[row][k] * x[k];
+        }
+        x[row] = s / a[row][row];
+    }
+    Some(x)
+}
+
+/// Estimates the head pose in `cams` from `frames` of a neutral face (stacked GRAY8 frames of
+/// the rig's views at full resolution), rendering `rig` under `lighting`. `start` is the
+/// initial guess (identity: the nominal placement).
+pub fn align(
+    rig: &Rig,
+    cams: &CameraRig,
+    frames: &[&[u8]],
+    lighting: &Lighting,
+    settings: &AlignSettings,
+    start: &Pose,
+) -> Result<AlignReport> {
+    settings.validate()?;
+    cams.validate()?;
+    let (w, h) = cams.view_size();
+    let (w, h, views) = (w as usize, h as usize, cams.len());
+    if frames.is_empty() {
+        return Err(Error::invalid("align", "no frames"));
+    }
+    for (i, f) in frames.iter().enumerate() {
+        if f.len() != w * h * views {
+            return Err(Error::invalid(
+                "align",
+                format!(
+                    "frame {i} has {} bytes; the camera rig {:?} needs {views} views of {w}×{h} ({} bytes)",
+                    f.len(),
+                    cams.name,
+                    w * h * views
+                ),
+            ));
+        }
+    }
+    let step = frames.len().div_ceil(settings.max_frames);
+    let used: Vec<&[u8]> = frames.iter().step_by(step).copied().collect();
+    let full = mean_views(&used, w, h, views);
+    let mesh = rig.deformed(&vec![0.0; rig.blendshape_count()]);
+    let face_center = rig.face_center();
+    let base = RenderSettings::default();
+    let make_level = |level: u32| -> Level<'_> {
+        let rl = level.saturating_sub(settings.supersample);
+        let scale = (1u32 << rl) as f32;
+        Level {
+            rig,
+            mesh: &mesh,
+            lighting,
+            settings: RenderSettings {
+                sensor: Sensor {
+                    noise: 0.0,
+                    blur: base.sensor.blur / scale,
+                    ..base.sensor
+                },
+                ..base
+            },
+            cams: CameraRig {
+                name: cams.name.clone(),
+                cameras: cams.cameras.iter().map(|c| level_camera(c, rl)).collect(),
+            },
+            supersample: level - rl,
+            observed: full.iter().map(|p| p.clone().down(level)).collect(),
+            face_center,
+        }
+    };
+    let start_r = Mat3::from_cols(
+        start.rotation.x_axis.normalize(),
+        start.rotation.y_axis.normalize(),
+        start.rotation.z_axis.normalize(),
+    );
+    let start_q = Quat::from_mat3(&start_r).normalize();
+    let mut p = Params {
+        rotation: start_q,
+        offset: start.apply(face_center) - face_center,
+    };
+    let mut renders = 0usize;
+    let mut renderer = Renderer::new();
+    let mut buf = Vec::new();
+
+    // 3. Coarse search at the top level.
+    let top = make_level(settings.coarse_level);
+    let mut eval = |lv: &Level<'_>, q: &Params, renders: &mut usize| -> f64 {
+        *renders += 1;
+        lv.score(&lv.render(q, &mut renderer, &mut buf))
+    };
+    let mut best = eval(&top, &p, &mut renders);
+    let k = (settings.search_translation_mm / settings.grid_step_mm).round() as i32;
+    let centre = p;
+    for i in -k..=k {
+        for j in -k..=k {
+            for l in -k..=k {
+                let d = [
+                    0.0,
+                    0.0,
+                    0.0,
+                    (i as f32 * settings.grid_step_mm) as f64,
+                    (j as f32 * settings.grid_step_mm) as f64,
+                    (l as f32 * settings.grid_step_mm) as f64,
+                ];
+                let q = centre.step(&d);
+                let s = eval(&top, &q, &mut renders);
+                if s > best {
+                    best = s;
+                    p = q;
+                }
+            }
+        }
+    }
+    let (mut sr, mut st) = (
+        settings.search_rotation_deg as f64,
+        (settings.grid_step_mm * 0.5) as f64,
+    );
+    let min_st = 0.25 * (1u32 << settings.coarse_level) as f64 / 4.0;
+    while sr >= 0.7 || st >= min_st {
+        let mut improved = false;
+        for axis in 0..6 {
+            for sign in [-1.0, 1.0] {
+                let mut d = [0.0; 6];
+                d[axis] = sign * if axis < 3 { sr } else { st };
+                let q = p.step(&d);
+                let s = eval(&top, &q, &mut renders);
+                if s > best {
+                    best = s;
+                    p = q;
+                    improved = true;
+                }
+            }
+        }
+        if !improved {
+            sr *= 0.5;
+            st *= 0.5;
+        }
+    }
+
+    // 4. Levenberg–Marquardt, coarse to fine.
+    let mut r0 = Vec::new();
+    let mut r1 = Vec::new();
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); 6];
+    let mut last_level = None;
+    for level in (settings.fine_level..=settings.coarse_level).rev() {
+        let lv = make_level(level);
+        let scale = (1u32 << level) as f64 / 4.0;
+        // Central-difference steps: a quarter of a level-2 pixel at 200 mm ≈ 0.35 mm.
+        let (hr, ht) = (0.1 * scale, 0.15 * scale);
+        let mut lambda = 1e-3;
+        for _ in 0..settings.iterations {
+            renders += 1;
+            let base_render = lv.render(&p, &mut renderer, &mut buf);
+            let masks = base_render.masks.clone();
+            if lv.residuals(&base_render, &masks, &mut r0).is_none() {
+                return Err(Error::invalid(
+                    "align",
+                    "the face is not in view at the current pose: check the camera rig, or the \
+                     frames (a neutral face, lit)",
+                ));
+            }
+            let cost0: f64 = r0.iter().map(|v| v * v).sum();
+            let mut ok = true;
+            for (axis, col) in cols.iter_mut().enumerate() {
+                let h = if axis < 3 { hr } else { ht };
+                let mut d = [0.0; 6];
+                d[axis] = h;
+                renders += 2;
+                let plus = lv.render(&p.step(&d), &mut renderer, &mut buf);
+                d[axis] = -h;
+                let minus = lv.render(&p.step(&d), &mut renderer, &mut buf);
+                if lv.residuals(&plus, &masks, &mut r1).is_none() {
+                    ok = false;
+                    break;
+                }
+                col.clear();
+                col.extend_from_slice(&r1);
+                if lv.residuals(&minus, &masks, &mut r1).is_none() {
+                    ok = false;
+                    break;
+                }
+                for (c, m) in col.iter_mut().zip(&r1) {
+                    *c = (*c - m) / (2.0 * h);
+                }
+            }
+            if !ok {
+                break;
+            }
+            let mut jtj = [[0.0; 6]; 6];
+            let mut jtr = [0.0; 6];
+            for a in 0..6 {
+                for b in a..6 {
+                    let v: f64 = cols[a].iter().zip(&cols[b]).map(|(x, y)| x * y).sum();
+                    jtj[a][b] = v;
+                    jtj[b][a] = v;
+                }
+                jtr[a] = cols[a].iter().zip(&r0).map(|(x, y)| x * y).sum();
+            }
+            let mut accepted = false;
+            for _ in 0..6 {
+                let mut a = jtj;
+                for (i, row) in a.iter_mut().enumerate() {
+                    row[i] += lambda * jtj[i][i].max(1e-9);
+                }
+                let Some(d) = solve6(a, jtr.map(|v| -v)) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let q = p.step(&d);
+                renders += 1;
+                let rq = lv.render(&q, &mut renderer, &mut buf);
+                let cost = lv
+                    .residuals(&rq, &masks, &mut r1)
+                    .map(|_| r1.iter().map(|v| v * v).sum::<f64>());
+                if let Some(c) = cost
+                    && c < cost0
+                {
+                    p = q;
+                    lambda = (lambda / 3.0).max(1e-7);
+                    accepted = true;
+                    let small = d[..3].iter().all(|v| v.abs() < 0.005 * scale)
+                        && d[3..].iter().all(|v| v.abs() < 0.005 * scale);
+                    if small {
+                        lambda = -1.0; // converged
+                    }
+                    break;
+                }
+                lambda *= 4.0;
+            }
+            if !accepted || lambda < 0.0 {
+                break;
+            }
+        }
+        last_level = Some(lv);
+    }
+
+    // The result and how well it explains the frames.
+    let lv = last_level.unwrap_or(top);
+    renders += 1;
+    let fin = lv.render(&p, &mut renderer, &mut buf);
+    let mut nccs = Vec::with_capacity(views);
+    let mut dn = Vec::with_capacity(views);
+    for ((s, o), m) in fin.views.iter().zip(&lv.observed).zip(&fin.masks) {
+        nccs.push(ncc(s, o, m).unwrap_or(f64::NAN) as f32);
+        dn.push(residual_dn(s, o, m).unwrap_or(f32::NAN));
+    }
+    let pose = p.pose(face_center);
+    let q = p.rotation;
+    let (a, b, c) = q.to_euler(EulerRot::XYZ);
+    Ok(AlignReport {
+        rotation: q.to_array(),
+        rotation_deg: [a.to_degrees(), b.to_degrees(), c.to_degrees()],
+        translation_mm: pose.translation.to_array(),
+        angle_deg: q.angle_between(Quat::IDENTITY).to_degrees(),
+        face_offset_mm: p.offset.length(),
+        ncc: nccs,
+        residual_dn: dn,
+        frames: used.len(),
+        renders,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Intrinsics;
+
+    #[test]
+    fn level_cameras_follow_the_pyramid_geometry() {
+        let cams = CameraRig::load("helmet-wide", Vec3::new(0.0, 0.0, 90.0)).unwrap();
+        let c = &cams.cameras[0];
+        let l2 = level_camera(c, 2);
+        assert_eq!((l2.intrinsics.width, l2.intrinsics.height), (320, 180));
+        // a point's level-2 pixel is its full-resolution pixel mapped by (p + 0.5) / 4 − 0.5
+        let x = Vec3::new(10.0, -20.0, 95.0);
+        let p0 = c.project(x).unwrap();
+        let p2 = l2.project(x).unwrap();
+        assert!(((p0.x + 0.5) / 4.0 - 0.5 - p2.x).abs() < 1e-3);
+        assert!(((p0.y + 0.5) / 4.0 - 0.5 - p2.y).abs() < 1e-3);
+        let k = Intrinsics::pinhole(1279, 719, 500.0);
+        let odd = level_camera(
+            &Camera {
+                intrinsics: k,
+                ..c.clone()
+            },
+            1,
+        );
+        assert_eq!((odd.intrinsics.width, odd.intrinsics.height), (639, 359));
+    }
+
+    #[test]
+    fn aligned_rigs_and_offsets_round_trip() {
+        let cams = CameraRig::load("helmet-wide", Vec3::new(0.0, 0.0, 90.0)).unwrap();
+        let p = Pose::from_quat(
+            Quat::from_euler(EulerRot::XYZ, 0.05, -0.08, 0.02),
+            Vec3::new(3.0, -7.0, 5.0),
+        );
+        let a = aligned_rig(&cams, &p);
+        a.validate().unwrap();
+        // the head at p in the nominal rig is the head at identity in the aligned one
+        let x = Vec3::new(12.0, 30.0, 100.0);
+        let seen = cams.cameras[1].project(p.apply(x)).unwrap();
+        let seen_aligned = a.cameras[1].project(x).unwrap();
+        assert!((seen - seen_aligned).length() < 1e-3);
+        let back = rig_offset(&cams, &a).unwrap();
+        assert!((back.translation - p.translation).length() < 1e-3);
+        assert!((back.rotation - p.rotation).abs_diff_eq(Mat3::ZERO, 1e-5));
+        // a rig that is not a common move of the other is refused
+        let mut bent = a.clone();
+        bent.cameras[1].pose.translation.x += 1.0;
+        assert!(rig_offset(&cams, &bent).is_err());
+    }
+
+    #[test]
+    fn range_fraction_is_one_at_the_edge() {
+        let sh = ShakeRange {
+            rotation_deg: 3.0,
+            lateral_mm: 4.0,
+            depth_mm: 8.0,
+        };
+        let z = Vec3::NEG_Z;
+        let at = |q: Quat, t: Vec3| range_fraction(&Pose::from_quat(q, t), &sh, z);
+        assert!(at(Quat::IDENTITY, Vec3::ZERO) < 1e-6);
+        assert!((at(Quat::from_rotation_y(3f32.to_radians()), Vec3::ZERO) - 1.0).abs() < 1e-3);
+        assert!((at(Quat::IDENTITY, Vec3::new(0.0, -4.0, 0.0)) - 1.0).abs() < 1e-5);
+        assert!((at(Quat::IDENTITY, Vec3::new(4.0, 0.0, 0.0)) - 1.0).abs() < 1e-5);
+        assert!((at(Quat::IDENTITY, Vec3::new(0.0, 0.0, 8.0)) - 1.0).abs() < 1e-5);
+        assert!((at(Quat::IDENTITY, Vec3::new(2.0, 0.0, 4.0)) - 0.5).abs() < 1e-5);
+    }
+}
+
+#[cfg(test)]
+mod recovery {
+    use super::*;
+
+    /// A low-resolution helmet (320×180 views) and the default actor, with the head 10 mm
+    /// and 6° off nominal: beyond the ±3°, ±4 mm lateral range a regressor is trained in.
+    #[test]
+    fn recovers_an_offset_head_from_neutral_frames() {
+        let rig = Rig::default_actor();
+        let full = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
+        let cams = CameraRig {
+            name: "small".into(),
+            cameras: full.cameras.iter().map(|c| level_camera(c, 2)).collect(),
+        };
+        let truth = Pose::from_quat(
+            Quat::from_euler(
+                EulerRot::XYZ,
+                4f32.to_radians(),
+                -3.5f32.to_radians(),
+                2.5f32.to_radians(),
+            ),
+            Vec3::new(6.0, -5.0, 6.0),
+        );
+        let light = Lighting::load("studio").unwrap();
+        let mesh = rig.deformed(&vec![0.0; rig.blendshape_count()]);
+        let settings = RenderSettings {
+            sensor: Sensor {
+                blur: 0.3,
+                ..Sensor::default()
+            },
+            ..RenderSettings::default()
+        };
+        let (w, h) = cams.view_size();
+        let mut r = Renderer::new();
+        let frames: Vec<Vec<u8>> = (0..3)
+            .map(|seed| {
+                let mut f = vec![0u8; (w * h) as usize * cams.len()];
+                r.render(&rig, &mesh, &truth, &cams, &light, &settings, seed, &mut f);
+                f
+            })
+            .collect();
+        let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
+        let s = AlignSettings {
+            coarse_level: 2,
+            fine_level: 0,
+            supersample: 1,
+            ..AlignSettings::default()
+        };
+        let rep = align(&rig, &cams, &refs, &light, &s, &Pose::IDENTITY).unwrap();
+        let got = rep.pose();
+        let dr = Quat::from_mat3(&got.rotation)
+            .angle_between(Quat::from_mat3(&truth.rotation))
+            .to_degrees();
+        let dt = (got.translation - truth.translation).length();
+        eprintln!("recovered within {dr:.3}° and {dt:.3} mm: {rep:?}");
+        assert!(
+            dr < 0.5 && dt < 1.0,
+            "rotation error {dr}°, translation error {dt} mm: {rep:?}"
+        );
+        assert!(rep.ncc.iter().all(|&c| c > 0.99), "{:?}", rep.ncc);
+        // and a wrong frame size is refused with the sizes
+        let e = align(&rig, &cams, &[&frames[0][1..]], &light, &s, &Pose::IDENTITY).unwrap_err();
+        assert!(e.to_string().contains("320×180"), "{e}");
+    }
+}
