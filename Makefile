@@ -6,10 +6,11 @@ RELEASE    := target/release
 PLUGIN_DIR ?= $(HOME)/.local/share/gstreamer-1.0/plugins
 BIN_DIR    ?= $(HOME)/.local/bin
 
-# Debian packages the build, the tests and the demo need.
+# Debian packages the build, the tests and the demo need. libclang-dev: the v4l crate
+# (`ferncap cameras`) generates its V4L2 bindings with bindgen at build time.
 DEB_PACKAGES := pkg-config libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev \
 	gstreamer1.0-tools gstreamer1.0-plugins-base gstreamer1.0-plugins-good \
-	gstreamer1.0-libav fonts-dejavu-core python3 python3-venv
+	gstreamer1.0-libav fonts-dejavu-core python3 python3-venv libclang-dev
 
 .PHONY: all deps build test demo install lint bench clean
 
@@ -48,7 +49,7 @@ lint:
 	$(CARGO) clippy -j$(JOBS) --all-targets -- -D warnings
 
 bench: build
-	$(CARGO) bench -j$(JOBS) -p ferncap-core
+	$(CARGO) bench -j$(JOBS) -p ferncap-core -p ferncap-retarget
 
 clean:
 	$(CARGO) clean

@@ -40,6 +40,8 @@ enum Command {
     /// Find the actor's head placement in the camera rig from neutral frames; write the
     /// aligned camera rig.
     Align(cmd::align::AlignArgs),
+    /// List the V4L2 cameras, lock their exposure, write a stage launch line for them.
+    Cameras(cmd::cameras::CamerasArgs),
 }
 
 fn main() -> ExitCode {
@@ -54,6 +56,7 @@ fn main() -> ExitCode {
         Command::Run(a) => cmd::run::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Align(a) => cmd::align::run(a),
+        Command::Cameras(a) => cmd::cameras::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,6 +2,7 @@
 
 pub mod align;
 pub mod bench;
+pub mod cameras;
 pub mod demo;
 pub mod eval;
 pub mod experiment;
