@@ -17,7 +17,9 @@
 //!    reduced to level L, so that a sub-pixel change of pose changes the image smoothly. The
 //!    comparison is, per view, the normalised cross-correlation (NCC) between render and
 //!    observation over the pixels the face fully covers in the render, so an unknown exposure,
-//!    gain or black level does not matter and the background is never compared.
+//!    gain or black level does not matter and the background is never compared. Both images
+//!    are high-passed first (minus a 7×7 box blur), so that slow shading differences, from a
+//!    stage light placed elsewhere than the renders', weigh less than the face's features.
 //! 3. A coarse search at the top level: a grid over translation, then a pattern search over
 //!    all six parameters with halving steps.
 //! 4. Levenberg–Marquardt on the normalised residuals at each finer level, with central
@@ -27,7 +29,8 @@
 //! and the displacement of that centre: `x ↦ R (x − c) + c + d`, so that rotation and
 //! translation are nearly uncorrelated; the result is returned as the rig transform
 //! (R, d + c − R c). The residual reported per view is the RMS difference in 8-bit levels
-//! between the observation and the render after a least-squares gain and offset.
+//! between the observation and the render (not high-passed) after a least-squares gain and
+//! offset.
 
 use glam::{EulerRot, Mat3, Quat, Vec3};
 use rayon::prelude::*;
@@ -57,6 +60,11 @@ pub struct AlignSettings {
     pub iterations: usize,
     /// At most this many frames are averaged (evenly spaced).
     pub max_frames: usize,
+    /// Radius (pixels at the compared level) of the box blur subtracted from render and
+    /// observation before comparing them, so that slow shading differences (a light from
+    /// elsewhere than the renders') weigh less than the face's features; 0 compares the
+    /// images as they are.
+    pub highpass_px: u32,
 }
 
 impl Default for AlignSettings {
@@ -70,6 +78,7 @@ impl Default for AlignSettings {
             search_rotation_deg: 6.0,
             iterations: 12,
             max_frames: 120,
+            highpass_px: 3,
         }
     }
 }
@@ -187,9 +196,13 @@ pub fn rig_offset(from: &CameraRig, to: &CameraRig) -> Result<Pose> {
     let first = from.cameras[0].pose.inverse().compose(&to.cameras[0].pose);
     for (a, b) in from.cameras.iter().zip(&to.cameras) {
         let o = a.pose.inverse().compose(&b.pose);
-        let dr = Quat::from_mat3(&o.rotation).angle_between(Quat::from_mat3(&first.rotation));
+        // Matrix entries, not a quaternion angle: acos near 1 in f32 cannot resolve 0.01°.
+        let dr = (o.rotation - first.rotation)
+            .to_cols_array()
+            .iter()
+            .fold(0.0f32, |m, v| m.max(v.abs()));
         let dt = (o.translation - first.translation).length();
-        if dr.to_degrees() > 0.01 || dt > 0.01 || a.intrinsics != b.intrinsics {
+        if dr > 0.01f32.to_radians() || dt > 0.01 || a.intrinsics != b.intrinsics {
             return Err(Error::camera(
                 &to.name,
                 format!(
@@ -233,6 +246,36 @@ impl Plane {
             self = self.half();
         }
         self
+    }
+
+    /// The plane minus its (2r + 1)² box blur (edges clamped); itself for r = 0.
+    fn highpass(self, r: u32) -> Plane {
+        if r == 0 {
+            return self;
+        }
+        let (w, h, r) = (self.w, self.h, r as isize);
+        let blur_1d = |src: &[f32], n: usize, stride: usize, count: usize, step: usize| {
+            let mut out = vec![0.0; src.len()];
+            for k in 0..count {
+                let base = k * step;
+                for i in 0..n as isize {
+                    let mut acc = 0.0;
+                    for d in -r..=r {
+                        let j = (i + d).clamp(0, n as isize - 1) as usize;
+                        acc += src[base + j * stride];
+                    }
+                    out[base + i as usize * stride] = acc / (2 * r + 1) as f32;
+                }
+            }
+            out
+        };
+        let rows = blur_1d(&self.data, w, 1, h, w);
+        let blur = blur_1d(&rows, h, w, w, 1);
+        Plane {
+            w,
+            h,
+            data: self.data.iter().zip(&blur).map(|(a, b)| a - b).collect(),
+        }
     }
 }
 
@@ -290,6 +333,7 @@ struct Level<'a> {
     /// Cameras at the render level.
     cams: CameraRig,
     supersample: u32,
+    highpass: u32,
     observed: Vec<Plane>,
     face_center: Vec3,
 }
@@ -332,7 +376,7 @@ impl Level<'_> {
                     .map(|&d| if d > 0.0 { 1.0 } else { 0.0 })
                     .collect(),
             };
-            views.push(img.down(self.supersample));
+            views.push(img.down(self.supersample).highpass(self.highpass));
             masks.push(
                 cov.down(self.supersample)
                     .data
@@ -513,7 +557,7 @@ pub fn align(
     let mesh = rig.deformed(&vec![0.0; rig.blendshape_count()]);
     let face_center = rig.face_center();
     let base = RenderSettings::default();
-    let make_level = |level: u32| -> Level<'_> {
+    let make_level = |level: u32, highpass: u32| -> Level<'_> {
         let rl = level.saturating_sub(settings.supersample);
         let scale = (1u32 << rl) as f32;
         Level {
@@ -533,7 +577,11 @@ pub fn align(
                 cameras: cams.cameras.iter().map(|c| level_camera(c, rl)).collect(),
             },
             supersample: level - rl,
-            observed: full.iter().map(|p| p.clone().down(level)).collect(),
+            highpass,
+            observed: full
+                .iter()
+                .map(|p| p.clone().down(level).highpass(highpass))
+                .collect(),
             face_center,
         }
     };
@@ -552,7 +600,7 @@ pub fn align(
     let mut buf = Vec::new();
 
     // 3. Coarse search at the top level.
-    let top = make_level(settings.coarse_level);
+    let top = make_level(settings.coarse_level, settings.highpass_px);
     let mut eval = |lv: &Level<'_>, q: &Params, renders: &mut usize| -> f64 {
         *renders += 1;
         lv.score(&lv.render(q, &mut renderer, &mut buf))
@@ -610,9 +658,8 @@ pub fn align(
     let mut r0 = Vec::new();
     let mut r1 = Vec::new();
     let mut cols: Vec<Vec<f64>> = vec![Vec::new(); 6];
-    let mut last_level = None;
     for level in (settings.fine_level..=settings.coarse_level).rev() {
-        let lv = make_level(level);
+        let lv = make_level(level, settings.highpass_px);
         let scale = (1u32 << level) as f64 / 4.0;
         // Central-difference steps: a quarter of a level-2 pixel at 200 mm ≈ 0.35 mm.
         let (hr, ht) = (0.1 * scale, 0.15 * scale);
@@ -700,11 +747,11 @@ pub fn align(
                 break;
             }
         }
-        last_level = Some(lv);
     }
 
-    // The result and how well it explains the frames.
-    let lv = last_level.unwrap_or(top);
+    // The result and how well it explains the frames (the images as they are, at the finest
+    // level).
+    let lv = make_level(settings.fine_level, 0);
     renders += 1;
     let fin = lv.render(&p, &mut renderer, &mut buf);
     let mut nccs = Vec::with_capacity(views);
@@ -858,6 +905,21 @@ mod recovery {
             "rotation error {dr}°, translation error {dt} mm: {rep:?}"
         );
         assert!(rep.ncc.iter().all(|&c| c > 0.99), "{:?}", rep.ncc);
+        // frames lit from the side, the renders from the front: the high-pass keeps the pose
+        let side = Lighting::load("side-left").unwrap();
+        let mut f = vec![0u8; (w * h) as usize * cams.len()];
+        r.render(&rig, &mesh, &truth, &cams, &side, &settings, 9, &mut f);
+        let rep = align(&rig, &cams, &[&f], &light, &s, &Pose::IDENTITY).unwrap();
+        let got = rep.pose();
+        let dr = Quat::from_mat3(&got.rotation)
+            .angle_between(Quat::from_mat3(&truth.rotation))
+            .to_degrees();
+        let dt = (got.translation - truth.translation).length();
+        eprintln!(
+            "side light: recovered within {dr:.3}° and {dt:.3} mm, NCC {:?}",
+            rep.ncc
+        );
+        assert!(dr < 1.0 && dt < 2.0, "side light: {dr}°, {dt} mm");
         // and a wrong frame size is refused with the sizes
         let e = align(&rig, &cams, &[&frames[0][1..]], &light, &s, &Pose::IDENTITY).unwrap_err();
         assert!(e.to_string().contains("320×180"), "{e}");

@@ -53,6 +53,10 @@ pub struct AlignArgs {
     /// Finest pyramid level refined (0 = full resolution; coarser is faster).
     #[arg(long, default_value_t = AlignSettings::default().fine_level)]
     fine_level: u32,
+    /// Radius of the high-pass (pixels at the compared level) applied before comparing, so
+    /// that the light of the renders matters less; 0 compares the images as they are.
+    #[arg(long, default_value_t = AlignSettings::default().highpass_px)]
+    highpass: u32,
     /// Pyramid level of the coarse search (4: 80×45 pixels for a 1280×720 view).
     #[arg(long, default_value_t = AlignSettings::default().coarse_level)]
     coarse_level: u32,
@@ -233,6 +237,7 @@ pub fn run(a: AlignArgs) -> CliResult {
         max_frames: a.max_frames,
         fine_level: a.fine_level,
         coarse_level: a.coarse_level,
+        highpass_px: a.highpass,
         ..AlignSettings::default()
     };
     let t0 = Instant::now();

@@ -79,7 +79,8 @@ struct StageArgs {
     /// every camera must deliver.
     #[arg(long)]
     calibration: String,
-    /// The shared frame rate (default: the highest every camera offers).
+    /// The shared frame rate (default: of the rates every camera offers, the one needing the
+    /// least conversion to GRAY8, then the highest).
     #[arg(long)]
     fps: Option<f64>,
     /// A saved setup whose controls go into v4l2src extra-controls (default: auto modes off
