@@ -44,6 +44,11 @@ enum Command {
     Export(cmd::export::ExportArgs),
     /// Read a Live Link Face CSV into a take.
     ImportCsv(cmd::export::ImportCsvArgs),
+    /// Find the actor's head placement in the camera rig from neutral frames; write the
+    /// aligned camera rig.
+    Align(cmd::align::AlignArgs),
+    /// List the V4L2 cameras, lock their exposure, write a stage launch line for them.
+    Cameras(cmd::cameras::CamerasArgs),
 }
 
 fn main() -> ExitCode {
@@ -60,6 +65,8 @@ fn main() -> ExitCode {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Export(a) => cmd::export::run(a),
         Command::ImportCsv(a) => cmd::export::import_csv(a),
+        Command::Align(a) => cmd::align::run(a),
+        Command::Cameras(a) => cmd::cameras::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -13,6 +13,7 @@ mod fernregress;
 mod ferntrain;
 mod multicamsync;
 mod oscsink;
+mod retarget;
 mod rigrender;
 mod takesrc;
 mod timecode;
@@ -29,6 +30,7 @@ fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     facefilter::register(plugin)?;
     takesrc::register(plugin)?;
     faceoverlay::register(plugin)?;
+    retarget::register(plugin)?;
     Ok(())
 }
 

@@ -14,7 +14,7 @@ use ferncap_core::state::{FaceState, StateRecord};
 use ferncap_tests::*;
 use gst::prelude::*;
 
-const ELEMENTS: [&str; 9] = [
+const ELEMENTS: [&str; 10] = [
     "multicamsync",
     "undistort",
     "fernregress",
@@ -24,6 +24,7 @@ const ELEMENTS: [&str; 9] = [
     "ferntrain",
     "takesrc",
     "faceoverlay",
+    "retarget",
 ];
 
 #[test]

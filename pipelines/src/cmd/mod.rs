@@ -1,6 +1,8 @@
 //! Subcommands.
 
+pub mod align;
 pub mod bench;
+pub mod cameras;
 pub mod demo;
 pub mod eval;
 pub mod experiment;
