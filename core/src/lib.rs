@@ -16,6 +16,7 @@ pub mod experiment;
 pub mod export;
 pub mod filter;
 pub mod imgproc;
+pub mod loss;
 pub mod mapping;
 pub mod preview;
 pub mod regress;

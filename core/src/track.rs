@@ -93,6 +93,10 @@ pub struct TrackResult {
     pub tracking: bool,
     /// Spread of the regressions, mm.
     pub spread_mm: f32,
+    /// The appearance check's score ([`crate::regress::check`]): the lowest per-camera
+    /// correlation, in [−1, 1], of what the cameras show at the tracked state with the
+    /// training template of the nearest training expression.
+    pub appearance: f32,
 }
 
 /// The online tracker. Buffers are allocated once; a frame allocates nothing in the steady
@@ -122,6 +126,11 @@ pub struct Tracker {
     seeds: SeedTables,
     /// Blendshapes the model lists as unobserved: held at 0 in every seed and in the output.
     unobserved: Vec<usize>,
+    /// The cameras the appearance check projects through (pinhole for undistorted input),
+    /// and its scratch: deformed points and samples.
+    check_cams: Vec<crate::camera::Camera>,
+    check_pos: Vec<f32>,
+    check_g: Vec<f32>,
 }
 
 /// Precomputed sparse-point tables that make seeding and the spread cheap per frame.
@@ -203,9 +212,10 @@ impl Tracker {
         if settings.le + settings.lt == 0 {
             return Err(Error::invalid("tracking", "le + lT must be at least 1"));
         }
+        let mut check_cams = model.cameras.cameras.clone();
         let fast = if settings.undistorted_input {
             let mut pinhole = (*model).clone();
-            for c in &mut pinhole.cameras.cameras {
+            for c in pinhole.cameras.cameras.iter_mut().chain(&mut check_cams) {
                 c.intrinsics.distortion = [0.0; 5];
             }
             FastModel::new(&pinhole)
@@ -230,6 +240,7 @@ impl Tracker {
                 confidence: 0.0,
                 tracking: false,
                 spread_mm: 0.0,
+                appearance: 0.0,
             },
             views: Views::default(),
             pyr_scratch: Vec::new(),
@@ -242,6 +253,9 @@ impl Tracker {
             unobserved: (0..model.blendshapes.len())
                 .filter(|&j| !model.observed(j))
                 .collect(),
+            check_cams,
+            check_pos: Vec::with_capacity(3 * model.check.points.points),
+            check_g: Vec::with_capacity(model.check.points.points * model.views()),
             model,
         })
     }
@@ -449,6 +463,40 @@ impl Tracker {
                 / kp.max(1) as f32;
         }
         let spread = spread / n as f32;
+        // Appearance check against the nearest training expression's template.
+        st.disp.clear();
+        for vi in 0..nv {
+            let mut d = Vec3::ZERO;
+            for (j, &w) in self.mean[..b].iter().enumerate() {
+                if w != 0.0 {
+                    d += w * st.deltas[vi * b + j];
+                }
+            }
+            st.disp.push(d);
+        }
+        let nearest = (0..model.expressions.len())
+            .map(|e| {
+                let ex = &st.expr[e * nv..(e + 1) * nv];
+                let d: f32 = st
+                    .disp
+                    .iter()
+                    .zip(ex)
+                    .map(|(a, c)| (*a - *c).length())
+                    .sum();
+                (d, e)
+            })
+            .min_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)))
+            .map_or(0, |(_, e)| e);
+        let appearance = model.check.check(
+            &self.check_cams,
+            self.level,
+            model.settings.intensity,
+            &self.mean,
+            views,
+            nearest,
+            &mut self.check_pos,
+            &mut self.check_g,
+        );
         self.result.state.set_from_flat(&self.mean);
         let confidence = (-spread / self.settings.spread_scale_mm).exp();
         let tracking =
@@ -456,6 +504,7 @@ impl Tracker {
         self.result.confidence = confidence;
         self.result.tracking = tracking;
         self.result.spread_mm = spread;
+        self.result.appearance = appearance;
         self.has_prev = tracking;
         if tracking {
             self.prev.clone_from(&self.result.state);

@@ -32,7 +32,9 @@ fn record(frame: u64, names: &[&str], w: &[f32]) -> StateRecord {
         tracking: frame != 1,
         // the retarget element rewrites only the weights: the timecode passes through
         timecode: ferncap_core::timecode::Rate::new(60, 1)
-            .and_then(|r| ferncap_core::timecode::Timecode::parse(&format!("10:00:00:{frame:02}"), r))
+            .and_then(|r| {
+                ferncap_core::timecode::Timecode::parse(&format!("10:00:00:{frame:02}"), r)
+            })
             .ok(),
     }
 }

@@ -23,6 +23,7 @@
 //! - [`model_file`]: the `.ferns` file format.
 
 pub mod cascade;
+pub mod check;
 pub mod hyperplane;
 pub mod model_file;
 pub mod observe;
@@ -325,6 +326,9 @@ pub struct Model {
     /// Per blendshape, how well the cameras see it (measured after training on renders not
     /// in the training set; empty when not measured: every blendshape is tracked).
     pub observability: Vec<observe::Observability>,
+    /// The appearance check's points and per-expression templates (confidence and loss of
+    /// tracking, [`check`]).
+    pub check: check::AppearanceCheck,
 }
 
 impl Model {
@@ -398,6 +402,17 @@ impl Model {
                     .any(|(o, n)| &o.name != n))
         {
             return err("observability does not match the blendshapes".into());
+        }
+        let ck = &self.check;
+        let cp = ck.points.points;
+        if cp == 0
+            || ck.points.pos0.len() != 3 * cp
+            || ck.points.deltas.len() != 3 * cp * b
+            || ck.points.visibility.len() != cp
+            || ck.templates.len() != self.expressions.len() * cp * c
+            || !ck.templates.iter().all(|v| v.is_finite())
+        {
+            return err("the appearance check does not match the model".into());
         }
         if self.stages.len() != self.settings.stages {
             return err("stage count does not match the settings".into());

@@ -15,7 +15,7 @@
 
 use std::time::Instant;
 
-use glam::{Quat, Vec3};
+use glam::Vec3;
 use rayon::prelude::*;
 
 use super::cascade::{appearance, normalize_quat};
@@ -109,6 +109,30 @@ pub fn candidates(
         }
     }
     out
+}
+
+/// A stage (no ferns yet) holding sampled points: SoA positions, `[j][axis][u]` deltas.
+fn stage_points(pts: &super::points::StagePoints, nb: usize) -> Stage {
+    let u_count = pts.pos0.len();
+    Stage {
+        points: u_count,
+        pos0: (0..3)
+            .flat_map(|a| pts.pos0.iter().map(move |p| p[a]))
+            .collect(),
+        deltas: {
+            let mut d = Vec::with_capacity(nb * 3 * u_count);
+            for j in 0..nb {
+                for a in 0..3 {
+                    d.extend(pts.deltas.iter().map(|pd| pd[j][a]));
+                }
+            }
+            d
+        },
+        visibility: pts.visibility.clone(),
+        foreshortening: pts.foreshortening.clone(),
+        features: Vec::new(),
+        bins: Vec::new(),
+    }
 }
 
 /// Bin outputs (Eq. 6): the sum of the residuals in each bin divided by (ω + |Ω_b|).
@@ -209,7 +233,7 @@ pub fn train(
         }
     }
 
-    let mut rng = Rng::new(settings.seed);
+    let rng = Rng::new(settings.seed);
     let metric = ShapeMetric::new(rig, settings.metric_points, settings.seed ^ 0x3E7);
     let samples = augment(&set.states, &metric, &settings.augmentation, settings.seed);
     let m = samples.len();
@@ -270,25 +294,9 @@ pub fn train(
             &mut srng,
         )?;
         let u_count = pts.pos0.len();
-        let mut stage = Stage {
-            points: u_count,
-            pos0: (0..3)
-                .flat_map(|a| pts.pos0.iter().map(move |p| p[a]))
-                .collect(),
-            deltas: {
-                let mut d = Vec::with_capacity(nb * 3 * u_count);
-                for j in 0..nb {
-                    for a in 0..3 {
-                        d.extend(pts.deltas.iter().map(|pd| pd[j][a]));
-                    }
-                }
-                d
-            },
-            visibility: pts.visibility.clone(),
-            foreshortening: pts.foreshortening.clone(),
-            features: Vec::with_capacity(settings.ferns * depth),
-            bins: Vec::with_capacity(settings.ferns * nbins * dim),
-        };
+        let mut stage = stage_points(&pts, nb);
+        stage.features.reserve(settings.ferns * depth);
+        stage.bins.reserve(settings.ferns * nbins * dim);
 
         // Appearance of every sample at its current state, then transposed to rows over m.
         let gw = u_count * nc;
@@ -514,8 +522,43 @@ pub fn train(
             transforms.push(tr);
         }
     }
+    // The appearance check: points of their own, templates per training expression.
+    let mut crng = rng.fork(0xC4EC);
+    let check_pts = sampler.sample(
+        cams,
+        super::check::CHECK_POINTS,
+        0,
+        settings.min_foreshortening,
+        &mut crng,
+    )?;
+    let expr_of: Vec<usize> = set
+        .states
+        .iter()
+        .map(|s| {
+            expressions
+                .iter()
+                .position(|e| *e == s.weights)
+                .unwrap_or(0)
+        })
+        .collect();
+    let truths: Vec<Vec<f32>> = set
+        .states
+        .iter()
+        .map(|s| {
+            let mut v = vec![0f32; dim];
+            s.to_flat(&mut v);
+            v
+        })
+        .collect();
+    let check = super::check::AppearanceCheck::build(
+        stage_points(&check_pts, nb),
+        &cams.cameras,
+        settings.sample_level,
+        settings.intensity,
+        expressions.len(),
+        (0..set.len()).map(|i| (expr_of[i], truths[i].as_slice(), &set.images[i])),
+    );
     report.seconds = start.elapsed().as_secs_f64();
-    let _ = (Quat::IDENTITY, &mut rng);
     Ok(Model {
         rig_name: rig.name().to_string(),
         rig_source: rig.source().to_string(),
@@ -530,6 +573,7 @@ pub fn train(
         stages,
         report,
         observability: Vec::new(),
+        check,
     })
 }
 

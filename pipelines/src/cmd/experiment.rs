@@ -31,9 +31,82 @@ pub struct ExperimentArgs {
     /// Output folder for summary.json, runs.json, per-frame CSVs and plots.
     #[arg(long)]
     out_dir: Option<PathBuf>,
+    /// loss: the model to measure (from `ferncap train`).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// loss: the camera rig of the other-rig negatives (same view count and size).
+    #[arg(long, default_value = "helmet-narrow")]
+    other_cameras: String,
+    /// loss: the positive performance (`seed=N`, `rom`, … or a file).
+    #[arg(long, default_value = "seed=1")]
+    performance: String,
+}
+
+/// `ferncap experiment loss`: the loss-of-tracking detector (see `ferncap_core::loss`).
+fn run_loss(a: &ExperimentArgs) -> CliResult {
+    use std::sync::Arc;
+    let path = a
+        .model
+        .as_ref()
+        .ok_or("experiment loss needs --model MODEL (from ferncap train)")?;
+    let model = Arc::new(ferncap_core::regress::model_file::load(path)?);
+    let rig_spec = if a.rig == "default" && model.rig_source != "default" {
+        model.rig_source.clone()
+    } else {
+        a.rig.clone()
+    };
+    let rig = Rig::load(&rig_spec)?;
+    let frames = a.frames.min(830);
+    let perf = super::eval::performance(&a.performance, frames, &model)?;
+    let lighting = ferncap_core::render::Lighting::load(&perf.light)?;
+    let other = ferncap_core::camera::CameraRig::load(&a.other_cameras, rig.face_center())?;
+    let pb = ProgressBar::new_spinner();
+    pb.set_message("tracking face and no-face frames");
+    let r = ferncap_core::loss::run(
+        model,
+        &rig,
+        &perf,
+        &lighting,
+        &other,
+        ferncap_core::track::TrackSettings::default(),
+    )?;
+    pb.finish_and_clear();
+    let dir = a
+        .out_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("experiments/loss"));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&r)?)
+        .map_err(|e| format!("{}: {e}", dir.display()))?;
+    println!(
+        "loss detector (threshold {:.2}): ROC area {:.3}; false positives {:.1} % of no-face frames; {:.1} % of face frames tracked",
+        r.threshold,
+        r.roc_auc,
+        100.0 * r.false_positive_rate,
+        100.0 * r.true_positive_rate
+    );
+    println!(
+        "{:<10} {:>7} {:>11} {:>11} {:>9}",
+        "frames", "count", "confidence", "appearance", "tracking"
+    );
+    for c in std::iter::once(&r.positives).chain(&r.negatives) {
+        println!(
+            "{:<10} {:>7} {:>11.3} {:>11.3} {:>8.1}%",
+            c.class,
+            c.frames,
+            c.mean_confidence,
+            c.mean_appearance,
+            100.0 * c.tracking_rate
+        );
+    }
+    println!("wrote {}", dir.join("summary.json").display());
+    Ok(())
 }
 
 pub fn run(a: ExperimentArgs) -> CliResult {
+    if a.name == "loss" {
+        return run_loss(&a);
+    }
     let rig = Rig::load(&a.rig)?;
     let design = a.design.design(1)?;
     let exp = Experiment::new(&a.name, &a.regressor.settings(1), &design)?;

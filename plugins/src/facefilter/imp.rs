@@ -145,6 +145,8 @@ impl State {
 pub struct FaceFilter {
     settings: Mutex<Settings>,
     state: Mutex<Option<State>>,
+    /// The frame rate of the sink caps (`framerate`, as fernregress sets it), when given.
+    fps: Mutex<Option<f64>>,
 }
 
 #[glib::object_subclass]
@@ -337,8 +339,18 @@ impl BaseTransformImpl for FaceFilter {
     }
 
     fn sink_event(&self, event: gst::Event) -> bool {
-        if let gst::EventView::FlushStop(_) = event.view() {
-            self.reset("flush");
+        match event.view() {
+            gst::EventView::FlushStop(_) => self.reset("flush"),
+            gst::EventView::Caps(c) => {
+                let fps = c
+                    .caps()
+                    .structure(0)
+                    .and_then(|s| s.get::<gst::Fraction>("framerate").ok())
+                    .filter(|f| f.numer() > 0 && f.denom() > 0)
+                    .map(|f| f.numer() as f64 / f.denom() as f64);
+                *lock(&self.fps) = fps;
+            }
+            _ => {}
         }
         self.parent_sink_event(event)
     }
@@ -408,7 +420,13 @@ impl BaseTransformImpl for FaceFilter {
             let pts = buf.pts();
             let dt = match (pts, st.last_pts) {
                 (Some(now), Some(before)) if now > before && st.history > 0 => {
-                    Some((now - before).nseconds() as f32 * 1e-9)
+                    let secs = (now - before).nseconds() as f64 * 1e-9;
+                    // whole frames at the stream's rate, so a recording whose container
+                    // rounded the timestamps filters exactly like the live stream
+                    Some(match *lock(&self.fps) {
+                        Some(fps) => (secs * fps).round().max(1.0) / fps,
+                        None => secs,
+                    } as f32)
                 }
                 _ => None,
             };

@@ -1230,8 +1230,17 @@ impl FernRegress {
                     return false;
                 }
                 self.query_upstream_live();
-                let out = self.srcpad.pad_template_caps();
-                self.enqueue_event(gst::event::Caps::new(&out))
+                // The state stream carries the frames' rate, so a filter downstream can step
+                // its time by whole frames (container timestamps are rounded).
+                let mut out = gst::Caps::builder(common::STATE_CAPS);
+                if let Some(fps) = caps
+                    .structure(0)
+                    .and_then(|s| s.get::<gst::Fraction>("framerate").ok())
+                    .filter(|f| f.numer() > 0 && f.denom() > 0)
+                {
+                    out = out.field("framerate", fps);
+                }
+                self.enqueue_event(gst::event::Caps::new(&out.build()))
             }
             gst::EventView::Segment(seg) => {
                 if let Some(st) = lock(&self.stream).as_mut() {
