@@ -14,6 +14,7 @@ pub mod eval;
 pub mod experiment;
 pub mod filter;
 pub mod imgproc;
+pub mod limits;
 pub mod regress;
 pub mod render;
 pub mod rig;

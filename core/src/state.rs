@@ -213,8 +213,18 @@ impl StateRecord {
         s
     }
 
-    /// Parses one JSON line (surrounding white space allowed).
+    /// Parses one JSON line (surrounding white space allowed) of at most
+    /// [`MAX_LINE_BYTES`].
     pub fn from_line(line: &str) -> Result<Self> {
+        if line.len() > MAX_LINE_BYTES {
+            return Err(Error::invalid(
+                "state record",
+                format!(
+                    "is {} bytes long; a state line may be at most {MAX_LINE_BYTES} bytes",
+                    line.len()
+                ),
+            ));
+        }
         let r: StateRecord = serde_json::from_str(line.trim())
             .map_err(|e| Error::invalid("state record", e.to_string()))?;
         if r.weights.iter().any(|(_, v)| !v.is_finite())
@@ -233,18 +243,52 @@ impl StateRecord {
     }
 }
 
-/// Reads a take file (JSON lines); blank lines are skipped.
+/// The longest state line, bytes (a line of a 53-blendshape rig is about 2 KB; 4096
+/// blendshapes with long names fit).
+pub const MAX_LINE_BYTES: usize = 1 << 20;
+
+/// Reads a take file (JSON lines), strictly: every non-blank line must be a valid record of
+/// at most [`MAX_LINE_BYTES`]; the error names the line. Only regular files are read, line by
+/// line, so the memory used follows the records, not the longest garbage.
 pub fn read_take(path: &std::path::Path) -> Result<Vec<StateRecord>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    text.lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            StateRecord::from_line(l).map_err(|e| {
-                Error::invalid(format!("{} line {}", path.display(), i + 1), e.to_string())
-            })
-        })
-        .collect()
+    use std::io::BufRead;
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if !meta.is_file() {
+        return Err(Error::io(
+            path,
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "is not a regular file (a folder, device or pipe): cannot be read as a take",
+            ),
+        ));
+    }
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut reader = std::io::BufReader::new(file);
+    let mut out = Vec::new();
+    let mut line = Vec::new();
+    for n in 1.. {
+        line.clear();
+        let read = std::io::Read::take(&mut reader, MAX_LINE_BYTES as u64 + 1)
+            .read_until(b'\n', &mut line)
+            .map_err(|e| Error::io(path, e))?;
+        if read == 0 {
+            break;
+        }
+        let at = || format!("{} line {n}", path.display());
+        if line.len() > MAX_LINE_BYTES && !line.ends_with(b"\n") {
+            return Err(Error::invalid(
+                at(),
+                format!("is longer than the {MAX_LINE_BYTES} bytes a state line may have"),
+            ));
+        }
+        let text = std::str::from_utf8(&line)
+            .map_err(|e| Error::invalid(at(), format!("is not UTF-8 text: {e}")))?;
+        if text.trim().is_empty() {
+            continue;
+        }
+        out.push(StateRecord::from_line(text).map_err(|e| Error::invalid(at(), e.to_string()))?);
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

@@ -15,6 +15,10 @@ mod oscsink;
 mod rigrender;
 mod undistort;
 
+/// The blendshape mapping file format of oscsink (for tools and tests that check mapping
+/// files without a pipeline).
+pub use oscsink::mapping::Mapping as BlendshapeMapping;
+
 fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     common::register_truth_meta();
     multicamsync::register(plugin)?;

@@ -8,7 +8,7 @@
 //! `translation_vector` or `tvec`. An optional `camera_name` names it; otherwise the file stem
 //! does.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use glam::{Mat3, Quat, Vec3};
 use serde_json::Value;
@@ -25,12 +25,70 @@ pub struct OpenCvCamera {
     pub pose: Option<Pose>,
 }
 
+/// Reads a calibration or camera-rig file: a regular file of at most
+/// [`crate::limits::MAX_CONFIG_BYTES`].
 fn read(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+    crate::limits::read_text(path, crate::limits::MAX_CONFIG_BYTES, "calibration file")
+}
+
+/// The most YAML nodes (scalars, sequences, maps) an OpenCV file may have: a calibration has
+/// a few dozen.
+const MAX_YAML_NODES: usize = 100_000;
+/// The deepest nesting of YAML sequences and maps (a calibration nests two levels).
+const MAX_YAML_DEPTH: usize = 64;
+
+/// Counts the YAML events of a document without building it: anchors and aliases are
+/// refused (an alias is a reference that the loader expands by copying, so a small file of
+/// nested aliases expands exponentially), and so are too many nodes or too deep nesting.
+#[derive(Default)]
+struct YamlBudget {
+    nodes: usize,
+    depth: usize,
+    error: Option<String>,
+}
+
+impl yaml_rust2::parser::MarkedEventReceiver for YamlBudget {
+    fn on_event(&mut self, ev: yaml_rust2::Event, mark: yaml_rust2::scanner::Marker) {
+        use yaml_rust2::Event;
+        if self.error.is_some() {
+            return;
+        }
+        let at = format!("line {} column {}", mark.line(), mark.col() + 1);
+        let anchored = match &ev {
+            Event::Alias(_) => {
+                self.error = Some(format!("uses a YAML alias ({at}); OpenCV files have none"));
+                return;
+            }
+            Event::Scalar(_, _, anchor, _)
+            | Event::SequenceStart(anchor, _)
+            | Event::MappingStart(anchor, _) => *anchor != 0,
+            _ => false,
+        };
+        if anchored {
+            self.error = Some(format!("uses a YAML anchor ({at}); OpenCV files have none"));
+            return;
+        }
+        match ev {
+            Event::Scalar(..) => self.nodes += 1,
+            Event::SequenceStart(..) | Event::MappingStart(..) => {
+                self.nodes += 1;
+                self.depth += 1;
+                if self.depth > MAX_YAML_DEPTH {
+                    self.error = Some(format!("nests deeper than {MAX_YAML_DEPTH} levels ({at})"));
+                }
+            }
+            Event::SequenceEnd | Event::MappingEnd => self.depth = self.depth.saturating_sub(1),
+            _ => {}
+        }
+        if self.nodes > MAX_YAML_NODES {
+            self.error = Some(format!("has more than {MAX_YAML_NODES} YAML nodes"));
+        }
+    }
 }
 
 /// Converts OpenCV's YAML dialect to a JSON value. OpenCV writes a `%YAML:1.0` header (not
-/// valid YAML) and `!!opencv-matrix` tags; both are removed before parsing.
+/// valid YAML) and `!!opencv-matrix` tags; both are removed before parsing. The document is
+/// checked by [`YamlBudget`] before it is built.
 fn opencv_yaml_to_value(text: &str, what: &str) -> Result<Value> {
     let cleaned: String = text
         .lines()
@@ -41,6 +99,13 @@ fn opencv_yaml_to_value(text: &str, what: &str) -> Result<Value> {
         })
         .collect::<Vec<_>>()
         .join("\n");
+    let mut budget = YamlBudget::default();
+    yaml_rust2::parser::Parser::new_from_str(&cleaned)
+        .load(&mut budget, true)
+        .map_err(|e| Error::camera(what, format!("is not valid OpenCV YAML: {e}")))?;
+    if let Some(e) = budget.error {
+        return Err(Error::camera(what, e));
+    }
     let docs = yaml_rust2::YamlLoader::load_from_str(&cleaned)
         .map_err(|e| Error::camera(what, format!("is not valid OpenCV YAML: {e}")))?;
     let doc = docs
@@ -276,9 +341,7 @@ pub(crate) fn rig_from_json(text: &str, what: &str, base_dir: Option<&Path>) -> 
             let file = file
                 .as_str()
                 .ok_or_else(|| Error::camera(what, "\"calibration\" must be a file name"))?;
-            let path = base_dir
-                .map(|b| b.join(file))
-                .unwrap_or_else(|| PathBuf::from(file));
+            let path = crate::limits::resolve_reference(base_dir, file, what)?;
             let k = load_opencv(&path)?.intrinsics;
             let kv = serde_json::to_value(k).map_err(|e| Error::camera(what, e.to_string()))?;
             if let Value::Object(m) = kv {

@@ -55,20 +55,42 @@ impl Intrinsics {
         }
     }
 
+    /// The largest side of a view, pixels.
+    pub const MAX_SIDE: u32 = 8192;
+    /// The most pixels in a view (4096 × 4096; a 4K or 5K cinema camera fits). Frames, renders
+    /// and training sets are allocated from the view size, so it is capped.
+    pub const MAX_PIXELS: u64 = 1 << 24;
+    /// Focal lengths, principal points and distortion coefficients must be this small.
+    const MAX_PARAMETER: f32 = 1.0e6;
+
     /// Checks that the numbers describe a usable camera.
     pub fn validate(&self, what: &str) -> Result<()> {
-        let err = |m: &str| Err(Error::camera(what, m.to_string()));
-        if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
-            return err("image size must be between 1 and 16384 pixels");
+        let err = |m: String| Err(Error::camera(what, m));
+        let (w, h) = (self.width, self.height);
+        if w == 0 || h == 0 || w > Self::MAX_SIDE || h > Self::MAX_SIDE {
+            return err(format!(
+                "image size {w}×{h} must be between 1 and {} pixels on a side",
+                Self::MAX_SIDE
+            ));
         }
-        if !(self.fx.is_finite() && self.fy.is_finite() && self.fx > 0.0 && self.fy > 0.0) {
-            return err("focal lengths fx, fy must be positive");
+        if u64::from(w) * u64::from(h) > Self::MAX_PIXELS {
+            return err(format!(
+                "image size {w}×{h} has more than the {} pixels a view may have",
+                Self::MAX_PIXELS
+            ));
         }
-        if !(self.cx.is_finite() && self.cy.is_finite()) {
-            return err("principal point is not finite");
+        let bounded = |v: f32| v.is_finite() && v.abs() <= Self::MAX_PARAMETER;
+        if !(bounded(self.fx) && bounded(self.fy) && self.fx > 0.0 && self.fy > 0.0) {
+            return err(format!(
+                "focal lengths fx, fy must be positive and at most {} pixels",
+                Self::MAX_PARAMETER
+            ));
         }
-        if self.distortion.iter().any(|d| !d.is_finite()) {
-            return err("distortion coefficients are not finite");
+        if !(bounded(self.cx) && bounded(self.cy)) {
+            return err("principal point is not finite or implausibly far out".into());
+        }
+        if !self.distortion.iter().all(|&d| bounded(d)) {
+            return err("distortion coefficients are not finite or implausibly large".into());
         }
         Ok(())
     }
@@ -269,6 +291,16 @@ impl Pose {
         if !r.is_finite() || !self.translation.is_finite() {
             return Err(Error::camera(what, "pose is not finite"));
         }
+        if self.translation.abs().max_element() > crate::limits::MAX_COORD_MM {
+            return Err(Error::camera(
+                what,
+                format!(
+                    "pose translation {:?} mm is implausibly far (beyond ±{} mm)",
+                    self.translation.to_array(),
+                    crate::limits::MAX_COORD_MM
+                ),
+            ));
+        }
         if off > 1e-3 || (r.determinant() - 1.0).abs() > 1e-3 {
             return Err(Error::camera(
                 what,
@@ -391,9 +423,22 @@ pub struct CameraRig {
 
 impl CameraRig {
     /// Checks every camera; all views must have the same size (they are stacked).
+    /// The most cameras in a rig.
+    pub const MAX_CAMERAS: usize = 16;
+
     pub fn validate(&self) -> Result<()> {
         if self.cameras.is_empty() {
             return Err(Error::camera(&self.name, "has no cameras"));
+        }
+        if self.cameras.len() > Self::MAX_CAMERAS {
+            return Err(Error::camera(
+                &self.name,
+                format!(
+                    "has {} cameras; at most {} are supported",
+                    self.cameras.len(),
+                    Self::MAX_CAMERAS
+                ),
+            ));
         }
         let first = &self.cameras[0].intrinsics;
         for c in &self.cameras {

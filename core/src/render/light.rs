@@ -139,15 +139,18 @@ impl Environment {
         .normalised()
     }
 
-    /// Loads an `.exr` or `.hdr` equirectangular light probe.
+    /// Loads an `.exr` or `.hdr` equirectangular light probe (a regular file of at most
+    /// [`crate::limits::MAX_IMAGE_FILE_BYTES`], at most
+    /// [`crate::limits::MAX_PROBE_PIXELS`] pixels).
     pub fn load_probe(path: &Path) -> Result<Self> {
         let name = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
         let what = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let img = image::load_from_memory(&bytes)
+        let bytes =
+            crate::limits::read_file(path, crate::limits::MAX_IMAGE_FILE_BYTES, "light probe")?;
+        let img = crate::limits::decode_image(&bytes, &what, crate::limits::MAX_PROBE_PIXELS)
             .map_err(|e| Error::image(&what, format!("cannot decode light probe: {e}")))?;
         let rgb = img.to_rgb32f();
         // Downsample to at most 256 columns: SH9 needs no more.

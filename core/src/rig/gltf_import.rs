@@ -32,7 +32,7 @@ use gltf::mesh::Semantic;
 use super::{
     AlphaMode, Blendshape, Material, Primitive, Rig, RigParts, SampleRegionSource, Texture,
 };
-use crate::{Error, Result};
+use crate::{Error, Result, limits};
 
 /// glTF is in metres; ferncap works in millimetres.
 const METRES_TO_MM: f32 = 1000.0;
@@ -43,15 +43,17 @@ const MAX_ELEMENTS: usize = 1 << 24;
 /// The most vertices × morph targets (dense deltas are built while importing: 1.6 GB).
 const MAX_DELTAS: usize = 1 << 27;
 
-/// Imports a rig from a `.glb` or `.gltf` file.
+/// Imports a rig from a `.glb` or `.gltf` file (a regular file of at most
+/// [`limits::MAX_RIG_BYTES`]).
 pub fn import(path: &Path) -> Result<Rig> {
     let what = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = limits::read_file(path, limits::MAX_RIG_BYTES, "rig file")?;
     import_bytes(&bytes, &what, path.parent())
 }
 
-/// Imports a rig from the bytes of a `.glb` or `.gltf` file; external URIs are resolved
-/// against `base`.
+/// Imports a rig from the bytes of a `.glb` or `.gltf` file. External buffer and image URIs
+/// are resolved against `base` and must lie in it ([`limits::resolve_reference`]); without a
+/// `base` only embedded data (`data:` URIs, the GLB binary chunk) is read.
 pub fn import_bytes(bytes: &[u8], what: &str, base: Option<&Path>) -> Result<Rig> {
     let err = |m: String| Error::rig(what, m);
     // The glTF crate subtracts 12 from the GLB header's length unchecked, and reads past it.
@@ -82,8 +84,7 @@ pub fn import_bytes(bytes: &[u8], what: &str, base: Option<&Path>) -> Result<Rig
             )));
         }
     }
-    let buffers = gltf::import_buffers(&doc, base, gltf.blob)
-        .map_err(|e| err(format!("buffer data: {e}")))?;
+    let buffers = load_buffers(&doc, base, gltf.blob, what)?;
     let name = Path::new(what)
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -808,21 +809,17 @@ impl<'a> Builder<'a> {
                         .ok_or_else(|| self.err(format!("{label}: bad base64 data URI")))?
                 } else {
                     let decoded = percent_decode(uri);
-                    let path = self
-                        .base
-                        .map(|b| b.join(&decoded))
-                        .unwrap_or_else(|| decoded.clone().into());
-                    std::fs::read(&path).map_err(|e| {
-                        self.err(format!(
-                            "texture {label} ({}) cannot be read: {e}",
-                            path.display()
-                        ))
-                    })?
+                    let path = limits::resolve_reference(self.base, &decoded, self.what)?;
+                    limits::read_file(&path, limits::MAX_IMAGE_FILE_BYTES, "texture image")
+                        .map_err(|e| self.err(format!("texture {label}: {e}")))?
                 }
             }
         };
-        let decoded = image::load_from_memory(&bytes)
-            .map_err(|e| self.err(format!("texture {label} cannot be decoded: {e}")))?;
+        let decoded = limits::decode_image(
+            &bytes,
+            &format!("{} texture {label}", self.what),
+            limits::MAX_IMAGE_PIXELS,
+        )?;
         let rgba = decoded.to_rgba8();
         let tex = Arc::new(Texture::from_rgba8(
             &label,
@@ -834,6 +831,57 @@ impl<'a> Builder<'a> {
         self.textures.insert(img.index(), tex.clone());
         Ok(tex)
     }
+}
+
+/// The buffers' bytes: the GLB binary chunk, `data:` URIs, or files next to the rig
+/// ([`limits::resolve_reference`], at most [`limits::MAX_RIG_BYTES`] each). Each must hold at
+/// least the buffer's `byteLength`; like the glTF crate, data is padded to a multiple of 4.
+fn load_buffers(
+    doc: &gltf::Document,
+    base: Option<&Path>,
+    mut blob: Option<Vec<u8>>,
+    what: &str,
+) -> Result<Vec<gltf::buffer::Data>> {
+    let err = |m: String| Error::rig(what, m);
+    let mut out = Vec::new();
+    for buffer in doc.buffers() {
+        let i = buffer.index();
+        let mut data = match buffer.source() {
+            gltf::buffer::Source::Bin => blob
+                .take()
+                .ok_or_else(|| err(format!("buffer {i} refers to a missing GLB binary chunk")))?,
+            gltf::buffer::Source::Uri(uri) => {
+                if let Some(rest) = uri.strip_prefix("data:") {
+                    let b64 = rest.split_once(";base64,").map(|p| p.1).ok_or_else(|| {
+                        err(format!("buffer {i} has a data URI that is not base64"))
+                    })?;
+                    decode_base64(b64)
+                        .ok_or_else(|| err(format!("buffer {i} has a bad base64 data URI")))?
+                } else if uri.contains(':') && !uri.starts_with("file:") {
+                    return Err(err(format!(
+                        "buffer {i} URI {uri:?} has an unsupported scheme (only relative file \
+                         names and data: URIs are read)"
+                    )));
+                } else {
+                    let path = limits::resolve_reference(base, &percent_decode(uri), what)?;
+                    limits::read_file(&path, limits::MAX_RIG_BYTES, "glTF buffer")
+                        .map_err(|e| err(format!("buffer {i}: {e}")))?
+                }
+            }
+        };
+        if data.len() < buffer.length() {
+            return Err(err(format!(
+                "buffer {i} holds {} bytes, but its byteLength is {}",
+                data.len(),
+                buffer.length()
+            )));
+        }
+        while data.len() % 4 != 0 {
+            data.push(0);
+        }
+        out.push(gltf::buffer::Data(data));
+    }
+    Ok(out)
 }
 
 /// `%XX` (two hex digits) decoded; anything else, a lone `%` included, kept as it is (as the

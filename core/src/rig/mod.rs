@@ -195,6 +195,18 @@ impl Rig {
                 "vertex {i} has a non-finite (NaN or infinite) position"
             )));
         }
+        let max = crate::limits::MAX_COORD_MM;
+        if let Some(i) = parts
+            .positions
+            .iter()
+            .position(|p| p.abs().max_element() > max)
+        {
+            return Err(err(format!(
+                "vertex {i} lies at {:?} mm, beyond ±{max} mm (100 m): the file's units or \
+                 data are wrong",
+                parts.positions[i].to_array()
+            )));
+        }
         if !parts.uvs.is_empty() && parts.uvs.len() != n {
             return Err(err(format!(
                 "has {} texture coordinates for {n} vertices",
@@ -243,6 +255,13 @@ impl Rig {
         if covered != parts.triangles.len() as u64 {
             return Err(err("primitives do not cover every triangle".into()));
         }
+        let most = crate::regress::validate::MAX_BLENDSHAPES;
+        if parts.blendshapes.len() > most {
+            return Err(err(format!(
+                "has {} blendshapes; at most {most} are supported",
+                parts.blendshapes.len()
+            )));
+        }
         let mut names = std::collections::HashSet::new();
         for b in &parts.blendshapes {
             if b.name.is_empty() {
@@ -270,6 +289,12 @@ impl Rig {
             if b.deltas.iter().any(|d| !d.is_finite()) {
                 return Err(err(format!(
                     "blendshape {} has a non-finite (NaN or infinite) delta",
+                    b.name
+                )));
+            }
+            if b.deltas.iter().any(|d| d.abs().max_element() > max) {
+                return Err(err(format!(
+                    "blendshape {} moves a vertex by more than ±{max} mm (100 m)",
                     b.name
                 )));
             }

@@ -490,10 +490,15 @@ impl BaseSinkImpl for OscSink {
 
         let mapping = match &settings.mapping {
             Some(path) => {
-                let text = std::fs::read_to_string(path).map_err(|e| {
+                let text = ferncap_core::limits::read_text(
+                    path,
+                    ferncap_core::limits::MAX_CONFIG_BYTES,
+                    "blendshape mapping",
+                )
+                .map_err(|e| {
                     gst::error_msg!(
                         gst::ResourceError::OpenRead,
-                        ("Cannot read mapping file {}: {}", path.display(), e)
+                        ("Cannot read mapping file: {}", e)
                     )
                 })?;
                 let m = Mapping::parse(&text).map_err(|e| {

@@ -209,6 +209,7 @@ impl Mapping {
             serde_json::from_str(text).map_err(|e| format!("not a valid mapping: {e}"))?;
         let mut m = Mapping::default();
         let mut has_default = false;
+        let mut seen = std::collections::HashSet::new();
         for (key, v) in pairs.0 {
             if key.is_empty() {
                 return Err("empty key \"\": keys are blendshape names or \"*\"".to_string());
@@ -221,7 +222,7 @@ impl Mapping {
                 has_default = true;
                 m.default = entry;
             } else {
-                if m.entries.iter().any(|(k, _)| *k == key) {
+                if !seen.insert(key.clone()) {
                     return Err(format!("key {key:?} appears twice"));
                 }
                 m.entries.push((key, entry));
