@@ -42,6 +42,37 @@ impl Default for Augmentation {
 }
 
 impl Augmentation {
+    /// The most expression seeds per pair (me).
+    pub const MAX_ME: usize = 1000;
+    /// The most rotation or translation steps per direction (mr, mt).
+    pub const MAX_STEPS: usize = 100;
+    /// The largest rotation step sr, degrees.
+    pub const MAX_SR_DEG: f32 = 45.0;
+    /// The largest translation step st, mm.
+    pub const MAX_ST_MM: f32 = 100.0;
+
+    /// Checks the counts and steps (ranges as ferntrain's properties; steps finite and ≥ 0).
+    pub fn validate(&self) -> crate::Result<()> {
+        let bad = |m: String| Err(crate::Error::invalid("augmentation", m));
+        if self.me > Self::MAX_ME {
+            return bad(format!("me must be 0..={}, got {}", Self::MAX_ME, self.me));
+        }
+        for (name, v) in [("mr", self.mr), ("mt", self.mt)] {
+            if v > Self::MAX_STEPS {
+                return bad(format!("{name} must be 0..={}, got {v}", Self::MAX_STEPS));
+            }
+        }
+        for (name, v, max) in [
+            ("sr (degrees)", self.sr_deg, Self::MAX_SR_DEG),
+            ("st (mm)", self.st_mm, Self::MAX_ST_MM),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return bad(format!("{name} must be in [0, {max}], got {v}"));
+            }
+        }
+        Ok(())
+    }
+
     /// Samples per training pair: me + 6·mr + 6·mt (me limited by the distinct expressions).
     pub fn per_pair(&self, distinct_expressions: usize) -> usize {
         self.me.min(distinct_expressions) + 6 * self.mr + 6 * self.mt

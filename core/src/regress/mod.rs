@@ -21,6 +21,7 @@
 //! - [`train`]: training (feature selection by correlation, Eq. 7).
 //! - [`cascade`]: running a cascade from an initial state on a multi-view frame.
 //! - [`model_file`]: the `.ferns` file format.
+//! - [`validate`]: the field-by-field checks of a loaded model.
 
 pub mod cascade;
 pub mod hyperplane;
@@ -29,6 +30,7 @@ pub mod points;
 pub mod runtime;
 pub mod select;
 pub mod train;
+pub mod validate;
 
 use serde::{Deserialize, Serialize};
 
@@ -196,8 +198,14 @@ impl TrainSettings {
         if self.points < 2 || self.points > 65_535 {
             return bad(format!("points must be 2..=65535, got {}", self.points));
         }
-        if !(self.pair_radius_mm > 0.0) {
-            return bad("pair radius must be positive".into());
+        if !(self.pair_radius_mm.is_finite()
+            && self.pair_radius_mm > 0.0
+            && self.pair_radius_mm <= 1000.0)
+        {
+            return bad(format!(
+                "pair radius must be in (0, 1000] mm, got {}",
+                self.pair_radius_mm
+            ));
         }
         if self.sample_level > 6 {
             return bad(format!(
@@ -205,8 +213,14 @@ impl TrainSettings {
                 self.sample_level
             ));
         }
-        if !(self.shrinkage >= 0.0) {
-            return bad("shrinkage must be ≥ 0".into());
+        if !(self.shrinkage.is_finite() && self.shrinkage >= 0.0) {
+            return bad("shrinkage must be finite and ≥ 0".into());
+        }
+        if self.metric_points == 0 || self.metric_points > 1 << 16 {
+            return bad(format!(
+                "metric points must be 1..=65536, got {}",
+                self.metric_points
+            ));
         }
         if !(0.0..1.0).contains(&self.min_foreshortening) {
             return bad(format!(
@@ -215,6 +229,7 @@ impl TrainSettings {
             ));
         }
         let a = &self.augmentation;
+        a.validate()?;
         if a.me == 0 && a.mr == 0 && a.mt == 0 {
             return bad("augmentation makes no samples (me = mr = mt = 0)".into());
         }
@@ -304,59 +319,5 @@ impl Model {
     }
     pub fn views(&self) -> usize {
         self.cameras.len()
-    }
-
-    /// Checks internal consistency (after loading a file).
-    pub fn validate(&self) -> Result<()> {
-        let err = |m: String| Err(Error::model("file", m));
-        let b = self.blendshapes.len();
-        let p = self.dim();
-        let c = self.cameras.len();
-        self.cameras.validate()?;
-        if c == 0 || c > 8 {
-            return err(format!("has {c} cameras; 1 to 8 are supported"));
-        }
-        if self.beta.len() != p {
-            return err("β has the wrong length".into());
-        }
-        if self.metric.blendshapes != b || self.metric.deltas.len() != self.metric.points.len() * b
-        {
-            return err("seeding points do not match the blendshapes".into());
-        }
-        if self.expressions.iter().any(|e| e.len() != b)
-            || self.expressions.is_empty()
-            || self.transforms.is_empty()
-        {
-            return err("seed states do not match the blendshapes".into());
-        }
-        let nbins = 1usize << self.settings.depth;
-        for (t, s) in self.stages.iter().enumerate() {
-            let u = s.points;
-            let ok = s.pos0.len() == 3 * u
-                && s.deltas.len() == 3 * u * b
-                && s.visibility.len() == u
-                && s.foreshortening.len() == u * c
-                && s.features.len() == self.settings.ferns * self.settings.depth
-                && s.bins.len() == self.settings.ferns * nbins * p
-                && s.features.iter().all(|f| {
-                    (f.u as usize) < u
-                        && (f.s as usize) < u
-                        && f.cams != 0
-                        && (f.cams as u32) < (1 << c)
-                        && f.plane.len() == f.cams.count_ones() as usize + 1
-                })
-                && s.pos0
-                    .iter()
-                    .chain(&s.deltas)
-                    .chain(&s.bins)
-                    .all(|v| v.is_finite());
-            if !ok {
-                return err(format!("stage {t} is inconsistent"));
-            }
-        }
-        if self.stages.len() != self.settings.stages {
-            return err("stage count does not match the settings".into());
-        }
-        Ok(())
     }
 }

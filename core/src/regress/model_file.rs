@@ -13,9 +13,15 @@
 //!
 //! The model holds everything tracking needs: camera rig, per-stage sample points with their
 //! blendshape deltas, features, hyperplanes, bin outputs, the training states that seed
-//! tracking, blendshape names and the training settings. Loading checks, in order: length,
-//! magic (a foreign file), version (a newer file), payload length (truncated), checksum
-//! (corrupt), decoding, and the model's internal consistency.
+//! tracking, blendshape names and the training settings. Loading checks, in order: file size
+//! (at most [`MAX_FILE_BYTES`]; only regular files are read), length, magic (a foreign file),
+//! version (a newer file), payload length (truncated), checksum (corrupt), decoding, and every
+//! field of the model ([`Model::validate`], in [`super::validate`]).
+//!
+//! Decoding is bounded by the payload: bincode may claim at most about four times the
+//! payload's size in memory for what it decodes (the decoded model takes about as much memory
+//! as its payload), so a length field that promises more elements than the file holds is
+//! refused as corrupt instead of being allocated.
 
 use std::io::Write;
 use std::path::Path;
@@ -29,6 +35,8 @@ pub const MAGIC: &[u8; 8] = b"FERNCAPM";
 /// retrain (training the built-in actor takes about 15 s).
 pub const FORMAT_VERSION: u32 = 2;
 const HEADER: usize = 28;
+/// The largest model file read, bytes (a paper-sized model is about 16 MB).
+pub const MAX_FILE_BYTES: u64 = 2 << 30;
 
 /// Encodes a model into file bytes.
 pub fn to_bytes(model: &Model) -> Result<Vec<u8>> {
@@ -89,9 +97,7 @@ pub fn from_bytes(bytes: &[u8], what: &str) -> Result<Model> {
     if crc32fast::hash(payload) != u32_at(24) {
         return Err(err("is corrupt (checksum mismatch)".into()));
     }
-    let (model, used): (Model, usize) =
-        bincode::serde::decode_from_slice(payload, bincode::config::standard())
-            .map_err(|e| err(format!("is corrupt: {e}")))?;
+    let (model, used) = decode_bounded(payload).map_err(|e| err(format!("is corrupt: {e}")))?;
     if used != payload.len() {
         return Err(err("is corrupt: trailing payload bytes".into()));
     }
@@ -101,15 +107,48 @@ pub fn from_bytes(bytes: &[u8], what: &str) -> Result<Model> {
     Ok(model)
 }
 
-/// Writes a model file (atomically: to a temporary name, then renamed).
+/// Decodes a payload with bincode, claiming at most about 4 × its size (at least 64 MiB) of
+/// memory. bincode's limit is a type parameter, so the smallest fitting tier is chosen.
+fn decode_bounded(payload: &[u8]) -> std::result::Result<(Model, usize), String> {
+    fn with<const LIMIT: usize>(p: &[u8]) -> std::result::Result<(Model, usize), String> {
+        let config = bincode::config::standard().with_limit::<LIMIT>();
+        bincode::serde::decode_from_slice(p, config).map_err(|e| match e {
+            bincode::error::DecodeError::LimitExceeded => {
+                "a length field promises more data than the file holds".to_string()
+            }
+            other => other.to_string(),
+        })
+    }
+    match payload.len().saturating_mul(4) {
+        n if n <= 1 << 26 => with::<{ 1 << 26 }>(payload),
+        n if n <= 1 << 29 => with::<{ 1 << 29 }>(payload),
+        n if n <= 1 << 32 => with::<{ 1 << 32 }>(payload),
+        _ => with::<{ 1 << 34 }>(payload),
+    }
+}
+
+/// Writes a model file atomically: to a temporary file in the same folder, flushed to disk,
+/// then renamed over `path`. An existing file at `path` is replaced only by a complete model,
+/// and is left untouched when anything fails.
 pub fn save(model: &Model, path: &Path) -> Result<()> {
     let bytes = to_bytes(model)?;
-    let tmp = path.with_extension("ferns.tmp");
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "model.ferns".into());
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
     let write = || -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(&bytes)?;
         f.sync_all()?;
-        std::fs::rename(&tmp, path)
+        std::fs::rename(&tmp, path)?;
+        // The rename itself reaches the disk with the folder's entry.
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
+            && let Ok(d) = std::fs::File::open(dir)
+        {
+            let _ = d.sync_all();
+        }
+        Ok(())
     };
     write().map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
@@ -117,8 +156,8 @@ pub fn save(model: &Model, path: &Path) -> Result<()> {
     })
 }
 
-/// Reads a model file.
+/// Reads a model file (a regular file of at most [`MAX_FILE_BYTES`]).
 pub fn load(path: &Path) -> Result<Model> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::limits::read_file(path, MAX_FILE_BYTES, "model file")?;
     from_bytes(&bytes, &path.display().to_string())
 }
