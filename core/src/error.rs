@@ -29,6 +29,9 @@ pub enum Error {
     /// Invalid settings or arguments.
     #[error("invalid {what}: {msg}")]
     Invalid { what: String, msg: String },
+    /// Long work (training) was stopped on request before it finished; nothing was produced.
+    #[error("cancelled")]
+    Cancelled,
 }
 
 impl Error {

@@ -53,6 +53,10 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<cmd::Interrupted>().is_some() => {
+            eprintln!("ferncap: {e}");
+            ExitCode::from(cmd::EXIT_INTERRUPTED)
+        }
         Err(e) => {
             eprintln!("ferncap: error: {e}");
             ExitCode::FAILURE

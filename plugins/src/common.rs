@@ -3,7 +3,7 @@
 
 use ferncap_core::camera::CameraRig;
 use ferncap_core::regress::ShakeRange;
-use ferncap_core::state::StateRecord;
+use ferncap_core::state::{MAX_LINE_BYTES, StateRecord};
 use std::sync::{Mutex, MutexGuard};
 
 use gst::glib;
@@ -243,6 +243,9 @@ pub const DONE_FIELD_SECONDS: &str = "seconds";
 /// Done field (double): mean sparse-point error on the training samples after the last stage,
 /// mm.
 pub const DONE_FIELD_ERROR_MM: &str = "error-mm";
+/// Done field (boolean): the model was trained on a partial set, because the stream ended
+/// before every frame its `ferncap-rig` event announced arrived (ferntrain `allow-partial`).
+pub const DONE_FIELD_PARTIAL: &str = "partial";
 
 /// The content of a `ferntrain-progress` message.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -288,6 +291,8 @@ pub struct TrainDoneInfo {
     pub samples: u64,
     pub seconds: f64,
     pub error_mm: f64,
+    /// Trained on a partial set (see [`DONE_FIELD_PARTIAL`]).
+    pub partial: bool,
 }
 
 impl TrainDoneInfo {
@@ -298,6 +303,7 @@ impl TrainDoneInfo {
             .field(DONE_FIELD_SAMPLES, self.samples)
             .field(DONE_FIELD_SECONDS, self.seconds)
             .field(DONE_FIELD_ERROR_MM, self.error_mm)
+            .field(DONE_FIELD_PARTIAL, self.partial)
             .build()
     }
 
@@ -312,12 +318,19 @@ impl TrainDoneInfo {
             samples: s.get(DONE_FIELD_SAMPLES).ok()?,
             seconds: s.get(DONE_FIELD_SECONDS).ok()?,
             error_mm: s.get(DONE_FIELD_ERROR_MM).unwrap_or(f64::NAN),
+            partial: s.get(DONE_FIELD_PARTIAL).unwrap_or(false),
         })
     }
 }
 
 /// Why a buffer is not a state line.
 pub fn parse_state_buffer(data: &[u8]) -> Result<StateRecord, String> {
+    if data.len() > MAX_LINE_BYTES {
+        return Err(format!(
+            "{} bytes long; a state line may be at most {MAX_LINE_BYTES} bytes",
+            data.len()
+        ));
+    }
     let text = std::str::from_utf8(data).map_err(|e| {
         format!(
             "not UTF-8 text (invalid byte at offset {})",
@@ -469,6 +482,7 @@ mod tests {
             samples: 1000,
             seconds: 1.5,
             error_mm: 0.7,
+            partial: true,
         };
         assert_eq!(TrainDoneInfo::from_structure(&d.to_structure()), Some(d));
         assert!(TrainDoneInfo::from_structure(&p.to_structure()).is_none());

@@ -13,6 +13,7 @@
 //! Residuals of the quaternion are taken after aligning the target's sign with the current
 //! estimate (q and −q are the same rotation). Weights are never clamped mid-cascade.
 
+use std::ops::ControlFlow;
 use std::time::Instant;
 
 use glam::{Quat, Vec3};
@@ -154,7 +155,8 @@ fn align_target(target: &mut [f32], current: &[f32]) {
     }
 }
 
-/// Trains a regressor on a rendered training set.
+/// Trains a regressor on a rendered training set. `progress` is called when each stage
+/// starts, after every tenth fern of a stage, and once at the end (`stage == stages`).
 pub fn train(
     rig: &Rig,
     cams: &CameraRig,
@@ -163,6 +165,31 @@ pub fn train(
     shake: ShakeRange,
     progress: &(dyn Fn(TrainProgress) + Sync),
 ) -> Result<Model> {
+    train_cancellable(rig, cams, set, settings, shake, &|p| {
+        if p.fern % 10 == 0 {
+            progress(p);
+        }
+        ControlFlow::Continue(())
+    })
+}
+
+/// [`train`] that can be stopped: `progress` is called when each stage starts, after every
+/// fern, and once at the end (`stage == stages`), and training stops with
+/// [`Error::Cancelled`] as soon as it answers `Break` (within one fern: a few milliseconds at
+/// the paper's settings). The answers change nothing else: a run that is never cancelled
+/// gives the same model as [`train`].
+pub fn train_cancellable(
+    rig: &Rig,
+    cams: &CameraRig,
+    set: &TrainingSet,
+    settings: &TrainSettings,
+    shake: ShakeRange,
+    progress: &(dyn Fn(TrainProgress) -> ControlFlow<()> + Sync),
+) -> Result<Model> {
+    let report_progress = |p: TrainProgress| match progress(p) {
+        ControlFlow::Continue(()) => Ok(()),
+        ControlFlow::Break(()) => Err(Error::Cancelled),
+    };
     let start = Instant::now();
     settings.validate()?;
     cams.validate()?;
@@ -248,12 +275,12 @@ pub fn train(
 
     let mut stages = Vec::with_capacity(settings.stages);
     for t in 0..settings.stages {
-        progress(TrainProgress {
+        report_progress(TrainProgress {
             stage: t,
             stages: settings.stages,
             fern: 0,
             ferns: settings.ferns,
-        });
+        })?;
         let mut srng = rng.fork(t as u64);
         let pts = sampler.sample(
             cams,
@@ -466,14 +493,12 @@ pub fn train(
                     }
                 });
             stage.bins.extend_from_slice(&out);
-            if f % 10 == 9 {
-                progress(TrainProgress {
-                    stage: t,
-                    stages: settings.stages,
-                    fern: f + 1,
-                    ferns: settings.ferns,
-                });
-            }
+            report_progress(TrainProgress {
+                stage: t,
+                stages: settings.stages,
+                fern: f + 1,
+                ferns: settings.ferns,
+            })?;
         }
         // Eq. 2: S^t = S^{t−1} + R^t = Ŝ − (remaining residual).
         cur.par_chunks_mut(dim)
@@ -490,12 +515,12 @@ pub fn train(
         report.stage_error_mm.push(error_of(&cur));
         stages.push(stage);
     }
-    progress(TrainProgress {
+    report_progress(TrainProgress {
         stage: settings.stages,
         stages: settings.stages,
         fern: 0,
         ferns: settings.ferns,
-    });
+    })?;
 
     let expressions = distinct_expressions(&set.states);
     let mut transforms: Vec<([f32; 4], [f32; 3])> = Vec::new();

@@ -10,7 +10,7 @@ use ferncap_core::render::{Lighting, RenderSettings, Renderer};
 use ferncap_core::rig::{DeformedMesh, Rig};
 use ferncap_core::track::{TrackSettings, Tracker};
 
-use super::CliResult;
+use super::{CliResult, args};
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -20,16 +20,16 @@ pub struct BenchArgs {
     /// Rig to render test frames with (default: the one the model was trained on).
     #[arg(long)]
     rig: Option<String>,
-    /// Distinct frames rendered for the benchmark.
-    #[arg(long, default_value_t = 120)]
+    /// Distinct frames rendered for the benchmark (1 to 100000).
+    #[arg(long, default_value_t = 120, allow_negative_numbers = true, value_parser = args::count(1usize, 100_000))]
     frames: usize,
-    /// Passes over the frames (the first is a warm-up and not counted).
-    #[arg(long, default_value_t = 4)]
+    /// Passes over the frames (the first is a warm-up and not counted; 2 to 1000).
+    #[arg(long, default_value_t = 4, allow_negative_numbers = true, value_parser = args::count(2usize, 1000))]
     passes: usize,
-    /// le / lT seeds per frame.
-    #[arg(long, default_value_t = 10)]
+    /// le / lT seeds per frame (0 to 1000).
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     le: usize,
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     lt: usize,
     /// Print JSON.
     #[arg(long)]

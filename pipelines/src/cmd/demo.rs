@@ -13,14 +13,14 @@ use ferncap_core::rig::Rig;
 use ferncap_core::state::{FaceState, StateRecord};
 use gst::prelude::*;
 
-use super::CliResult;
 use super::run::{init_gst, parse, run_pipeline};
+use super::{CliResult, args};
 use crate::launch;
 
 #[derive(Args)]
 pub struct DemoArgs {
-    /// Seconds of live performance.
-    #[arg(long, default_value_t = 20.0)]
+    /// Seconds of live performance (0.1 to 86400).
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true, value_parser = args::number(0.1, 86_400.0))]
     seconds: f32,
     /// Camera rig of the synthetic helmet.
     #[arg(long, default_value = "helmet-wide")]

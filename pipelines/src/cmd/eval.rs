@@ -13,8 +13,8 @@ use ferncap_core::render::{Lighting, RenderSettings};
 use ferncap_core::rig::Rig;
 use ferncap_core::track::TrackSettings;
 
-use super::CliResult;
 use super::train::bar;
+use super::{CliResult, args};
 
 #[derive(Args)]
 pub struct EvalArgs {
@@ -30,20 +30,20 @@ pub struct EvalArgs {
     /// Light of the performance: a preset or probe (default: the performance's own).
     #[arg(long)]
     light: Option<String>,
-    /// Frames of a generated performance.
-    #[arg(long, default_value_t = 830)]
+    /// Frames of a generated performance (1 to 1000000).
+    #[arg(long, default_value_t = 830, allow_negative_numbers = true, value_parser = args::count(1usize, 1_000_000))]
     frames: usize,
-    /// le: expression seeds per frame.
-    #[arg(long, default_value_t = 10)]
+    /// le: expression seeds per frame (0 to 1000).
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     le: usize,
-    /// lT: transform seeds per frame.
-    #[arg(long, default_value_t = 10)]
+    /// lT: transform seeds per frame (0 to 1000).
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     lt: usize,
-    /// σt of the temporal filter, frames.
-    #[arg(long, default_value_t = 3.5)]
+    /// σt of the temporal filter, frames (0 to 30; 0 turns it off).
+    #[arg(long, default_value_t = 3.5, allow_negative_numbers = true, value_parser = args::number(0.0, 30.0))]
     sigma_t: f32,
-    /// σv of the temporal filter.
-    #[arg(long, default_value_t = 0.05)]
+    /// σv of the temporal filter (0 to 10).
+    #[arg(long, default_value_t = 0.05, allow_negative_numbers = true, value_parser = args::number(0.0, 10.0))]
     sigma_v: f32,
     /// Write the summary as JSON here.
     #[arg(long)]

@@ -7,9 +7,9 @@ use ferncap_core::experiment::{Experiment, ExperimentProgress, run as run_experi
 use ferncap_core::rig::Rig;
 use indicatif::ProgressBar;
 
-use super::CliResult;
 use super::plot::{Series, error_per_frame};
 use super::train::{DesignArgs, RegressorArgs};
+use super::{CliResult, args};
 
 #[derive(Args)]
 pub struct ExperimentArgs {
@@ -21,8 +21,8 @@ pub struct ExperimentArgs {
     /// Training seeds (results are means over them).
     #[arg(long, value_delimiter = ',', default_values_t = [1u64, 2])]
     seeds: Vec<u64>,
-    /// Frames per test performance.
-    #[arg(long, default_value_t = 830)]
+    /// Frames per test performance (1 to 1000000).
+    #[arg(long, default_value_t = 830, allow_negative_numbers = true, value_parser = args::count(1usize, 1_000_000))]
     frames: usize,
     #[command(flatten)]
     design: DesignArgs,

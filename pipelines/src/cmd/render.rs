@@ -8,7 +8,7 @@ use ferncap_core::render::{Lighting, RenderSettings, Renderer};
 use ferncap_core::rig::Rig;
 use glam::{Quat, Vec3};
 
-use super::CliResult;
+use super::{CliResult, args};
 
 #[derive(Args)]
 pub struct RenderArgs {
@@ -25,15 +25,18 @@ pub struct RenderArgs {
     /// Light: a preset (studio, flat, overhead, side-left, side-right, dim) or an .exr/.hdr probe.
     #[arg(long, default_value = "studio")]
     light: String,
-    /// Rotation of the light about the vertical axis, degrees.
-    #[arg(long, default_value_t = 0.0)]
+    /// Rotation of the light about the vertical axis, degrees (-360 to 360).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true,
+          value_parser = args::number(-360.0, 360.0))]
     light_rotation: f32,
-    /// Head rotation in the rig, degrees about x, y, z.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, 0.0])]
-    rotation_deg: Vec<f32>,
-    /// Head translation in the rig, mm.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, 0.0])]
-    translation_mm: Vec<f32>,
+    /// Head rotation in the rig, degrees about x, y, z (each -180 to 180), e.g. -3,0,0.
+    #[arg(long, value_name = "X,Y,Z", default_value = "0,0,0", allow_hyphen_values = true,
+          value_parser = args::triple(-180.0, 180.0))]
+    rotation_deg: [f32; 3],
+    /// Head translation in the rig, mm along x, y, z (each -1000 to 1000), e.g. 0,-2.5,4.
+    #[arg(long, value_name = "X,Y,Z", default_value = "0,0,0", allow_hyphen_values = true,
+          value_parser = args::triple(-1000.0, 1000.0))]
+    translation_mm: [f32; 3],
     /// Sensor noise seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,

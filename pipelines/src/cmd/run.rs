@@ -6,7 +6,7 @@ use std::time::Duration;
 use clap::Args;
 use gst::prelude::*;
 
-use super::CliResult;
+use super::{CliResult, Interrupted};
 use crate::launch;
 
 #[derive(Args)]
@@ -30,6 +30,17 @@ pub fn init_gst() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
+/// What an interrupt (Ctrl-C, SIGTERM) does to a running pipeline.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OnInterrupt {
+    /// Send EOS, so that files are finalised, and wait up to the grace period; a second
+    /// interrupt stops at once. A clean EOS after an interrupt is success.
+    Eos,
+    /// Stop at once: the pipeline is set to NULL, which cancels what its elements are doing
+    /// (ferntrain's training) without producing anything.
+    Cancel,
+}
+
 /// Runs `pipeline` until EOS, an error, or Ctrl-C (which sends EOS and waits up to
 /// `eos_grace` for it). `on_message` sees every message first (progress, monitoring), and is
 /// also called with `None` at least every 50 ms.
@@ -37,14 +48,30 @@ pub fn init_gst() -> Result<(), Box<dyn std::error::Error>> {
 pub fn run_pipeline(
     pipeline: &gst::Pipeline,
     eos_grace: Duration,
+    on_message: impl FnMut(Option<&gst::Message>),
+) -> Result<(), Box<dyn std::error::Error>> {
+    run_pipeline_with(pipeline, OnInterrupt::Eos, eos_grace, on_message)
+}
+
+/// [`run_pipeline`] with a choice of what an interrupt does. A run that an interrupt stopped
+/// before it finished returns [`Interrupted`] (exit status 130), with the error the pipeline
+/// reported, if any. Messages still on the bus after the pipeline stopped are passed to
+/// `on_message` too.
+pub fn run_pipeline_with(
+    pipeline: &gst::Pipeline,
+    policy: OnInterrupt,
+    eos_grace: Duration,
     mut on_message: impl FnMut(Option<&gst::Message>),
 ) -> Result<(), Box<dyn std::error::Error>> {
+    use std::sync::atomic::{AtomicU32, Ordering};
     let bus = pipeline.bus().ok_or("the pipeline has no bus")?;
-    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let interrupts = std::sync::Arc::new(AtomicU32::new(0));
     {
-        let flag = interrupted.clone();
-        // SIGINT: ask for a clean stop; the loop below sends EOS.
-        let _ = ctrl_c(move || flag.store(true, std::sync::atomic::Ordering::SeqCst));
+        let count = interrupts.clone();
+        // SIGINT/SIGTERM: counted; the loop below decides what to do.
+        let _ = ctrl_c(move || {
+            count.fetch_add(1, Ordering::SeqCst);
+        });
     }
     pipeline.set_state(gst::State::Playing).map_err(|_| {
         first_error(&bus).unwrap_or_else(|| {
@@ -52,16 +79,23 @@ pub fn run_pipeline(
         })
     })?;
     let mut eos_sent: Option<std::time::Instant> = None;
-    let result = loop {
-        if interrupted.load(std::sync::atomic::Ordering::SeqCst) && eos_sent.is_none() {
-            eprintln!("ferncap: stopping (EOS)…");
+    let result: Result<(), Box<dyn std::error::Error>> = loop {
+        let n = interrupts.load(Ordering::SeqCst);
+        if n > 0 && (policy == OnInterrupt::Cancel || n > 1) {
+            break Err(Interrupted("stopped before the pipeline finished".into()).into());
+        }
+        if n > 0 && eos_sent.is_none() {
+            eprintln!("ferncap: stopping (EOS; interrupt again to stop at once)…");
             pipeline.send_event(gst::event::Eos::new());
             eos_sent = Some(std::time::Instant::now());
         }
         if let Some(t) = eos_sent
             && t.elapsed() > eos_grace
         {
-            break Err("the pipeline did not finish within the EOS grace period".into());
+            break Err(Interrupted(
+                "the pipeline did not finish within the EOS grace period".into(),
+            )
+            .into());
         }
         let Some(msg) = bus.timed_pop(gst::ClockTime::from_mseconds(50)) else {
             on_message(None);
@@ -76,7 +110,11 @@ pub fn run_pipeline(
                     .map(|s| s.path_string().to_string())
                     .unwrap_or_default();
                 let dbg = e.debug().map(|d| format!(" ({d})")).unwrap_or_default();
-                break Err(format!("{src}: {}{dbg}", e.error()).into());
+                let text = format!("{src}: {}{dbg}", e.error());
+                if interrupts.load(Ordering::SeqCst) > 0 {
+                    break Err(Interrupted(text).into());
+                }
+                break Err(text.into());
             }
             gst::MessageView::Warning(w) => {
                 let src = msg.src().map(|s| s.name().to_string()).unwrap_or_default();
@@ -85,7 +123,12 @@ pub fn run_pipeline(
             _ => {}
         }
     };
+    // Setting NULL cancels what elements still do (BaseSink::unlock) and waits for their
+    // threads; what they posted meanwhile is still shown to the caller.
     let _ = pipeline.set_state(gst::State::Null);
+    while let Some(msg) = bus.pop() {
+        on_message(Some(&msg));
+    }
     result
 }
 
@@ -100,6 +143,11 @@ fn first_error(bus: &gst::Bus) -> Option<String> {
         }
     }
     None
+}
+
+/// Runs `f` on each interrupt (Ctrl-C, SIGTERM) from now on, instead of what was set before.
+pub fn on_interrupt(f: impl Fn() + Send + Sync + 'static) -> Result<(), String> {
+    ctrl_c(f)
 }
 
 /// Installs the Ctrl-C (SIGINT/SIGTERM) handler once; later calls replace what it does.

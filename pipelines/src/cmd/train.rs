@@ -7,13 +7,14 @@ use clap::Args;
 use ferncap_core::camera::CameraRig;
 use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
 use ferncap_core::regress::model_file;
-use ferncap_core::regress::train::train;
+use ferncap_core::regress::train::train_cancellable;
 use ferncap_core::regress::{FeatureKind, Selection, Split, TrainSettings};
 use ferncap_core::render::RenderSettings;
 use ferncap_core::rig::Rig;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::CliResult;
+use super::{CliResult, Interrupted, args};
+use ferncap_core::dataset::augment::Augmentation;
 
 /// The training-set design, shared by `train` and `experiment`.
 #[derive(Args, Clone, Debug)]
@@ -22,26 +23,26 @@ pub struct DesignArgs {
     /// sampled blendshape combinations).
     #[arg(long, default_value = "basic")]
     pub design: DesignKind,
-    /// NI: illuminations of the lit design (default 20).
-    #[arg(long)]
+    /// NI: illuminations of the lit design (default 20; 1 to 10000).
+    #[arg(long, allow_negative_numbers = true, value_parser = args::count(1usize, 10_000))]
     pub illuminations: Option<usize>,
-    /// NV: sampled rig transforms (default 72).
-    #[arg(long)]
+    /// NV: sampled rig transforms (default 72; 0 to 1000000).
+    #[arg(long, allow_negative_numbers = true, value_parser = args::count(0usize, 1_000_000))]
     pub viewpoints: Option<usize>,
-    /// NC: blendshape combinations of the extended design (default 100).
-    #[arg(long)]
+    /// NC: blendshape combinations of the extended design (default 100; 0 to 1000000).
+    #[arg(long, allow_negative_numbers = true, value_parser = args::count(0usize, 1_000_000))]
     pub combinations: Option<usize>,
     /// Stepped weights, `name:steps,…` (jawOpen:4 adds jawOpen at 0.25, 0.5, 0.75).
     #[arg(long, default_value = "")]
     pub steps: String,
-    /// Rotation shake range, ± degrees.
-    #[arg(long, default_value_t = 3.0)]
+    /// Rotation shake range, ± degrees (0 to 45).
+    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true, value_parser = args::number(0.0, 45.0))]
     pub rotation_deg: f32,
-    /// Lateral translation shake range, ± mm.
-    #[arg(long, default_value_t = 4.0)]
+    /// Lateral translation shake range, ± mm (0 to 100).
+    #[arg(long, default_value_t = 4.0, allow_negative_numbers = true, value_parser = args::number(0.0, 100.0))]
     pub lateral_mm: f32,
-    /// Depth translation range along the rig's viewing axis, ± mm.
-    #[arg(long, default_value_t = 8.0)]
+    /// Depth translation range along the rig's viewing axis, ± mm (0 to 100).
+    #[arg(long, default_value_t = 8.0, allow_negative_numbers = true, value_parser = args::number(0.0, 100.0))]
     pub depth_mm: f32,
     /// Light of basic/extended sets: a preset or an .exr/.hdr probe.
     #[arg(long, default_value = "studio")]
@@ -75,7 +76,9 @@ impl DesignArgs {
                 .ok_or_else(|| format!("--steps: {item:?} is not name:steps"))?;
             let n: usize = n
                 .parse()
-                .map_err(|_| format!("--steps: {n:?} is not a count"))?;
+                .ok()
+                .filter(|n| (1..=1000).contains(n))
+                .ok_or_else(|| format!("--steps: {n:?} in {item:?} is not a count 1..=1000"))?;
             d.steps.push((name.to_string(), n));
         }
         d.rotation_deg = self.rotation_deg;
@@ -98,41 +101,41 @@ impl DesignArgs {
 /// Regressor settings, shared by `train` and `experiment`. Defaults are the paper's.
 #[derive(Args, Clone, Debug)]
 pub struct RegressorArgs {
-    /// T: cascade stages.
-    #[arg(long, default_value_t = 7)]
+    /// T: cascade stages (1 to 64).
+    #[arg(long, default_value_t = 7, allow_negative_numbers = true, value_parser = args::count(1usize, 64))]
     pub stages: usize,
-    /// F: ferns per stage.
-    #[arg(long, default_value_t = 200)]
+    /// F: ferns per stage (1 to 10000).
+    #[arg(long, default_value_t = 200, allow_negative_numbers = true, value_parser = args::count(1usize, 10_000))]
     pub ferns: usize,
-    /// D: fern depth.
-    #[arg(long, default_value_t = 5)]
+    /// D: fern depth (1 to 12).
+    #[arg(long, default_value_t = 5, allow_negative_numbers = true, value_parser = args::count(1usize, 12))]
     pub depth: usize,
-    /// U: sample points per stage.
-    #[arg(long, default_value_t = 1200)]
+    /// U: sample points per stage (2 to 65535).
+    #[arg(long, default_value_t = 1200, allow_negative_numbers = true, value_parser = args::count(2usize, 65_535))]
     pub points: usize,
-    /// Pyramid level at which intensities are sampled (0 = full resolution).
-    #[arg(long, default_value_t = 3)]
+    /// Pyramid level at which intensities are sampled (0 = full resolution; 0 to 6).
+    #[arg(long, default_value_t = 3, allow_negative_numbers = true, value_parser = args::count(0u32, 6))]
     pub level: u32,
     /// Features: multiview (the paper's) or stacked (the 1-D baseline).
     #[arg(long, default_value = "multiview")]
     pub features: FeatureKind,
-    /// me: closest expressions per training pair.
-    #[arg(long, default_value_t = 20)]
+    /// me: closest expressions per training pair (0 to 1000).
+    #[arg(long, default_value_t = 20, allow_negative_numbers = true, value_parser = args::count(0usize, Augmentation::MAX_ME))]
     pub me: usize,
-    /// mr: rotation steps per direction.
-    #[arg(long, default_value_t = 2)]
+    /// mr: rotation steps per direction (0 to 100).
+    #[arg(long, default_value_t = 2, allow_negative_numbers = true, value_parser = args::count(0usize, Augmentation::MAX_STEPS))]
     pub mr: usize,
-    /// mt: translation steps per direction.
-    #[arg(long, default_value_t = 2)]
+    /// mt: translation steps per direction (0 to 100).
+    #[arg(long, default_value_t = 2, allow_negative_numbers = true, value_parser = args::count(0usize, Augmentation::MAX_STEPS))]
     pub mt: usize,
-    /// sr: rotation step, degrees.
-    #[arg(long, default_value_t = 1.0)]
+    /// sr: rotation step, degrees (0 to 45).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true, value_parser = args::number(0.0, Augmentation::MAX_SR_DEG))]
     pub sr_deg: f32,
-    /// st: translation step, mm.
-    #[arg(long, default_value_t = 1.5)]
+    /// st: translation step, mm (0 to 100).
+    #[arg(long, default_value_t = 1.5, allow_negative_numbers = true, value_parser = args::number(0.0, Augmentation::MAX_ST_MM))]
     pub st_mm: f32,
-    /// Feature pairs lie within this distance on the neutral, mm.
-    #[arg(long, default_value_t = 10.0)]
+    /// Feature pairs lie within this distance on the neutral, mm (0.1 to 1000).
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true, value_parser = args::number(0.1, 1000.0))]
     pub pair_radius_mm: f32,
     /// Multi-view candidate scoring: multiple (the multiple correlation of the residual
     /// projection with all views' differences; ferncap's default) or foreshortening (Eq. 7 on
@@ -207,6 +210,51 @@ pub fn bar(len: u64, msg: &str) -> ProgressBar {
     );
     pb.set_message(msg.to_string());
     pb
+}
+
+/// One line on stderr when a phase of training starts, for logs (the progress bars draw only
+/// on a terminal).
+fn phase(what: &str) {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        eprintln!("ferncap train: {what}");
+    }
+}
+
+/// Refuses a job whose training set would not fit in memory, before hours of rendering: the
+/// stored frames (at the sampling level) and the two appearance matrices of a stage (samples
+/// × points × views, f32).
+fn check_memory(pairs: u64, cams: &CameraRig, s: &TrainSettings) -> Result<(), String> {
+    let (w, h) = cams.view_size();
+    let shrink = 1u64 << (2 * s.sample_level);
+    let frame = (u64::from(w) * u64::from(h) * cams.len() as u64).div_ceil(shrink);
+    let a = &s.augmentation;
+    let per_pair = (a.me + 6 * a.mr + 6 * a.mt) as u64;
+    let samples = pairs.saturating_mul(per_pair);
+    let rows = (s.points * cams.len()) as u64;
+    let need = pairs
+        .saturating_mul(frame)
+        .saturating_add(samples.saturating_mul(rows).saturating_mul(8));
+    let have = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|m| {
+            m.lines()
+                .find(|l| l.starts_with("MemTotal:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        })
+        .map_or(16 << 30, |kb| kb * 1024);
+    if need > have {
+        return Err(format!(
+            "this training set needs about {:.1} GB of memory ({pairs} pairs, {samples} \
+             samples of {} points in {} views) and the machine has {:.1} GB: lower \
+             --viewpoints, --combinations, --illuminations, --points or --me/--mr/--mt",
+            need as f64 / 1e9,
+            s.points,
+            cams.len(),
+            have as f64 / 1e9
+        ));
+    }
+    Ok(())
 }
 
 /// A training job: the element graph `rigrender design=… ! ferntrain location=…`.
@@ -318,33 +366,67 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
     let rig = Rig::load(job.rig)?;
     let cams = CameraRig::load(job.cameras, rig.face_center())?;
     let pairs = d.pairs(&rig, &cams)?.len() as u64;
+    check_memory(pairs, &cams, s)?;
     let render_bar = bar(pairs, "render");
     let train_bar = bar((s.stages * s.ferns) as u64, "train");
     train_bar.set_position(0);
     let t0 = Instant::now();
     let mut done: Option<TrainDoneInfo> = None;
     let mut rendering = true;
-    super::run::run_pipeline(&pipeline, std::time::Duration::from_secs(3600), |msg| {
-        if rendering {
-            render_bar.set_position(sink.property::<u64>("frames").min(pairs));
-        }
-        if let Some(msg) = msg
-            && let gst::MessageView::Element(e) = msg.view()
-            && let Some(st) = e.structure()
-        {
-            if let Some(p) = TrainProgressInfo::from_structure(st) {
-                if rendering {
-                    rendering = false;
-                    render_bar.finish();
-                }
-                train_bar.set_position((p.fraction * (s.stages * s.ferns) as f64).round() as u64);
-            } else if let Some(d) = TrainDoneInfo::from_structure(st) {
-                done = Some(d);
+    let mut rendered = 0;
+    phase(&format!("rendering {pairs} training pairs"));
+    // An interrupt cancels (the pipeline goes to NULL, which stops ferntrain's training):
+    // the model file is written only by a training that completes on the whole set.
+    let result = super::run::run_pipeline_with(
+        &pipeline,
+        super::run::OnInterrupt::Cancel,
+        std::time::Duration::from_secs(3600),
+        |msg| {
+            if rendering {
+                rendered = sink.property::<u64>("frames").min(pairs);
+                render_bar.set_position(rendered);
             }
+            if let Some(msg) = msg
+                && let gst::MessageView::Element(e) = msg.view()
+                && let Some(st) = e.structure()
+            {
+                if let Some(p) = TrainProgressInfo::from_structure(st) {
+                    if rendering {
+                        rendering = false;
+                        render_bar.finish();
+                        phase(&format!(
+                            "training on {pairs} pairs (T = {}, F = {})",
+                            s.stages, s.ferns
+                        ));
+                    }
+                    train_bar
+                        .set_position((p.fraction * (s.stages * s.ferns) as f64).round() as u64);
+                } else if let Some(d) = TrainDoneInfo::from_structure(st) {
+                    done = Some(d);
+                }
+            }
+        },
+    );
+    match result {
+        // A model that was written before the interrupt took effect is complete.
+        Err(e) if e.downcast_ref::<Interrupted>().is_some() && done.is_none() => {
+            let what = if rendering {
+                format!("while rendering ({rendered} of {pairs} pairs)")
+            } else {
+                "while training".to_string()
+            };
+            return Err(Interrupted(format!(
+                "training cancelled {what}: no model written, {} is unchanged",
+                job.out.display()
+            ))
+            .into());
         }
-    })?;
+        Err(e) if done.is_none() => return Err(e),
+        _ => {}
+    }
     train_bar.finish();
     let d = done.ok_or("ferntrain finished without reporting a model")?;
+    phase(&format!("wrote {}", d.location));
     Ok(TrainOutcome {
         pairs: d.pairs,
         samples: d.samples,
@@ -422,6 +504,14 @@ fn run_direct(a: TrainArgs, design: Design, settings: TrainSettings) -> CliResul
     let cams = CameraRig::load(&a.cameras, rig.face_center())?;
     let t0 = Instant::now();
     let pairs = design.pairs(&rig, &cams)?.len();
+    check_memory(pairs as u64, &cams, &settings)?;
+    // An interrupt stops training (the renders finish first: they are short) and nothing is
+    // written.
+    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    {
+        let flag = interrupted.clone();
+        super::run::on_interrupt(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))?;
+    }
     let pb = bar(pairs as u64, "render");
     let set = render_training_set(
         &rig,
@@ -437,9 +527,32 @@ fn run_direct(a: TrainArgs, design: Design, settings: TrainSettings) -> CliResul
     let total = (settings.stages * settings.ferns) as u64;
     let pb = bar(total, "train");
     let t1 = Instant::now();
-    let model = train(&rig, &cams, &set, &settings, shake, &|p| {
-        pb.set_position((p.stage * p.ferns + p.fern) as u64)
-    })?;
+    let cancelled = || interrupted.load(std::sync::atomic::Ordering::SeqCst);
+    if cancelled() {
+        return Err(Interrupted(format!(
+            "stopped after rendering: no model written, {} is unchanged",
+            a.out.display()
+        ))
+        .into());
+    }
+    let model = match train_cancellable(&rig, &cams, &set, &settings, shake, &|p| {
+        pb.set_position((p.stage * p.ferns + p.fern) as u64);
+        if cancelled() {
+            std::ops::ControlFlow::Break(())
+        } else {
+            std::ops::ControlFlow::Continue(())
+        }
+    }) {
+        Ok(m) => m,
+        Err(ferncap_core::Error::Cancelled) => {
+            return Err(Interrupted(format!(
+                "training cancelled: no model written, {} is unchanged",
+                a.out.display()
+            ))
+            .into());
+        }
+        Err(e) => return Err(e.into()),
+    };
     pb.finish();
     let train_s = t1.elapsed().as_secs_f64();
     model_file::save(&model, &a.out)?;

@@ -1,13 +1,14 @@
 //! `ferntrain` implementation: settings, collecting frames with their truth, training at EOS.
 
+use std::ops::ControlFlow;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{LazyLock, Mutex};
 use std::time::{Duration, Instant};
 
 use ferncap_core::camera::CameraRig;
 use ferncap_core::dataset::design::TrainingSet;
-use ferncap_core::regress::train::{TrainProgress, train};
+use ferncap_core::regress::train::{TrainProgress, train_cancellable};
 use ferncap_core::regress::{ShakeRange, TrainSettings, model_file};
 use ferncap_core::rig::Rig;
 use gst::glib;
@@ -46,6 +47,7 @@ const DEFAULT_SEED: u64 = 1;
 const DEFAULT_ROTATION_DEG: f64 = 3.0;
 const DEFAULT_LATERAL_MM: f64 = 4.0;
 const DEFAULT_DEPTH_MM: f64 = 8.0;
+const DEFAULT_ALLOW_PARTIAL: bool = false;
 /// Progress messages are at least this far apart (the first and the last always go out).
 const PROGRESS_INTERVAL: Duration = Duration::from_millis(100);
 
@@ -72,6 +74,7 @@ struct Settings {
     rotation_deg: f64,
     lateral_mm: f64,
     depth_mm: f64,
+    allow_partial: bool,
 }
 
 impl Default for Settings {
@@ -98,6 +101,7 @@ impl Default for Settings {
             rotation_deg: DEFAULT_ROTATION_DEG,
             lateral_mm: DEFAULT_LATERAL_MM,
             depth_mm: DEFAULT_DEPTH_MM,
+            allow_partial: DEFAULT_ALLOW_PARTIAL,
         }
     }
 }
@@ -162,6 +166,9 @@ pub struct FernTrain {
     settings: Mutex<Settings>,
     state: Mutex<Option<Started>>,
     frames: AtomicU64,
+    /// Set by `unlock()` (a flush or a state change away from PAUSED while training runs at
+    /// EOS), cleared by `unlock_stop()` and `start()`: training checks it after every fern.
+    cancel: AtomicBool,
 }
 
 #[glib::object_subclass]
@@ -381,6 +388,17 @@ impl ObjectImpl for FernTrain {
                     100.0,
                     DEFAULT_DEPTH_MM,
                 ),
+                glib::ParamSpecBoolean::builder("allow-partial")
+                    .nick("Allow a partial training set")
+                    .blurb(
+                        "Train even when the stream ends (EOS) before every frame its \
+                         ferncap-rig event announced has arrived, e.g. after an interrupt; the \
+                         ferntrain-done message then says partial=true. By default such an \
+                         early end is an error and no model is written (an existing file stays)",
+                    )
+                    .default_value(DEFAULT_ALLOW_PARTIAL)
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecUInt64::builder("frames")
                     .nick("Frames collected")
                     .blurb("Training frames collected since the element started")
@@ -423,6 +441,7 @@ impl ObjectImpl for FernTrain {
             "rotation-deg" => s.rotation_deg = value.get().unwrap_or(DEFAULT_ROTATION_DEG),
             "lateral-mm" => s.lateral_mm = value.get().unwrap_or(DEFAULT_LATERAL_MM),
             "depth-mm" => s.depth_mm = value.get().unwrap_or(DEFAULT_DEPTH_MM),
+            "allow-partial" => s.allow_partial = value.get().unwrap_or(DEFAULT_ALLOW_PARTIAL),
             other => {
                 gst::warning!(CAT, imp = self, "no writable property {other:?}");
                 return;
@@ -462,6 +481,7 @@ impl ObjectImpl for FernTrain {
             "rotation-deg" => s.rotation_deg.to_value(),
             "lateral-mm" => s.lateral_mm.to_value(),
             "depth-mm" => s.depth_mm.to_value(),
+            "allow-partial" => s.allow_partial.to_value(),
             other => {
                 gst::warning!(CAT, imp = self, "no readable property {other:?}");
                 pspec.default_value().clone()
@@ -818,7 +838,44 @@ impl FernTrain {
         };
         let location = st.location.clone();
         let settings = st.train.clone();
+        let allow_partial = st.settings.allow_partial;
+        let collected = st.frames;
         drop(guard);
+
+        // An EOS before every announced frame arrived (an interrupted render): a model of
+        // that partial set would silently be a worse model.
+        let expected = c.info.as_ref().and_then(|i| i.frames);
+        let partial = expected.is_some_and(|n| collected < n);
+        if let (true, Some(n)) = (partial, expected) {
+            if !allow_partial {
+                gst::element_imp_error!(
+                    self,
+                    gst::StreamError::Failed,
+                    (
+                        "The stream ended after {} of the {} frames its ferncap-rig event \
+                         announced: no model written ({} is unchanged)",
+                        collected,
+                        n,
+                        location.display()
+                    ),
+                    [
+                        "An EOS before the end of the design (an interrupted render?). Set \
+                         allow-partial=true to train on the {} frames collected",
+                        collected
+                    ]
+                );
+                return false;
+            }
+            gst::element_imp_warning!(
+                self,
+                gst::StreamError::Failed,
+                (
+                    "Training on a partial set: {} of the {} announced frames (allow-partial)",
+                    collected,
+                    n
+                )
+            );
+        }
 
         gst::info!(
             CAT,
@@ -833,9 +890,27 @@ impl FernTrain {
         );
         let t0 = Instant::now();
         let last = Mutex::new(None::<(Instant, f64)>);
-        let progress = |p: TrainProgress| self.progress(&p, &last);
-        let model = match train(&c.rig, &c.cams, &c.set, &settings, c.shake, &progress) {
+        let progress = |p: TrainProgress| {
+            if self.cancel.load(Ordering::Acquire) {
+                return ControlFlow::Break(());
+            }
+            self.progress(&p, &last);
+            ControlFlow::Continue(())
+        };
+        let model = match train_cancellable(&c.rig, &c.cams, &c.set, &settings, c.shake, &progress)
+        {
             Ok(m) => m,
+            Err(ferncap_core::Error::Cancelled) => {
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "training cancelled after {:.1} s (flush or state change): no model \
+                     written, {} is unchanged",
+                    t0.elapsed().as_secs_f64(),
+                    location.display()
+                );
+                return false;
+            }
             Err(e) => {
                 gst::element_imp_error!(
                     self,
@@ -870,6 +945,7 @@ impl FernTrain {
                 .stage_error_mm
                 .last()
                 .map_or(f64::NAN, |&e| f64::from(e)),
+            partial,
         };
         gst::info!(
             CAT,
@@ -964,6 +1040,7 @@ impl BaseSinkImpl for FernTrain {
             .validate()
             .map_err(|e| gst::error_msg!(gst::ResourceError::Settings, ("{}", e)))?;
         self.frames.store(0, Ordering::Relaxed);
+        self.cancel.store(false, Ordering::Release);
         gst::info!(CAT, imp = self, "will write {}", location.display());
         *lock(&self.state) = Some(Started {
             location,
@@ -983,6 +1060,19 @@ impl BaseSinkImpl for FernTrain {
         if let Some(st) = lock(&self.state).take() {
             gst::info!(CAT, imp = self, "stopped after {} frames", st.frames);
         }
+        Ok(())
+    }
+
+    /// A flush or a state change away from PAUSED: training (at EOS, in the streaming
+    /// thread) stops within a fern and writes nothing.
+    fn unlock(&self) -> Result<(), gst::ErrorMessage> {
+        gst::debug!(CAT, imp = self, "unlock: cancelling any training");
+        self.cancel.store(true, Ordering::Release);
+        Ok(())
+    }
+
+    fn unlock_stop(&self) -> Result<(), gst::ErrorMessage> {
+        self.cancel.store(false, Ordering::Release);
         Ok(())
     }
 

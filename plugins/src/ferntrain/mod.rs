@@ -9,14 +9,22 @@
 //! `location`. A frame without truth, a frame whose size does not match the camera rig, an
 //! EOS without frames, and training or write failures are element errors.
 //!
+//! Nothing is lost by stopping early. The model file is written only when training completes,
+//! to a temporary file in the same folder that is renamed over `location`, so an existing
+//! model is replaced by a complete one or not at all. An EOS before every frame the
+//! `ferncap-rig` event announced has arrived (an interrupted render) is an error and writes
+//! nothing, unless `allow-partial=true` (then `ferntrain-done` says `partial=true`). Training
+//! is cancellable: a flush or a state change out of PAUSED while it runs (`BaseSink::unlock`)
+//! stops it within one fern, and nothing is written.
+//!
 //! The rig, the camera rig and the shake ranges come from the sticky `ferncap-rig` event that
 //! rigrender sends ([`crate::common::RigInfo`]); without one, from the `rig`, `cameras` and
 //! shake-range properties.
 //!
 //! While training it posts element messages `ferntrain-progress` (`stage`, `stages`, `fern`,
 //! `ferns`, `fraction`), at most about ten a second, then one `ferntrain-done` (`location`,
-//! `pairs`, `samples`, `seconds`, `error-mm`); see [`crate::common::TrainProgressInfo`] and
-//! [`crate::common::TrainDoneInfo`].
+//! `pairs`, `samples`, `seconds`, `error-mm`, `partial`); see
+//! [`crate::common::TrainProgressInfo`] and [`crate::common::TrainDoneInfo`].
 //!
 //! ```text
 //! gst-launch-1.0 rigrender design=basic ! ferntrain location=actor.ferns
