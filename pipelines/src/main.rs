@@ -14,6 +14,10 @@ use clap::{Parser, Subcommand};
     about = "Real-time markerless facial performance capture"
 )]
 struct Cli {
+    /// Let rig, camera-rig and calibration files name files outside their own folder
+    /// (absolute paths, ../); by default such references are refused.
+    #[arg(long, global = true)]
+    allow_outside_references: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -41,6 +45,9 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if cli.allow_outside_references {
+        ferncap_core::limits::allow_outside_references(true);
+    }
     let result = match cli.command {
         Command::Rig(c) => cmd::rig::run(c),
         Command::Render(a) => cmd::render::run(a),

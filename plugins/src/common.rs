@@ -323,6 +323,108 @@ impl TrainDoneInfo {
     }
 }
 
+/// Name of the custom query (a structure with no fields) that fernregress sends to each
+/// consumer of its states, to decide `leaky=auto`: a sink that answers it (returns `true`)
+/// asks for the newest state only and may miss states when it is slower than the cameras
+/// (oscsink, a live OSC feed); a sink that does not (a file, an appsink) gets every state.
+pub const LATEST_ONLY_QUERY: &str = "ferncap-latest-only";
+
+/// Whether `query` is the [`LATEST_ONLY_QUERY`].
+pub fn is_latest_only_query(query: &gst::QueryRef) -> bool {
+    query.type_() == gst::QueryType::Custom
+        && query
+            .structure()
+            .is_some_and(|s| s.name() == LATEST_ONLY_QUERY)
+}
+
+/// Whether every consumer downstream of `src` (through queues, tees, filters, bins) answers
+/// the [`LATEST_ONLY_QUERY`]. An unlinked branch, or a graph deeper or wider than 256 pads,
+/// counts as a consumer that needs every state.
+pub fn consumers_want_latest_only(src: &gst::Pad) -> bool {
+    let mut budget = 256u32;
+    src.peer()
+        .is_some_and(|peer| consumers_below(&peer, &mut budget))
+}
+
+/// The pad that `src` pushes into, seen from outside any bin it leaves.
+fn downstream_of(src: &gst::Pad) -> Option<gst::Pad> {
+    let peer = src.peer()?;
+    // Leaving a bin: the peer is the internal pad of the bin's source ghost pad.
+    if peer.downcast_ref::<gst::GhostPad>().is_none()
+        && let Some(ghost) = peer
+            .parent()
+            .and_then(|p| p.downcast::<gst::GhostPad>().ok())
+    {
+        return ghost.peer();
+    }
+    Some(peer)
+}
+
+fn consumers_below(sink: &gst::Pad, budget: &mut u32) -> bool {
+    if *budget == 0 {
+        return false;
+    }
+    *budget -= 1;
+    // Entering a bin: continue at the ghost pad's target inside it.
+    if let Some(ghost) = sink.downcast_ref::<gst::GhostPad>() {
+        return ghost.target().is_some_and(|t| consumers_below(&t, budget));
+    }
+    let Some(element) = sink.parent_element() else {
+        return false;
+    };
+    let srcs = element.src_pads();
+    if srcs.is_empty() {
+        let mut q = gst::query::Custom::new(gst::Structure::new_empty(LATEST_ONLY_QUERY));
+        return sink.query(&mut q);
+    }
+    srcs.iter()
+        .all(|s| downstream_of(s).is_some_and(|next| consumers_below(&next, budget)))
+}
+
+/// Counts the malformed state lines an element skipped (`skip-bad-lines=true`), and paces the
+/// warning about them: the first is reported at once, later ones at most once per
+/// [`BAD_LINE_WARNING_INTERVAL`], with the number skipped meanwhile.
+#[derive(Debug, Default)]
+pub struct BadLines {
+    total: std::sync::atomic::AtomicU64,
+    /// Skipped since the last warning, and when the last warning went out.
+    pending: Mutex<(u64, Option<std::time::Instant>)>,
+}
+
+/// At most one bad-line warning per element this often.
+pub const BAD_LINE_WARNING_INTERVAL: std::time::Duration = std::time::Duration::from_secs(1);
+
+impl BadLines {
+    /// Lines skipped since the element started.
+    pub fn total(&self) -> u64 {
+        self.total.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Forgets the count (at start).
+    pub fn reset(&self) {
+        self.total.store(0, std::sync::atomic::Ordering::Relaxed);
+        *lock(&self.pending) = (0, None);
+    }
+
+    /// Counts one skipped line. Returns `Some((skipped since the last warning, total))` when a
+    /// warning is due.
+    pub fn skip(&self) -> Option<(u64, u64)> {
+        let total = self
+            .total
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+            + 1;
+        let mut p = lock(&self.pending);
+        p.0 += 1;
+        let due = p.1.is_none_or(|t| t.elapsed() >= BAD_LINE_WARNING_INTERVAL);
+        if !due {
+            return None;
+        }
+        let since = p.0;
+        *p = (0, Some(std::time::Instant::now()));
+        Some((since, total))
+    }
+}
+
 /// Why a buffer is not a state line.
 pub fn parse_state_buffer(data: &[u8]) -> Result<StateRecord, String> {
     if data.len() > MAX_LINE_BYTES {

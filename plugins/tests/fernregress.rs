@@ -613,14 +613,15 @@ fn run_timed(launch: &str) -> (Vec<Instant>, u64, gst::Element, Vec<gst::Message
 }
 
 #[test]
-fn a_slow_downstream_does_not_slow_a_live_upstream() {
+fn a_slow_live_feed_does_not_slow_a_live_upstream() {
     let path = fixture().path.display().to_string();
     let caps = stereo_caps().replace("framerate=30/1", "framerate=50/1");
-    // 40 frames at 50 fps (0.8 s) into a consumer that takes 100 ms per state (4 s).
+    // 40 frames at 50 fps (0.8 s) into an OSC feed that takes 100 ms per state (4 s):
+    // oscsink asks for the newest state only, so leaky=auto drops.
     let (arrivals, delivered, r, msgs) = run_timed(&format!(
         "videotestsrc is-live=true num-buffers=40 pattern=black ! {caps} ! \
          fernregress name=r model={path} ! identity sleep-time=100000 ! \
-         fakesink name=sink sync=false"
+         oscsink name=sink sync=false host=127.0.0.1 port=9"
     ));
     assert!(
         msgs.iter()
@@ -648,6 +649,32 @@ fn a_slow_downstream_does_not_slow_a_live_upstream() {
             if w.error().to_string().contains("slower than the cameras"))),
         "one warning about the drops"
     );
+}
+
+#[test]
+fn a_take_from_a_live_upstream_gets_every_state_through_a_slow_consumer() {
+    let path = fixture().path.display().to_string();
+    let caps = stereo_caps().replace("framerate=30/1", "framerate=50/1");
+    // The same live frames into a file-like consumer (it does not ask for the newest state
+    // only), alone and beside an OSC feed behind a tee: leaky=auto blocks, nothing is lost.
+    for tail in [
+        "identity sleep-time=30000 ! fakesink name=sink sync=false",
+        "tee name=t t. ! queue ! oscsink sync=false host=127.0.0.1 port=9 \
+         t. ! queue ! identity sleep-time=30000 ! fakesink name=sink sync=false",
+    ] {
+        let (arrivals, delivered, r, msgs) = run_timed(&format!(
+            "videotestsrc is-live=true num-buffers=40 pattern=black ! {caps} ! \
+             fernregress name=r model={path} ! {tail}"
+        ));
+        assert!(
+            msgs.iter()
+                .all(|m| !matches!(m.view(), gst::MessageView::Error(_))),
+            "{msgs:?}"
+        );
+        assert_eq!(arrivals.len(), 40, "{tail}");
+        assert_eq!(r.property::<u64>("dropped"), 0, "{tail}");
+        assert_eq!(delivered, 40, "{tail}");
+    }
 }
 
 #[test]

@@ -809,9 +809,10 @@ impl<'a> Builder<'a> {
                         .ok_or_else(|| self.err(format!("{label}: bad base64 data URI")))?
                 } else {
                     let decoded = percent_decode(uri);
-                    let path = limits::resolve_reference(self.base, &decoded, self.what)?;
+                    let path = limits::resolve_reference(self.base, &decoded, self.what)
+                        .map_err(|e| self.err(format!("texture {label}: {e}")))?;
                     limits::read_file(&path, limits::MAX_IMAGE_FILE_BYTES, "texture image")
-                        .map_err(|e| self.err(format!("texture {label}: {e}")))?
+                        .map_err(|e| self.err(format!("texture {label} cannot be read: {e}")))?
                 }
             }
         };
@@ -842,7 +843,7 @@ fn load_buffers(
     mut blob: Option<Vec<u8>>,
     what: &str,
 ) -> Result<Vec<gltf::buffer::Data>> {
-    let err = |m: String| Error::rig(what, m);
+    let err = |m: String| Error::rig(what, format!("buffer data: {m}"));
     let mut out = Vec::new();
     for buffer in doc.buffers() {
         let i = buffer.index();
@@ -863,7 +864,8 @@ fn load_buffers(
                          names and data: URIs are read)"
                     )));
                 } else {
-                    let path = limits::resolve_reference(base, &percent_decode(uri), what)?;
+                    let path = limits::resolve_reference(base, &percent_decode(uri), what)
+                        .map_err(|e| err(format!("buffer {i}: {e}")))?;
                     limits::read_file(&path, limits::MAX_RIG_BYTES, "glTF buffer")
                         .map_err(|e| err(format!("buffer {i}: {e}")))?
                 }

@@ -25,11 +25,14 @@ const DEFAULT_SIGMA_V: f32 = 0.05;
 /// σt = 30 frames already averages ⌈3σt⌉ = 90 frames (3 s at 30 fps).
 const MAX_SIGMA_T: f32 = 30.0;
 const MAX_SIGMA_V: f32 = 10.0;
+/// A take file given to facefilter is read strictly by default: a bad line is an error.
+const DEFAULT_SKIP_BAD_LINES: bool = false;
 
 #[derive(Debug, Clone, Copy)]
 struct Settings {
     sigma_t: f32,
     sigma_v: f32,
+    skip_bad_lines: bool,
 }
 
 impl Default for Settings {
@@ -37,6 +40,7 @@ impl Default for Settings {
         Settings {
             sigma_t: DEFAULT_SIGMA_T,
             sigma_v: DEFAULT_SIGMA_V,
+            skip_bad_lines: DEFAULT_SKIP_BAD_LINES,
         }
     }
 }
@@ -73,6 +77,7 @@ impl State {
 pub struct FaceFilter {
     settings: Mutex<Settings>,
     state: Mutex<Option<State>>,
+    bad_lines: common::BadLines,
 }
 
 #[glib::object_subclass]
@@ -113,6 +118,25 @@ impl ObjectImpl for FaceFilter {
                     .default_value(DEFAULT_SIGMA_V)
                     .mutable_playing()
                     .build(),
+                glib::ParamSpecBoolean::builder("skip-bad-lines")
+                    .nick("Skip bad lines")
+                    .blurb(
+                        "Drop a buffer that is not a valid state line (counted in bad-lines, \
+                         with a warning at most once a second) instead of failing, for a live \
+                         feed where one malformed line must not stop the stream. Off by \
+                         default: a take file is read strictly",
+                    )
+                    .default_value(DEFAULT_SKIP_BAD_LINES)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecUInt64::builder("bad-lines")
+                    .nick("Bad lines skipped")
+                    .blurb(
+                        "Number of buffers that were not valid state lines and were dropped \
+                         (skip-bad-lines=true) since the element started",
+                    )
+                    .read_only()
+                    .build(),
             ]
         });
         PROPERTIES.as_ref()
@@ -130,6 +154,15 @@ impl ObjectImpl for FaceFilter {
                 settings.sigma_v = value.get().unwrap_or(DEFAULT_SIGMA_V);
                 gst::info!(CAT, imp = self, "sigma-v: {}", settings.sigma_v);
             }
+            "skip-bad-lines" => {
+                settings.skip_bad_lines = value.get().unwrap_or(DEFAULT_SKIP_BAD_LINES);
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "skip-bad-lines: {}",
+                    settings.skip_bad_lines
+                );
+            }
             other => {
                 gst::warning!(CAT, imp = self, "no writable property {other:?}");
             }
@@ -141,6 +174,8 @@ impl ObjectImpl for FaceFilter {
         match pspec.name() {
             "sigma-t" => settings.sigma_t.to_value(),
             "sigma-v" => settings.sigma_v.to_value(),
+            "skip-bad-lines" => settings.skip_bad_lines.to_value(),
+            "bad-lines" => self.bad_lines.total().to_value(),
             other => {
                 gst::warning!(CAT, imp = self, "no readable property {other:?}");
                 pspec.default_value().clone()
@@ -187,6 +222,29 @@ impl ElementImpl for FaceFilter {
 }
 
 impl FaceFilter {
+    /// Counts a dropped bad line and warns about it when due.
+    fn skip_bad_line(&self, why: &str, pts: Option<gst::ClockTime>, summary: &str) {
+        gst::debug!(
+            CAT,
+            imp = self,
+            "dropping a bad line (PTS {}): {why}",
+            pts.display()
+        );
+        if let Some((since, total)) = self.bad_lines.skip() {
+            gst::element_imp_warning!(
+                self,
+                gst::StreamError::Decode,
+                (
+                    "Dropped {} buffer(s) that were not valid face state lines ({} in all): {}",
+                    since,
+                    total,
+                    why
+                ),
+                ["last at PTS {}, {}", pts.display(), summary]
+            );
+        }
+    }
+
     fn reset(&self, why: &str) {
         if let Some(st) = lock(&self.state).as_mut() {
             gst::debug!(
@@ -209,6 +267,7 @@ impl BaseTransformImpl for FaceFilter {
 
     fn start(&self) -> Result<(), gst::ErrorMessage> {
         *lock(&self.state) = None;
+        self.bad_lines.reset();
         Ok(())
     }
 
@@ -238,11 +297,22 @@ impl BaseTransformImpl for FaceFilter {
                 Ok(r) => r,
                 Err(why) => {
                     let summary = common::summarize_buffer(map.as_slice());
+                    let pts = buf.pts();
+                    drop(map);
+                    if lock(&self.settings).skip_bad_lines {
+                        self.skip_bad_line(&why, pts, &summary);
+                        return Ok(gst_base::BASE_TRANSFORM_FLOW_DROPPED);
+                    }
                     gst::element_imp_error!(
                         self,
                         gst::StreamError::Decode,
                         ("Buffer is not a valid face state line: {}", why),
-                        ["buffer with PTS {}, {}", buf.pts().display(), summary]
+                        [
+                            "buffer with PTS {}, {}; set skip-bad-lines=true to drop such \
+                             buffers from a live feed",
+                            pts.display(),
+                            summary
+                        ]
                     );
                     return Err(gst::FlowError::Error);
                 }

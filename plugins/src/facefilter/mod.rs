@@ -11,8 +11,9 @@
 //! The history is forgotten (the filter restarts from the current frame) on a frame with
 //! `tracking=false` (the tracker re-initialised), on FLUSH_STOP, on a DISCONT buffer, when the
 //! blendshape names change, and when `sigma-t` or `sigma-v` change. A buffer that is not a
-//! valid state line is an element error quoting the start of its text; empty GAP buffers pass
-//! through untouched.
+//! valid state line (at most 1 MiB) is an element error quoting the start of its text, or, with
+//! `skip-bad-lines=true` (a live feed), dropped and counted in `bad-lines` with a warning at
+//! most once a second; empty GAP buffers pass through untouched.
 //!
 //! ```text
 //! gst-launch-1.0 … ! fernregress model=actor.ferns ! facefilter sigma-t=3.5 sigma-v=0.05 ! oscsink

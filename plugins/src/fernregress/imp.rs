@@ -167,8 +167,12 @@ pub struct FernRegress {
     /// Signalled whenever `queue` changes.
     cond: Condvar,
     reset_pending: AtomicBool,
-    /// Upstream is live (from the last latency query): decides `leaky=auto`.
+    /// Upstream is live (from the last latency query): with `consumers_latest_only`, decides
+    /// `leaky=auto`.
     live: AtomicBool,
+    /// Every consumer downstream asked for the newest state only
+    /// ([`common::LATEST_ONLY_QUERY`], checked at each caps event).
+    consumers_latest_only: AtomicBool,
     frames: AtomicU64,
     lost: AtomicU64,
     dropped: AtomicU64,
@@ -241,6 +245,7 @@ impl ObjectSubclass for FernRegress {
             cond: Condvar::new(),
             reset_pending: AtomicBool::new(false),
             live: AtomicBool::new(false),
+            consumers_latest_only: AtomicBool::new(false),
             frames: AtomicU64::new(0),
             lost: AtomicU64::new(0),
             dropped: AtomicU64::new(0),
@@ -329,8 +334,9 @@ impl ObjectImpl for FernRegress {
                         "What to do when queue-size states wait for a slow downstream: \
                          drop-oldest drops the oldest undelivered state (counted in dropped) \
                          so that the cameras are never stalled; block makes upstream wait, so \
-                         every frame is delivered; auto drops when upstream is live and blocks \
-                         otherwise (retracking a file)",
+                         every frame is delivered; auto drops only when upstream is live and \
+                         every consumer asks for the newest state only (oscsink does), and \
+                         blocks otherwise (a take file, an appsink, retracking a file)",
                     )
                     .mutable_playing()
                     .build(),
@@ -649,6 +655,7 @@ impl FernRegress {
         self.track_ns.store(0, Ordering::Relaxed);
         self.reset_pending.store(false, Ordering::Relaxed);
         self.live.store(false, Ordering::Relaxed);
+        self.consumers_latest_only.store(false, Ordering::Relaxed);
         {
             let mut q = lock(&self.queue);
             q.unreported_drops = 0;
@@ -685,7 +692,10 @@ impl FernRegress {
     /// Whether a full queue drops its oldest state rather than waiting.
     fn leaks(&self) -> bool {
         match lock(&self.settings).leaky {
-            Leaky::Auto => self.live.load(Ordering::Relaxed),
+            Leaky::Auto => {
+                self.live.load(Ordering::Relaxed)
+                    && self.consumers_latest_only.load(Ordering::Relaxed)
+            }
             Leaky::DropOldest => true,
             Leaky::Block => false,
         }
@@ -800,6 +810,27 @@ impl FernRegress {
 
         let (vw, vh) = st.model.cameras.view_size();
         let (row, rows) = (vw as usize, vh as usize * st.model.views());
+        if buffer.size() < info.size() && buffer.meta::<gst_video::VideoMeta>().is_none() {
+            let (size, want, w, h) = (buffer.size(), info.size(), info.width(), info.height());
+            drop(guard);
+            gst::element_imp_error!(
+                self,
+                gst::StreamError::Format,
+                (
+                    "Buffer of {} bytes is too small for a {}×{} GRAY8 frame ({} bytes)",
+                    size,
+                    w,
+                    h,
+                    want
+                ),
+                [
+                    "buffer with PTS {}: upstream does not deliver the frames its caps \
+                     describe (a parser or blocksize is wrong?)",
+                    buffer.pts().display()
+                ]
+            );
+            return Err(gst::FlowError::Error);
+        }
         let frame = match gst_video::VideoFrameRef::from_buffer_ref_readable(buffer, info) {
             Ok(f) => f,
             Err(e) => {
@@ -1061,6 +1092,14 @@ impl FernRegress {
                     return false;
                 }
                 self.query_upstream_live();
+                let latest = common::consumers_want_latest_only(&self.srcpad);
+                if self.consumers_latest_only.swap(latest, Ordering::Relaxed) != latest {
+                    gst::debug!(
+                        CAT,
+                        imp = self,
+                        "every consumer wants the newest state only: {latest}"
+                    );
+                }
                 let out = self.srcpad.pad_template_caps();
                 self.enqueue_event(gst::event::Caps::new(&out))
             }

@@ -18,10 +18,15 @@
 //! plane handed to [`Tracker::track_frame`] without a copy), and the state is handed to the
 //! source pad's own streaming thread through a small bounded queue. The element is therefore a
 //! plain `gst::Element` and not a BaseTransform, as the design table had it: a slow consumer
-//! must never stall the cameras. With `leaky=drop-oldest` (the default for a live upstream, see
-//! [`Leaky`]) a full queue drops its oldest undelivered state (counted in `dropped`, warned
-//! about at most once a second); with `leaky=block` (the default when retracking a file) the
-//! chain function waits for room, so that no frame of a take is lost. Events (caps, segment,
+//! must never stall the cameras. With `leaky=drop-oldest` a full queue drops its oldest
+//! undelivered state (counted in `dropped`, warned about at most once a second); with
+//! `leaky=block` the chain function waits for room, so that no frame of a take is lost. The
+//! default, `auto` ([`Leaky`]), drops only for live consumers that ask for it: when upstream
+//! is live and every consumer downstream (through queues, tees and filters) answers the
+//! [`LATEST_ONLY_QUERY`] (oscsink does; a filesink writing a take, an appsink or a fakesink do
+//! not); otherwise it blocks.
+//!
+//! [`LATEST_ONLY_QUERY`]: crate::common::LATEST_ONLY_QUERY Events (caps, segment,
 //! EOS, tags, gaps) travel through the same queue and keep their order with the states;
 //! flushes clear it and reset the tracker.
 //!
@@ -45,11 +50,13 @@ mod imp;
 #[repr(u32)]
 #[enum_type(name = "GstFerncapRegressLeaky")]
 pub enum Leaky {
-    /// `drop-oldest` when upstream is live (cameras), `block` otherwise (a file).
+    /// `drop-oldest` when upstream is live (cameras) and every consumer asks for the newest
+    /// state only (oscsink does); `block` otherwise (a take file, an appsink, a retrack).
     #[default]
     #[enum_value(
-        name = "Auto: drop the oldest state when upstream is live (cameras), block otherwise \
-                (retracking a file)",
+        name = "Auto: drop the oldest state when upstream is live (cameras) and every consumer \
+                downstream asks for the newest state only (oscsink does); block otherwise, so \
+                that a take file or an appsink gets every state",
         nick = "auto"
     )]
     Auto = 0,

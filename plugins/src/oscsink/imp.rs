@@ -37,6 +37,8 @@ const MIN_BUNDLE_SIZE: u32 = 128;
 const MAX_BUNDLE_SIZE: u32 = 65507;
 const DEFAULT_SEND_POSE: bool = true;
 const DEFAULT_NAMES_INTERVAL: u32 = 0;
+/// Strict by default: a bad line is an error.
+const DEFAULT_SKIP_BAD_LINES: bool = false;
 
 #[derive(Debug, Clone)]
 struct Settings {
@@ -47,6 +49,7 @@ struct Settings {
     bundle_size: u32,
     send_pose: bool,
     names_interval: u32,
+    skip_bad_lines: bool,
 }
 
 impl Default for Settings {
@@ -59,6 +62,7 @@ impl Default for Settings {
             bundle_size: DEFAULT_BUNDLE_SIZE,
             send_pose: DEFAULT_SEND_POSE,
             names_interval: DEFAULT_NAMES_INTERVAL,
+            skip_bad_lines: DEFAULT_SKIP_BAD_LINES,
         }
     }
 }
@@ -91,6 +95,7 @@ pub struct OscSink {
     state: Mutex<Option<Started>>,
     sent: AtomicU64,
     send_errors: AtomicU64,
+    bad_lines: common::BadLines,
 }
 
 #[glib::object_subclass]
@@ -175,6 +180,24 @@ impl ObjectImpl for OscSink {
                     .default_value(DEFAULT_NAMES_INTERVAL)
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecBoolean::builder("skip-bad-lines")
+                    .nick("Skip bad lines")
+                    .blurb(
+                        "Skip a buffer that is not a valid state line (counted in bad-lines, \
+                         with a warning at most once a second) instead of failing, so that one \
+                         malformed line does not stop a live feed. Off by default (strict)",
+                    )
+                    .default_value(DEFAULT_SKIP_BAD_LINES)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecUInt64::builder("bad-lines")
+                    .nick("Bad lines skipped")
+                    .blurb(
+                        "Number of buffers that were not valid state lines and were skipped \
+                         (skip-bad-lines=true) since the element started",
+                    )
+                    .read_only()
+                    .build(),
                 glib::ParamSpecUInt64::builder("sent")
                     .nick("Datagrams sent")
                     .blurb("Number of UDP datagrams (OSC bundles) sent since the element started")
@@ -233,6 +256,9 @@ impl ObjectImpl for OscSink {
             "names-interval" => {
                 settings.names_interval = value.get().unwrap_or(DEFAULT_NAMES_INTERVAL);
             }
+            "skip-bad-lines" => {
+                settings.skip_bad_lines = value.get().unwrap_or(DEFAULT_SKIP_BAD_LINES);
+            }
             other => {
                 gst::warning!(CAT, imp = self, "no writable property {other:?}");
             }
@@ -253,6 +279,8 @@ impl ObjectImpl for OscSink {
             "bundle-size" => settings.bundle_size.to_value(),
             "send-pose" => settings.send_pose.to_value(),
             "names-interval" => settings.names_interval.to_value(),
+            "skip-bad-lines" => settings.skip_bad_lines.to_value(),
+            "bad-lines" => self.bad_lines.total().to_value(),
             "sent" => self.sent.load(Ordering::Relaxed).to_value(),
             "send-errors" => self.send_errors.load(Ordering::Relaxed).to_value(),
             other => {
@@ -485,8 +513,19 @@ impl OscSink {
 }
 
 impl BaseSinkImpl for OscSink {
+    /// A live feed wants the newest state: it answers fernregress's
+    /// [`common::LATEST_ONLY_QUERY`], so that `leaky=auto` drops states for it rather than
+    /// stall the cameras.
+    fn query(&self, query: &mut gst::QueryRef) -> bool {
+        if common::is_latest_only_query(query) {
+            return true;
+        }
+        BaseSinkImplExt::parent_query(self, query)
+    }
+
     fn start(&self) -> Result<(), gst::ErrorMessage> {
         let settings = lock(&self.settings).clone();
+        self.bad_lines.reset();
 
         let mapping = match &settings.mapping {
             Some(path) => {
@@ -608,11 +647,34 @@ impl BaseSinkImpl for OscSink {
             Ok(r) => r,
             Err(why) => {
                 let summary = common::summarize_buffer(map.as_slice());
+                if lock(&self.settings).skip_bad_lines {
+                    gst::debug!(CAT, imp = self, "skipping a bad line: {why}");
+                    if let Some((since, total)) = self.bad_lines.skip() {
+                        gst::element_imp_warning!(
+                            self,
+                            gst::StreamError::Decode,
+                            (
+                                "Skipped {} buffer(s) that were not valid face state lines ({} \
+                                 in all): {}",
+                                since,
+                                total,
+                                why
+                            ),
+                            ["last at PTS {}, {}", buffer.pts().display(), summary]
+                        );
+                    }
+                    return Ok(gst::FlowSuccess::Ok);
+                }
                 gst::element_imp_error!(
                     self,
                     gst::StreamError::Decode,
                     ("Buffer is not a valid face state line: {}", why),
-                    ["buffer with PTS {}, {}", buffer.pts().display(), summary]
+                    [
+                        "buffer with PTS {}, {}; set skip-bad-lines=true to skip such buffers \
+                         in a live feed",
+                        buffer.pts().display(),
+                        summary
+                    ]
                 );
                 return Err(gst::FlowError::Error);
             }

@@ -22,8 +22,9 @@
 //! buffer full) counts in `send-errors` and drops that datagram, and the frame is still
 //! rendered successfully; the first failure of an episode logs a GST warning and posts one
 //! warning message, and the episode ends, with an info log, at the first frame sent without
-//! errors. A buffer that is not a valid state line is an element error quoting the start of
-//! its text.
+//! errors. A buffer that is not a valid state line (at most 1 MiB) is an element error
+//! quoting the start of its text; with `skip-bad-lines=true` (a live feed) it is skipped and
+//! counted in `bad-lines`, with a warning at most once a second.
 //!
 //! ```text
 //! gst-launch-1.0 filesrc location=take.jsonl ! … ! oscsink host=192.168.1.20 port=39539
