@@ -1,6 +1,8 @@
 //! Helpers for the end-to-end tests: the built plugin and `ferncap` binary, gst-launch-1.0 and
 //! gst-inspect-1.0 with a private registry, the Python OSC client.
 
+pub mod mutate;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;

@@ -110,7 +110,7 @@ pub fn run_pipeline_with(
                     .map(|s| s.path_string().to_string())
                     .unwrap_or_default();
                 let dbg = e.debug().map(|d| format!(" ({d})")).unwrap_or_default();
-                let text = format!("{src}: {}{dbg}", e.error());
+                let text = format!("{src}: {}{}{dbg}", e.error(), file_of(&msg));
                 if interrupts.load(Ordering::SeqCst) > 0 {
                     break Err(Interrupted(text).into());
                 }
@@ -130,6 +130,29 @@ pub fn run_pipeline_with(
         on_message(Some(&msg));
     }
     result
+}
+
+/// ` (writing FILE)` / ` (reading FILE)` when the message comes from an element with a
+/// `location` (a filesink that hit a full disk, a filesrc), so that the error names the file.
+fn file_of(msg: &gst::Message) -> String {
+    let Some(el) = msg.src().and_then(|s| s.downcast_ref::<gst::Element>()) else {
+        return String::new();
+    };
+    let Some(p) = el.find_property("location") else {
+        return String::new();
+    };
+    if p.value_type() != String::static_type() {
+        return String::new();
+    }
+    let Some(loc) = el.property::<Option<String>>("location") else {
+        return String::new();
+    };
+    let verb = if el.src_pads().is_empty() {
+        "writing"
+    } else {
+        "reading"
+    };
+    format!(" ({verb} {loc})")
 }
 
 fn first_error(bus: &gst::Bus) -> Option<String> {
