@@ -199,7 +199,7 @@ fn write(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
 /// The header fields rebuilt around a mutated payload (nine mutants in ten), so that
 /// mutations reach the decoder and the validation instead of stopping at the checksum.
 fn fix_header(mut b: Vec<u8>) -> Vec<u8> {
-    if b.len() < 28 || &b[..8] != model_file::MAGIC || crc32fast::hash(&b) % 10 == 0 {
+    if b.len() < 28 || &b[..8] != model_file::MAGIC || crc32fast::hash(&b).is_multiple_of(10) {
         return b;
     }
     let payload = b[28..].to_vec();
@@ -319,7 +319,7 @@ fn quad(uri: Option<&str>, texture: serde_json::Value) -> (Vec<u8>, serde_json::
 
 fn glb(doc: &serde_json::Value, bin: &[u8]) -> Vec<u8> {
     let mut j = serde_json::to_vec(doc).unwrap();
-    while j.len() % 4 != 0 {
+    while !j.len().is_multiple_of(4) {
         j.push(b' ');
     }
     let total = 12 + 8 + j.len() + 8 + bin.len();

@@ -39,6 +39,72 @@ pub struct DemoArgs {
     /// Retrain even when a cached model exists.
     #[arg(long)]
     retrain: bool,
+    /// Soak test: write one CSV row a minute here (minute, RSS MB, fps, median latency ms,
+    /// mean error mm, frames lost) and, at the end, judge whether RSS and the frame rate
+    /// stayed flat (exit status 1 when not). For `--seconds 3600`, the one-hour soak.
+    #[arg(long)]
+    soak: Option<PathBuf>,
+    /// Seconds between soak rows (default one minute).
+    #[arg(long, default_value_t = 60.0, allow_negative_numbers = true,
+          value_parser = args::number(1.0, 3600.0))]
+    soak_interval: f32,
+}
+
+/// The process's resident set size, MB (Linux `/proc/self/status`).
+fn rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// One soak row.
+#[derive(Clone, Copy, Debug)]
+struct SoakRow {
+    minute: f64,
+    rss_mb: f64,
+    fps: f64,
+    latency_ms: f64,
+    error_mm: f64,
+    lost: usize,
+}
+
+/// Whether RSS and the frame rate stayed flat over the soak: after the first two rows
+/// (warm-up), RSS grows by at most 5% (or 8 MB, whichever is larger) from the first half to
+/// the last row, and every row's fps is within 10% of the median.
+fn soak_verdict(rows: &[SoakRow]) -> Result<String, String> {
+    let steady: Vec<&SoakRow> = rows.iter().skip(2).collect();
+    if steady.len() < 2 {
+        return Err(format!(
+            "{} rows: too short to judge (at least 4 intervals are needed)",
+            rows.len()
+        ));
+    }
+    let half = &steady[..steady.len().div_ceil(2)];
+    let base = half.iter().map(|r| r.rss_mb).sum::<f64>() / half.len() as f64;
+    let last = steady[steady.len() - 1].rss_mb;
+    let growth = last - base;
+    let mut fps: Vec<f64> = steady.iter().map(|r| r.fps).collect();
+    fps.sort_by(f64::total_cmp);
+    let median = fps[fps.len() / 2];
+    let worst = steady
+        .iter()
+        .map(|r| (r.fps - median).abs() / median.max(1e-9))
+        .fold(0.0, f64::max);
+    let text = format!(
+        "RSS {base:.1} MB → {last:.1} MB ({growth:+.1} MB), fps median {median:.1}, worst \
+         minute {:.1}% off",
+        worst * 100.0
+    );
+    if growth > (0.05 * base).max(8.0) || worst > 0.10 {
+        Err(format!("not flat: {text}"))
+    } else {
+        Ok(format!("flat: {text}"))
+    }
 }
 
 /// The cache folder: `$XDG_CACHE_HOME/ferncap` or `~/.cache/ferncap`.
@@ -142,6 +208,16 @@ pub fn run(a: DemoArgs) -> CliResult {
         a.port
     );
     let mut reported = f64::NAN;
+    let mut soak = match &a.soak {
+        Some(p) => {
+            let mut f = std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?;
+            use std::io::Write;
+            writeln!(f, "minute,rss_mb,fps,latency_ms,error_mm,lost")?;
+            Some((f, Vec::<SoakRow>::new(), Instant::now(), 0usize))
+        }
+        None => None,
+    };
+    let interval = Duration::from_secs_f32(a.soak_interval);
     let mut on_msg = |_: Option<&gst::Message>| {
         if reported.is_nan() && stats.frames > 0 {
             let mut q = gst::query::Latency::new();
@@ -188,6 +264,40 @@ pub fn run(a: DemoArgs) -> CliResult {
                 stats.rest.push(err(&p_rest) as f64);
             }
         }
+        if let Some((file, rows, since, frames_then)) = soak.as_mut()
+            && since.elapsed() >= interval
+        {
+            use std::io::Write;
+            let dt = since.elapsed().as_secs_f64();
+            let mut l = stats.latency_ms.clone();
+            l.sort_by(f64::total_cmp);
+            let row = SoakRow {
+                minute: start.elapsed().as_secs_f64() / 60.0,
+                rss_mb: rss_mb(),
+                fps: (stats.frames - *frames_then) as f64 / dt,
+                latency_ms: l.get(l.len() / 2).copied().unwrap_or(f64::NAN),
+                error_mm: stats.err.iter().sum::<f64>() / stats.err.len().max(1) as f64,
+                lost: stats.lost,
+            };
+            let _ = writeln!(
+                file,
+                "{:.2},{:.1},{:.2},{:.1},{:.3},{}",
+                row.minute, row.rss_mb, row.fps, row.latency_ms, row.error_mm, row.lost
+            );
+            let _ = file.flush();
+            println!(
+                "  soak {:6.1} min  RSS {:6.1} MB  {:5.1} fps  latency {:5.1} ms",
+                row.minute, row.rss_mb, row.fps, row.latency_ms
+            );
+            rows.push(row);
+            *frames_then = stats.frames;
+            *since = Instant::now();
+            // Per-frame figures are kept only for the interval, so that the soak measures the
+            // pipeline's memory and not the statistics'.
+            stats.latency_ms.clear();
+            stats.err.clear();
+            stats.rest.clear();
+        }
         if last_print.elapsed() > Duration::from_secs(1) {
             last_print = Instant::now();
             let secs = start.elapsed().as_secs_f64();
@@ -207,6 +317,15 @@ pub fn run(a: DemoArgs) -> CliResult {
     // `reported` was queried while the pipeline played (a stopped pipeline answers 0).
     result?;
     stats.summary(secs, reported);
+    if let Some((_, rows, _, _)) = soak {
+        let verdict = soak_verdict(&rows);
+        let path = a.soak.as_ref().map(|p| p.display().to_string());
+        let path = path.unwrap_or_default();
+        match verdict {
+            Ok(v) => println!("ferncap demo soak: {v} ({} rows in {path})", rows.len()),
+            Err(v) => return Err(format!("soak {v} ({} rows in {path})", rows.len()).into()),
+        }
+    }
     Ok(())
 }
 

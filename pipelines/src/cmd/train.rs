@@ -589,3 +589,80 @@ fn run_direct(a: TrainArgs, design: Design, settings: TrainSettings) -> CliResul
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+    use gst::prelude::*;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        train: TrainArgs,
+    }
+
+    /// The range of a numeric property of `factory`.
+    fn range(factory: &str, property: &str) -> (f64, f64) {
+        let el = gst::ElementFactory::make(factory).build().unwrap();
+        let p = el.find_property(property).unwrap();
+        if let Some(p) = p.downcast_ref::<gst::glib::ParamSpecUInt>() {
+            (p.minimum() as f64, p.maximum() as f64)
+        } else if let Some(p) = p.downcast_ref::<gst::glib::ParamSpecInt>() {
+            (p.minimum() as f64, p.maximum() as f64)
+        } else if let Some(p) = p.downcast_ref::<gst::glib::ParamSpecDouble>() {
+            (p.minimum(), p.maximum())
+        } else {
+            panic!("{factory}.{property} is not numeric")
+        }
+    }
+
+    /// Every numeric `ferncap train` option that becomes an element property accepts exactly
+    /// that property's range, so the graph never gets a value it would panic on.
+    #[test]
+    fn train_options_have_the_ranges_of_the_element_properties() {
+        super::super::run::init_gst().unwrap();
+        let parses = |opt: &str, v: f64| {
+            let v = if v.fract() == 0.0 && v.abs() < 1e15 {
+                format!("{}", v as i64)
+            } else {
+                format!("{v}")
+            };
+            Cli::try_parse_from(["t", opt, &v]).is_ok()
+        };
+        // (option, element, property, integer); illuminations and combinations use 0 and -1
+        // as "the design's default" in the element, which the options express by absence.
+        for (opt, factory, prop, int) in [
+            ("--stages", "ferntrain", "stages", true),
+            ("--ferns", "ferntrain", "ferns", true),
+            ("--depth", "ferntrain", "depth", true),
+            ("--points", "ferntrain", "points", true),
+            ("--level", "ferntrain", "level", true),
+            ("--me", "ferntrain", "me", true),
+            ("--mr", "ferntrain", "mr", true),
+            ("--mt", "ferntrain", "mt", true),
+            ("--sr-deg", "ferntrain", "sr", false),
+            ("--st-mm", "ferntrain", "st", false),
+            ("--pair-radius-mm", "ferntrain", "pair-radius", false),
+            ("--viewpoints", "rigrender", "viewpoints", true),
+            ("--rotation-deg", "rigrender", "rotation-deg", false),
+            ("--lateral-mm", "rigrender", "lateral-mm", false),
+            ("--depth-mm", "rigrender", "depth-mm", false),
+        ] {
+            let (lo, hi) = range(factory, prop);
+            assert!(parses(opt, lo) && parses(opt, hi), "{opt}: {lo}..{hi}");
+            let step = if int { 1.0 } else { hi.abs().max(1.0) * 1e-3 };
+            assert!(!parses(opt, hi + step), "{opt} accepts {}", hi + step);
+            assert!(!parses(opt, lo - step), "{opt} accepts {}", lo - step);
+        }
+        let (_, hi) = range("rigrender", "illuminations");
+        assert!(parses("--illuminations", hi) && !parses("--illuminations", hi + 1.0));
+        let (_, hi) = range("rigrender", "combinations");
+        assert!(parses("--combinations", hi) && !parses("--combinations", hi + 1.0));
+        for opt in ["--sr-deg", "--st-mm", "--rotation-deg", "--pair-radius-mm"] {
+            for bad in ["NaN", "inf", "-inf"] {
+                assert!(Cli::try_parse_from(["t", opt, bad]).is_err(), "{opt} {bad}");
+            }
+        }
+    }
+}
