@@ -122,11 +122,38 @@ pub fn read_text(path: &Path, max: u64, what: &str) -> Result<String> {
     })
 }
 
+/// `p` with `.` and `..` resolved lexically (no file system access); `None` when `..` climbs
+/// above the start of a relative path.
+fn normalize(p: &Path) -> Option<PathBuf> {
+    let mut out = PathBuf::new();
+    let mut depth = 0usize;
+    for c in p.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                if depth == 0 {
+                    if out.has_root() {
+                        continue; // "/.." is "/"
+                    }
+                    return None;
+                }
+                out.pop();
+                depth -= 1;
+            }
+            Component::Normal(n) => {
+                out.push(n);
+                depth += 1;
+            }
+            other => out.push(other.as_os_str()),
+        }
+    }
+    Some(out)
+}
+
 /// Resolves `reference`, a file named inside the file `what` whose folder is `base`: relative
-/// to `base`, and refused when it leads outside `base` unless
-/// [`outside_references_allowed`]. A `file:` URI is an absolute path. Without a `base` (a
-/// file given as bytes), only allowed outside references resolve, relative to the current
-/// folder.
+/// to `base` (or an absolute path, or a `file:` URI), and refused when it leads outside `base`
+/// (lexically, or through a symbolic link) unless [`outside_references_allowed`]. Without a
+/// `base` (a file given as bytes), only allowed references resolve.
 pub fn resolve_reference(base: Option<&Path>, reference: &str, what: &str) -> Result<PathBuf> {
     let refused = |why: &str| {
         Error::invalid(
@@ -138,50 +165,45 @@ pub fn resolve_reference(base: Option<&Path>, reference: &str, what: &str) -> Re
             ),
         )
     };
+    if reference.is_empty() {
+        return Err(Error::invalid(what, "refers to an empty file name"));
+    }
     let allowed = outside_references_allowed();
     let raw = reference
         .strip_prefix("file://")
         .or_else(|| reference.strip_prefix("file:"));
     let rel = Path::new(raw.unwrap_or(reference));
-    if reference.is_empty() {
-        return Err(Error::invalid(what, "refers to an empty file name"));
-    }
     let Some(base) = base else {
         if allowed {
             return Ok(rel.to_path_buf());
         }
         return Err(refused("cannot be resolved without the folder of the file"));
     };
-    if raw.is_some() || rel.is_absolute() || rel.has_root() {
-        if allowed {
-            return Ok(rel.to_path_buf());
-        }
-        return Err(refused("is an absolute path"));
-    }
-    // Lexically: `..` must never climb above the base.
-    let mut depth = 0i64;
-    for c in rel.components() {
-        match c {
-            Component::ParentDir => depth -= 1,
-            Component::Normal(_) => depth += 1,
-            Component::CurDir => {}
-            Component::RootDir | Component::Prefix(_) => depth = i64::MIN / 2,
-        }
-        if depth < 0 && !allowed {
-            return Err(refused("climbs out of its folder with .."));
-        }
-    }
-    let joined = base.join(rel);
+    let candidate = base.join(rel); // an absolute `rel` replaces `base`
     if allowed {
-        return Ok(joined);
+        return Ok(candidate);
+    }
+    let absolute = raw.is_some() || rel.has_root();
+    let outside = if absolute {
+        "is an absolute path outside its folder"
+    } else {
+        "climbs out of its folder with .."
+    };
+    // Lexically: the path must stay under the base.
+    let inside = match (normalize(&candidate), normalize(base)) {
+        (Some(c), Some(b)) => c.starts_with(&b),
+        _ => false,
+    };
+    if !inside {
+        return Err(refused(outside));
     }
     // Through symbolic links: the file that would be read must lie under the base folder.
-    if let (Ok(real), Ok(real_base)) = (joined.canonicalize(), base.canonicalize())
+    if let (Ok(real), Ok(real_base)) = (candidate.canonicalize(), base.canonicalize())
         && !real.starts_with(&real_base)
     {
         return Err(refused("is a link to a file outside its folder"));
     }
-    Ok(joined)
+    Ok(candidate)
 }
 
 /// Decodes an image file's bytes (format sniffed), refusing images larger than `max_pixels`
@@ -232,6 +254,10 @@ mod tests {
             dir.join("sub/a.bin")
         );
         assert!(resolve_reference(base, "sub/../sub/a.bin", "rig").is_ok());
+        // an absolute path or file: URI inside the folder is fine
+        let abs = dir.join("sub/a.bin").display().to_string();
+        assert!(resolve_reference(base, &abs, "rig").is_ok());
+        assert!(resolve_reference(base, &format!("file://{abs}"), "rig").is_ok());
         for bad in [
             "../x.bin",
             "sub/../../x.bin",

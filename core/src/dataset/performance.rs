@@ -209,9 +209,10 @@ impl Performance {
         serde_json::to_string(self).unwrap_or_default()
     }
 
-    /// Reads a performance file and checks it.
+    /// Reads a performance file (a regular file of at most [`crate::limits::MAX_RIG_BYTES`])
+    /// and checks it.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::limits::read_text(path, crate::limits::MAX_RIG_BYTES, "performance")?;
         let p: Performance = serde_json::from_str(&text).map_err(|e| {
             Error::invalid(
                 path.display().to_string(),
@@ -247,6 +248,17 @@ impl Performance {
                 return Err(Error::invalid(
                     "performance",
                     format!("frame {i} has a non-finite value"),
+                ));
+            }
+            let max = crate::limits::MAX_COORD_MM;
+            if f.translation_mm.iter().any(|v| v.abs() > max)
+                || f.weights.iter().any(|v| v.abs() > 1e3)
+            {
+                return Err(Error::invalid(
+                    "performance",
+                    format!(
+                        "frame {i} has a translation beyond ±{max} mm or a weight beyond ±1000"
+                    ),
                 ));
             }
             if Quat::from_array(f.rotation).length() < 1e-3 {
