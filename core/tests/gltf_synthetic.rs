@@ -1276,6 +1276,46 @@ fn external_texture_relative_to_the_gltf() {
 }
 
 #[test]
+fn references_outside_the_rig_folder_are_refused() {
+    // Files beside the rig's folder and system files (issue 10: /etc/passwd and /dev/zero
+    // were read through buffer and image URIs).
+    let png = png(2, 2, &TEXELS);
+    write_file("outside.png", &png);
+    let mut d = Doc::default();
+    let root = material_rig(&mut d, json!({"uri": "inside.png"}), false);
+    write_file("refs/inside.png", &png);
+    write_file("refs/face.bin", &d.bin);
+    write_file("face.bin", &d.bin);
+    assert!(try_import(&d.write(&root, "refs/ok.gltf")).is_ok());
+    for uri in [
+        "../outside.png",
+        "/etc/passwd",
+        "/dev/zero",
+        "file:///etc/hostname",
+    ] {
+        let mut d = Doc::default();
+        let root = material_rig(&mut d, json!({"uri": uri}), false);
+        let e = expect_err(&d, &root, "refs/tex.gltf", "folder");
+        assert!(e.contains(uri), "{e}");
+    }
+    for uri in [
+        "../face.bin",
+        "/dev/zero",
+        "/etc/passwd",
+        "refs/../../face.bin",
+    ] {
+        let mut j = d.complete(&root, Some(uri.into()));
+        j["asset"]["generator"] = json!("outside buffer");
+        let p = write_file("refs/buf.gltf", &serde_json::to_vec(&j).unwrap());
+        let e = try_import(&p).expect_err(uri);
+        assert!(
+            e.contains("buffer data") && e.contains("folder"),
+            "{uri}: {e}"
+        );
+    }
+}
+
+#[test]
 fn texture_without_texcoords_is_an_error() {
     let png = png(2, 2, &TEXELS);
     let mut d = Doc::default();

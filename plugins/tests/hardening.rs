@@ -158,17 +158,16 @@ fn an_early_eos_writes_no_model_unless_a_partial_set_is_allowed() {
 }
 
 fn line(frame: u64) -> Vec<u8> {
-    StateRecord {
-        frame,
-        pts_ns: Some(frame * 1_000_000),
-        weights: vec![("jawOpen".into(), 0.25)],
-        rotation: [0.0, 0.0, 0.0, 1.0],
-        translation_mm: [0.0, 1.0, 2.0],
-        confidence: 0.8,
-        tracking: true,
-    }
-    .to_line()
-    .into_bytes()
+    // Parsed from JSON, not built field by field, so that fields added to StateRecord later
+    // (with serde defaults) need no change here.
+    let text = format!(
+        r#"{{"frame":{frame},"pts_ns":{},"weights":{{"jawOpen":0.25}},"rotation":[0,0,0,1],"translation_mm":[0,1,2],"confidence":0.8,"tracking":true}}"#,
+        frame * 1_000_000
+    );
+    StateRecord::from_line(&text)
+        .unwrap()
+        .to_line()
+        .into_bytes()
 }
 
 const BAD: [&[u8]; 4] = [

@@ -627,21 +627,9 @@ fn mapping_files() {
 }
 
 fn state_line() -> Vec<u8> {
-    StateRecord {
-        frame: 12,
-        pts_ns: Some(200_000_000),
-        weights: vec![
-            ("jawOpen".into(), 0.52),
-            ("eyeBlink_L".into(), 0.0),
-            ("mouthSmile_R".into(), 1.0),
-        ],
-        rotation: [0.0, 0.01, 0.0, 0.99995],
-        translation_mm: [0.3, -1.2, 0.8],
-        confidence: 0.93,
-        tracking: true,
-    }
-    .to_line()
-    .into_bytes()
+    // Parsed from JSON, so that fields added to StateRecord later need no change here.
+    let text = r#"{"frame":12,"pts_ns":200000000,"weights":{"jawOpen":0.52,"eyeBlink_L":0.0,"mouthSmile_R":1.0},"rotation":[0.0,0.01,0.0,0.99995],"translation_mm":[0.3,-1.2,0.8],"confidence":0.93,"tracking":true}"#;
+    StateRecord::from_line(text).unwrap().to_line().into_bytes()
 }
 
 #[test]

@@ -73,34 +73,39 @@ struct SoakRow {
     lost: usize,
 }
 
-/// Whether RSS and the frame rate stayed flat over the soak: after the first two rows
-/// (warm-up), RSS grows by at most 5% (or 8 MB, whichever is larger) from the first half to
-/// the last row, and every row's fps is within 10% of the median.
+/// Whether RSS and the frame rate stayed flat over the soak, after the first two rows
+/// (warm-up): RSS grows by at most 5% (or 8 MB, whichever is larger) from the mean of the
+/// first half to the last row, and the mean fps of the last third is within 10% of the first
+/// third's. The frame rate is judged by its trend, not minute by minute: on a shared machine
+/// single minutes vary with other work, while a leak or a growing queue shows as a decline.
 fn soak_verdict(rows: &[SoakRow]) -> Result<String, String> {
     let steady: Vec<&SoakRow> = rows.iter().skip(2).collect();
-    if steady.len() < 2 {
+    if steady.len() < 3 {
         return Err(format!(
-            "{} rows: too short to judge (at least 4 intervals are needed)",
+            "{} rows: too short to judge (at least 5 intervals are needed)",
             rows.len()
         ));
     }
+    let mean = |r: &[&SoakRow], f: fn(&SoakRow) -> f64| {
+        r.iter().map(|x| f(x)).sum::<f64>() / r.len() as f64
+    };
     let half = &steady[..steady.len().div_ceil(2)];
-    let base = half.iter().map(|r| r.rss_mb).sum::<f64>() / half.len() as f64;
+    let base = mean(half, |r| r.rss_mb);
     let last = steady[steady.len() - 1].rss_mb;
     let growth = last - base;
-    let mut fps: Vec<f64> = steady.iter().map(|r| r.fps).collect();
-    fps.sort_by(f64::total_cmp);
-    let median = fps[fps.len() / 2];
-    let worst = steady
-        .iter()
-        .map(|r| (r.fps - median).abs() / median.max(1e-9))
-        .fold(0.0, f64::max);
+    let third = steady.len().div_ceil(3);
+    let early = mean(&steady[..third], |r| r.fps);
+    let late = mean(&steady[steady.len() - third..], |r| r.fps);
+    let change = (late - early) / early.max(1e-9);
+    let (lo, hi) = steady.iter().fold((f64::MAX, f64::MIN), |(a, b), r| {
+        (a.min(r.fps), b.max(r.fps))
+    });
     let text = format!(
-        "RSS {base:.1} MB → {last:.1} MB ({growth:+.1} MB), fps median {median:.1}, worst \
-         minute {:.1}% off",
-        worst * 100.0
+        "RSS {base:.1} MB → {last:.1} MB ({growth:+.1} MB); fps {early:.1} in the first third, \
+         {late:.1} in the last ({:+.1}%), {lo:.1}–{hi:.1} by interval",
+        change * 100.0
     );
-    if growth > (0.05 * base).max(8.0) || worst > 0.10 {
+    if growth > (0.05 * base).max(8.0) || change.abs() > 0.10 {
         Err(format!("not flat: {text}"))
     } else {
         Ok(format!("flat: {text}"))
@@ -377,5 +382,38 @@ impl Stats {
             mean(&self.rest),
             mean(&self.err) / mean(&self.rest).max(1e-9)
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rows(rss: &[f64], fps: &[f64]) -> Vec<SoakRow> {
+        rss.iter()
+            .zip(fps)
+            .enumerate()
+            .map(|(i, (&rss_mb, &fps))| SoakRow {
+                minute: i as f64 + 1.0,
+                rss_mb,
+                fps,
+                latency_ms: 50.0,
+                error_mm: 1.0,
+                lost: 0,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_soak_verdict_catches_leaks_and_declines_not_noise() {
+        let flat_rss = [90.0, 110.0, 112.0, 112.1, 112.0, 112.2, 112.1, 112.1];
+        let noisy = [30.0, 34.0, 29.0, 41.0, 36.0, 28.0, 40.0, 33.0];
+        assert!(soak_verdict(&rows(&flat_rss, &noisy)).is_ok());
+        let leak = [90.0, 110.0, 112.0, 116.0, 120.0, 124.0, 128.0, 132.0];
+        let e = soak_verdict(&rows(&leak, &noisy)).unwrap_err();
+        assert!(e.contains("RSS"), "{e}");
+        let decline = [60.0, 60.0, 60.0, 59.0, 55.0, 50.0, 45.0, 40.0];
+        assert!(soak_verdict(&rows(&flat_rss, &decline)).is_err());
+        assert!(soak_verdict(&rows(&flat_rss[..4], &noisy[..4])).is_err());
     }
 }
