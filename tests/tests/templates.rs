@@ -450,9 +450,10 @@ fn an_interrupt_in_any_phase_of_training_keeps_the_old_model_or_writes_a_whole_n
             }
         }
         std::thread::sleep(Duration::from_millis(delay));
-        let _ = Command::new("kill")
-            .arg(format!("-{sig}"))
-            .arg(child.id().to_string())
+        // the shell's own kill: no procps needed
+        let _ = Command::new("sh")
+            .arg("-c")
+            .arg(format!("kill -{sig} {}", child.id()))
             .status();
         let status = child.wait().unwrap();
         seen.extend(lines.try_iter());
