@@ -14,6 +14,10 @@ use clap::{Parser, Subcommand};
     about = "Real-time markerless facial performance capture"
 )]
 struct Cli {
+    /// Let rig, camera-rig and calibration files name files outside their own folder
+    /// (absolute paths, ../); by default such references are refused.
+    #[arg(long, global = true)]
+    allow_outside_references: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -53,6 +57,9 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if cli.allow_outside_references {
+        ferncap_core::limits::allow_outside_references(true);
+    }
     let result = match cli.command {
         Command::Rig(c) => cmd::rig::run(c),
         Command::Model(c) => cmd::model::run(c),
@@ -70,6 +77,10 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<cmd::Interrupted>().is_some() => {
+            eprintln!("ferncap: {e}");
+            ExitCode::from(cmd::EXIT_INTERRUPTED)
+        }
         Err(e) => {
             eprintln!("ferncap: error: {e}");
             ExitCode::FAILURE

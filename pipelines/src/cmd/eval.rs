@@ -13,8 +13,8 @@ use ferncap_core::render::{Lighting, RenderSettings};
 use ferncap_core::rig::Rig;
 use ferncap_core::track::TrackSettings;
 
-use super::CliResult;
 use super::train::bar;
+use super::{CliResult, args};
 
 #[derive(Args)]
 pub struct EvalArgs {
@@ -32,14 +32,14 @@ pub struct EvalArgs {
     /// Light of the performance: a preset or probe (default: the performance's own).
     #[arg(long)]
     light: Option<String>,
-    /// Frames of a generated performance.
-    #[arg(long, default_value_t = 830)]
+    /// Frames of a generated performance (1 to 1000000).
+    #[arg(long, default_value_t = 830, allow_negative_numbers = true, value_parser = args::count(1usize, 1_000_000))]
     frames: usize,
-    /// le: expression seeds per frame.
-    #[arg(long, default_value_t = 10)]
+    /// le: expression seeds per frame (0 to 1000).
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     le: usize,
-    /// lT: transform seeds per frame.
-    #[arg(long, default_value_t = 10)]
+    /// lT: transform seeds per frame (0 to 1000).
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     lt: usize,
     #[command(flatten)]
     filter: FilterArgs,
