@@ -9,13 +9,23 @@
 //! and σv = 0.05. Being causal, the half-Gaussian trails: on a ramp its transform lags by the
 //! mean age of its weights, σt·√(2/π) ≈ 2.8 frames at σt = 3.5.
 //!
-//! [`FilterMethod::OneEuro`] (the default): the One Euro filter (Casiez, Roussel and Vogel,
-//! CHI 2012), a first-order low-pass whose cutoff rises with the signal's speed:
-//! fc = min_cutoff + β·|ẋ|, with ẋ itself low-passed at `d_cutoff`. Held still, it smooths at
-//! `min_cutoff`; moving, its cutoff opens and the lag shrinks. It runs per blend weight, on
-//! the translation (speed = |ṫ|, mm/s) and on the rotation quaternion (sign-aligned,
-//! renormalised; speed in rad/s). Time comes from the frames' timestamps where known, else
-//! from `fps`.
+//! [`FilterMethod::Adaptive`] (the default): the One Euro filter on every blend weight, and a
+//! constant-velocity filter on the head pose.
+//! - The One Euro filter (Casiez, Roussel and Vogel, CHI 2012) is a first-order low-pass
+//!   whose cutoff rises with the signal's speed: fc = min_cutoff + β·|ẋ|, with ẋ itself
+//!   low-passed at `d_cutoff`. Held still, it smooths at `min_cutoff`; moving, its cutoff
+//!   opens and the lag shrinks. Expressions hold, then change: that suits it.
+//! - The pose moves all the time (helmet shake, head motion), so any low-pass trails it. The
+//!   constant-velocity filter (an α-β filter, the steady state of a constant-velocity Kalman
+//!   filter) predicts x + v·dt, then corrects position by α and velocity by β/dt times the
+//!   residual, with β = α²/(2 − α) (Benedict–Bordner); it follows a steady motion without lag
+//!   and averages the tracker's jitter. It runs on the translation (mm) and on the rotation
+//!   quaternion (sign-aligned, renormalised).
+//!
+//! Time comes from the frames' timestamps where known, else from `fps`.
+//!
+//! [`FilterMethod::OneEuro`]: the One Euro filter on everything, the translation (speed
+//! |ṫ|, mm/s) and the rotation (rad/s) included.
 //!
 //! [`FilterMethod::Off`] passes states through.
 //!
@@ -31,6 +41,8 @@ use crate::{Error, Result};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FilterMethod {
+    /// One Euro on the weights, constant velocity on the pose.
+    Adaptive,
     /// The paper's: a causal half-Gaussian on the transform, bilateral on the weights.
     Gaussian,
     /// The One Euro adaptive low-pass.
@@ -42,6 +54,7 @@ pub enum FilterMethod {
 impl std::fmt::Display for FilterMethod {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
+            FilterMethod::Adaptive => "adaptive",
             FilterMethod::Gaussian => "gaussian",
             FilterMethod::OneEuro => "one-euro",
             FilterMethod::Off => "off",
@@ -53,12 +66,13 @@ impl std::str::FromStr for FilterMethod {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
         match s {
+            "adaptive" => Ok(FilterMethod::Adaptive),
             "gaussian" | "paper" => Ok(FilterMethod::Gaussian),
             "one-euro" | "oneeuro" | "1euro" => Ok(FilterMethod::OneEuro),
             "off" | "none" => Ok(FilterMethod::Off),
             _ => Err(Error::invalid(
                 "filter method",
-                format!("{s:?}: expected one-euro, gaussian or off"),
+                format!("{s:?}: expected adaptive, one-euro, gaussian or off"),
             )),
         }
     }
@@ -89,6 +103,10 @@ pub struct FilterSettings {
     pub translation: OneEuro,
     /// One Euro on the rotation (speed in rad/s).
     pub rotation: OneEuro,
+    /// Adaptive: the constant-velocity filter's position gain α on the translation and on
+    /// the rotation, in (0, 1] (1: no smoothing).
+    pub translation_gain: f32,
+    pub rotation_gain: f32,
     /// Frame rate assumed when frames carry no timestamps, Hz.
     pub fps: f32,
 }
@@ -96,7 +114,7 @@ pub struct FilterSettings {
 /// The One Euro defaults, measured on ict-actor-b (see the README).
 pub const ONE_EURO_WEIGHTS: OneEuro = OneEuro {
     min_cutoff_hz: 2.0,
-    beta: 2.0,
+    beta: 10.0,
     d_cutoff_hz: 1.0,
 };
 pub const ONE_EURO_TRANSLATION: OneEuro = OneEuro {
@@ -110,10 +128,15 @@ pub const ONE_EURO_ROTATION: OneEuro = OneEuro {
     d_cutoff_hz: 1.0,
 };
 
+/// The constant-velocity gains, measured on ict-actor-b (see the README).
+pub const POSE_GAIN: f32 = 0.45;
+
 impl Default for FilterSettings {
     fn default() -> Self {
         FilterSettings {
-            method: FilterMethod::OneEuro,
+            method: FilterMethod::Adaptive,
+            translation_gain: POSE_GAIN,
+            rotation_gain: POSE_GAIN,
             sigma_t: 3.5,
             sigma_v: 0.05,
             weights: ONE_EURO_WEIGHTS,
@@ -144,6 +167,14 @@ impl FilterSettings {
         if !(self.sigma_v >= 0.0 && self.sigma_v.is_finite()) {
             return bad(format!("sigma-v must be ≥ 0, got {}", self.sigma_v));
         }
+        for (what, g) in [
+            ("translation gain", self.translation_gain),
+            ("rotation gain", self.rotation_gain),
+        ] {
+            if !(g > 0.0 && g <= 1.0) {
+                return bad(format!("{what} must be in (0, 1], got {g}"));
+            }
+        }
         if !(self.fps > 0.0 && self.fps <= 10_000.0) {
             return bad(format!("fps must be in (0, 10000], got {}", self.fps));
         }
@@ -152,10 +183,12 @@ impl FilterSettings {
             ("translation", self.translation),
             ("rotation", self.rotation),
         ] {
-            if !(e.min_cutoff_hz > 0.0 && e.min_cutoff_hz.is_finite())
-                || !(e.d_cutoff_hz > 0.0 && e.d_cutoff_hz.is_finite())
-                || !(e.beta >= 0.0 && e.beta.is_finite())
-            {
+            let positive = |v: f32| v > 0.0 && v.is_finite();
+            let ok = positive(e.min_cutoff_hz)
+                && positive(e.d_cutoff_hz)
+                && e.beta >= 0.0
+                && e.beta.is_finite();
+            if !ok {
                 return bad(format!(
                     "{what}: One Euro cutoffs must be positive and beta ≥ 0, got {e:?}"
                 ));
@@ -189,7 +222,7 @@ impl Euro1 {
     }
 }
 
-/// The One Euro filter of a whole state.
+/// The One Euro filter of a whole state (and the constant-velocity pose of `Adaptive`).
 #[derive(Clone, Debug, Default)]
 struct EuroState {
     weights: Vec<Euro1>,
@@ -197,6 +230,25 @@ struct EuroState {
     dt_speed: f32,
     q: Vec4,
     dq_speed: f32,
+    /// Adaptive: velocities of the translation (mm/s) and of the quaternion (1/s).
+    vt: Vec3,
+    vq: Vec4,
+}
+
+/// One α-β step: predict `x + v·dt`, correct by the residual to `z`.
+#[inline]
+fn alpha_beta<V>(x: &mut V, v: &mut V, z: V, alpha: f32, dt: f32)
+where
+    V: Copy
+        + std::ops::Add<Output = V>
+        + std::ops::Sub<Output = V>
+        + std::ops::Mul<f32, Output = V>,
+{
+    let beta = alpha * alpha / (2.0 - alpha);
+    let pred = *x + *v * dt;
+    let r = z - pred;
+    *x = pred + r * alpha;
+    *v = *v + r * (beta / dt);
 }
 
 /// The temporal filter. History is a fixed ring of reused states: no allocation per frame
@@ -263,7 +315,7 @@ impl TemporalFilter {
     pub fn push_after(&mut self, s: &FaceState, dt: Option<f32>) -> &FaceState {
         match self.settings.method {
             FilterMethod::Gaussian => self.push_gaussian(s),
-            FilterMethod::OneEuro => {
+            FilterMethod::OneEuro | FilterMethod::Adaptive => {
                 let dt = dt
                     .filter(|d| d.is_finite() && *d > 0.0)
                     .unwrap_or(1.0 / self.settings.fps);
@@ -287,6 +339,8 @@ impl TemporalFilter {
             e.dt_speed = 0.0;
             e.q = Vec4::from(s.rotation);
             e.dq_speed = 0.0;
+            e.vt = Vec3::ZERO;
+            e.vq = Vec4::ZERO;
             self.primed = true;
             self.out.clone_from(s);
             return &self.out;
@@ -299,6 +353,18 @@ impl TemporalFilter {
             .zip(&mut self.out.weights)
         {
             *o = f.step(x, dt, &st.weights);
+        }
+        if st.method == FilterMethod::Adaptive {
+            alpha_beta(&mut e.t, &mut e.vt, s.translation, st.translation_gain, dt);
+            let mut q = Vec4::from(s.rotation);
+            if q.dot(e.q) < 0.0 {
+                q = -q;
+            }
+            alpha_beta(&mut e.q, &mut e.vq, q, st.rotation_gain, dt);
+            e.q = e.q.normalize_or(Vec4::W);
+            self.out.translation = e.t;
+            self.out.rotation = Quat::from_vec4(e.q);
+            return &self.out;
         }
         // translation: one cutoff from the speed of the whole vector
         let p = &st.translation;
@@ -597,5 +663,50 @@ mod tests {
             FilterMethod::OneEuro
         );
         assert!("bogus".parse::<FilterMethod>().is_err());
+    }
+
+    #[test]
+    fn adaptive_follows_a_pose_ramp_without_lag_and_smooths_pose_noise() {
+        let adaptive = FilterSettings::default();
+        assert_eq!(adaptive.method, FilterMethod::Adaptive);
+        let l = lag(adaptive);
+        // a constant velocity is predicted: no steady lag on the ramp
+        assert!(l.ramp_translation.abs() < 0.5, "{l:?}");
+        let euro = lag(FilterSettings {
+            method: FilterMethod::OneEuro,
+            ..adaptive
+        });
+        assert!(euro.ramp_translation > 1.0, "{euro:?}");
+        // noise on a still pose: the jitter (second differences) drops
+        let mut seed = 99u64;
+        let mut noise = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+        };
+        let mut f = TemporalFilter::new(adaptive);
+        let (mut raw, mut out) = (Vec::new(), Vec::new());
+        for _ in 0..600 {
+            let s = state(0.5, 1.0 + 0.2 * noise());
+            raw.push(s.translation.x);
+            out.push(f.push(&s).translation.x);
+        }
+        let jitter = |v: &[f32]| {
+            v.windows(3)
+                .skip(10)
+                .map(|w| (w[2] - 2.0 * w[1] + w[0]).abs())
+                .sum::<f32>()
+        };
+        let r = jitter(&out) / jitter(&raw);
+        assert!(r < 0.6, "jitter ratio {r}");
+        assert!(
+            FilterSettings {
+                translation_gain: 0.0,
+                ..adaptive
+            }
+            .validate()
+            .is_err()
+        );
     }
 }

@@ -12,6 +12,7 @@
 //!   model, or the reverse);
 //! - `frozen`: the last view repeats one old frame while the face moves on;
 //! - `occluded`: a large flat occluder over the middle of every view (a hand, a mic).
+//!
 //! The first [`SETTLE_FRAMES`] frames of each negative run are not scored: a detector is
 //! allowed a few frames to notice.
 //!

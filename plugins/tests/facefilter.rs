@@ -253,8 +253,8 @@ fn sigma_t_zero_passes_everything_through() {
 
 #[test]
 fn one_euro_follows_a_step_faster_than_the_gaussian_and_off_passes_through() {
-    // The default method is One Euro; its cutoff opens with speed, so a step in the
-    // translation is followed further in one frame than the paper's half-Gaussian follows it.
+    // The default method (One Euro on the weights, constant velocity on the pose) follows a
+    // step in the translation further in one frame than the paper's half-Gaussian does.
     let step = |props: &[(&str, &str)]| {
         let mut r = rig(props);
         for f in 0..15 {
@@ -272,6 +272,30 @@ fn one_euro_follows_a_step_faster_than_the_gaussian_and_off_passes_through() {
     // a higher speed coefficient follows the step further
     let (wb, _) = step(&[("weights-beta", "50")]);
     assert!(wb > we, "{wb} vs {we}");
+}
+
+#[test]
+fn the_adaptive_default_follows_a_moving_head_without_trailing() {
+    // A head moving at 1 mm per frame: the default constant-velocity filter predicts the
+    // motion, the One Euro low-pass trails it; translation-gain=1 passes it unfiltered.
+    let ramp = |props: &[(&str, &str)]| {
+        let mut r = rig(props);
+        let mut last = 0.0;
+        for f in 0..40 {
+            let (_, out) = r.filter(&record(f, [0.2, 0.2, 0.2], f as f32, true));
+            last = out.translation_mm[0];
+        }
+        39.0 - last
+    };
+    let adaptive = ramp(&[]);
+    let euro = ramp(&[("method", "one-euro")]);
+    assert!(adaptive.abs() < 0.25, "adaptive trails by {adaptive} mm");
+    assert!(
+        euro > 2.0 * adaptive.abs() + 0.1,
+        "one-euro {euro}, adaptive {adaptive}"
+    );
+    let unfiltered = ramp(&[("translation-gain", "1")]);
+    assert!(unfiltered.abs() < 1e-4, "{unfiltered}");
 }
 
 #[test]

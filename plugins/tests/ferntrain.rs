@@ -64,7 +64,10 @@ fn a_rendered_design_trains_a_model() {
         }
     }
     let trainer = pipeline.by_name("train").unwrap();
-    assert_eq!(trainer.property::<u64>("frames"), 42);
+    // 42 training pairs, then the held-out validation renders: two neutral faces and every
+    // blendshape at two weights.
+    let blendshapes = Rig::load("default").unwrap().blendshape_names().len() as u64;
+    assert_eq!(trainer.property::<u64>("frames"), 42 + 2 + 2 * blendshapes);
     pipeline.set_state(gst::State::Null).unwrap();
     assert!(eos, "no EOS");
 
@@ -97,6 +100,9 @@ fn a_rendered_design_trains_a_model() {
     assert_eq!(model.settings.ferns, 10);
     assert_eq!(model.settings.points, 200);
     assert_eq!(model.report.pairs, 42);
+    // Observability was measured on the validation renders, one entry per blendshape.
+    assert_eq!(model.observability.len(), model.blendshapes.len());
+    assert!(model.observability.iter().all(|o| o.pearson.is_finite()));
     assert_eq!(model.report.samples as u64, done.samples);
     let shake = ShakeRange {
         rotation_deg: 3.0,

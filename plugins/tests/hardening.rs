@@ -125,7 +125,7 @@ fn an_early_eos_writes_no_model_unless_a_partial_set_is_allowed() {
     // viewpoints=4: 42 frames announced; the stream ends after 10 (identity passes N − 1).
     let launch = |extra: &str| {
         format!(
-            "rigrender design=basic viewpoints=4 ! identity eos-after=11 ! ferntrain \
+            "rigrender design=basic viewpoints=4 validation=false ! identity eos-after=11 ! ferntrain \
              location={} stages=2 ferns=10 points=200 {extra}",
             location.display()
         )

@@ -296,7 +296,8 @@ fn vmc_frames_carry_every_blendshape_and_the_converted_pose() {
     assert_eq!(frames.len(), 3);
     let th = 30f32.to_radians();
     for (f, msgs) in frames.iter().enumerate() {
-        assert_eq!(msgs.len(), 53 + 4);
+        // 53 weights, Apply, the head, the two eyes (the rig has gaze shapes), OK and T.
+        assert_eq!(msgs.len(), 53 + 6);
         for (i, (m, (_, vmc))) in msgs.iter().zip(NAMES).enumerate() {
             assert_eq!(m.addr, "/VMC/Ext/Blend/Val");
             assert_eq!(m.args.len(), 2);
@@ -332,10 +333,18 @@ fn vmc_frames_carry_every_blendshape_and_the_converted_pose() {
         let got = q * (Vec3::new(-x.x, x.y, x.z) * 1e-3) + Vec3::new(v[0], v[1], v[2]);
         assert!((got - want).length() < 1e-6, "{got:?} vs {want:?}");
 
-        assert_eq!(msgs[55].addr, "/VMC/Ext/OK");
-        assert_eq!(msgs[55].args, vec![OscType::Int(1)]);
-        assert_eq!(msgs[56].addr, "/VMC/Ext/T");
-        let t = float(&msgs[56].args[0]);
+        for (k, eye) in ["LeftEye", "RightEye"].into_iter().enumerate() {
+            let m = &msgs[55 + k];
+            assert_eq!(m.addr, "/VMC/Ext/Bone/Pos");
+            assert_eq!(string(&m.args[0]), eye);
+            let q: Vec<f32> = m.args[4..].iter().map(float).collect();
+            let norm = q.iter().map(|v| v * v).sum::<f32>().sqrt();
+            assert!((norm - 1.0).abs() < 1e-5, "{eye} {q:?}");
+        }
+        assert_eq!(msgs[57].addr, "/VMC/Ext/OK");
+        assert_eq!(msgs[57].args, vec![OscType::Int(1)]);
+        assert_eq!(msgs[58].addr, "/VMC/Ext/T");
+        let t = float(&msgs[58].args[0]);
         assert!((t - pts[f] as f32 / 1e9).abs() < 1e-6, "T {t}");
     }
 }
@@ -393,8 +402,13 @@ fn vmc_mapping_renames_scales_clamps_and_drops() {
         assert_eq!(get("EyeBlinkLeft"), 1.0);
         assert_eq!(get("EyeBlinkRight"), 0.0);
         assert_eq!(get("CheekPuff"), 0.25);
+        // send-pose=false: no head bone (the eye bones are send-eyes').
         assert!(
-            msgs.iter().all(|m| m.addr != "/VMC/Ext/Bone/Pos"),
+            msgs.iter().all(|m| m.addr != "/VMC/Ext/Bone/Pos"
+                || m.args
+                    .first()
+                    .map(string)
+                    .is_some_and(|b| b.ends_with("Eye"))),
             "send-pose=false"
         );
         // PTS from the state's pts_ns when the buffer has none.

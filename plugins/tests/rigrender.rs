@@ -265,7 +265,16 @@ fn design_mode_emits_every_pair_then_eos() {
     design.viewpoints = 4;
     let pairs = design.pairs(rig, &cams).unwrap();
     assert_eq!(pairs.len(), 38 + 4);
-    assert_eq!(r.buffers().len(), pairs.len());
+    // The pairs, then the held-out validation renders (flagged), for ferntrain's observability.
+    let validation = ferncap_core::regress::observe::validation_states(
+        rig.blendshape_names().len(),
+        &design,
+        cams.depth_axis(),
+    );
+    assert_eq!(r.buffers().len(), pairs.len() + validation.len());
+    for (i, b) in r.buffers().iter().enumerate() {
+        assert_eq!(common::is_validation(b), i >= pairs.len(), "frame {i}");
+    }
     let names = rig.blendshape_names();
     for (i, (rec, (want, _))) in r.truths().iter().zip(&pairs).enumerate() {
         assert_eq!(rec.frame, i as u64);
@@ -302,7 +311,7 @@ fn design_mode_emits_every_pair_then_eos() {
 
 #[test]
 fn lit_design_renders_each_expression_under_each_illumination() {
-    let r = run("design=lit illuminations=2 viewpoints=0 cameras=mono-front").ok();
+    let r = run("design=lit illuminations=2 viewpoints=0 validation=false cameras=mono-front").ok();
     assert_eq!(r.buffers().len(), 2 * 38);
     // Pair 0 and pair 38 are the neutral under two illuminations.
     let t = r.truths();
@@ -386,7 +395,9 @@ fn the_rig_event_comes_before_the_first_buffer() {
             depth_mm: 8.0
         }
     );
-    assert_eq!(info.frames, Some(38 + 2));
+    // 38 expressions and 2 viewpoints, then 2 neutral and 2 per blendshape validation renders.
+    let validation = 2 + 2 * rig.blendshape_names().len() as u64;
+    assert_eq!(info.frames, Some(38 + 2 + validation));
     assert_eq!(info.source, "design=basic");
     let cams = info.camera_rig().unwrap();
     assert_eq!(

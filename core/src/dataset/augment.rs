@@ -154,7 +154,7 @@ pub fn augment(
 ) -> Vec<Sample> {
     let mut out = clean_samples(states, metric, aug);
     if aug.noise_shapes > 0 && aug.noise_max > 0.0 {
-        let mut rng = crate::rng::Rng::new(seed ^ 0x9015_E5);
+        let mut rng = crate::rng::Rng::new(seed ^ 0x0090_15E5);
         for s in out.iter_mut().skip(1).step_by(2) {
             let b = s.init.weights.len();
             for j in rng.distinct(b, aug.noise_shapes.min(b)) {

@@ -87,20 +87,6 @@ pub fn deform_points(stage: &Stage, a: &[f32], pos: &mut Vec<f32>) {
     }
 }
 
-/// Per camera, the combined transform head → camera for rig transform (q, t).
-#[inline]
-pub fn camera_transforms(cams: &[Camera], q: Quat, t: Vec3) -> Vec<(Mat3, Vec3)> {
-    let r = Mat3::from_quat(q);
-    cams.iter()
-        .map(|c| {
-            (
-                c.pose.rotation * r,
-                c.pose.rotation * t + c.pose.translation,
-            )
-        })
-        .collect()
-}
-
 /// The appearance vector g (`[u][c]`, 0 where a point is not visible in a camera) of `stage`
 /// under the flat state `state`, sampled from `views` at pyramid level `level`.
 #[allow(clippy::too_many_arguments)]
@@ -120,9 +106,14 @@ pub fn appearance(
     let t = Vec3::new(state[b + 4], state[b + 5], state[b + 6]);
     let u_count = stage.points;
     let nc = cams.len();
-    let xforms = camera_transforms(cams, q, t);
     let (w, h) = (views.width, views.height);
-    for (c, (cam, (m, tr))) in cams.iter().zip(&xforms).enumerate() {
+    let r = Mat3::from_quat(q);
+    for (c, cam) in cams.iter().enumerate() {
+        // head → camera for rig transform (q, t); no allocation (this runs per frame)
+        let (m, tr) = (
+            &(cam.pose.rotation * r),
+            &(cam.pose.rotation * t + cam.pose.translation),
+        );
         let img = views.view(c);
         let k = &cam.intrinsics;
         for u in 0..u_count {

@@ -57,7 +57,7 @@ pub fn validation_states(blendshapes: usize, design: &Design, depth_axis: Vec3) 
     half.rotation_deg *= 0.5;
     half.lateral_mm *= 0.5;
     half.depth_mm *= 0.5;
-    let mut rng = Rng::new(design.seed ^ 0x0B5E_4FE);
+    let mut rng = Rng::new(design.seed ^ 0x00B5_E4FE);
     let mut out = Vec::with_capacity(2 + blendshapes * VALIDATION_WEIGHTS.len());
     let mut push = |weights: Vec<f32>, rng: &mut Rng| {
         let (rotation, translation) = half.sample_transform(rng, depth_axis);

@@ -227,8 +227,9 @@ pub fn fit_sphere(pts: &[Vec3]) -> Option<(Vec3, f32)> {
         for r in 0..4 {
             if r != c {
                 let f = a[r][c] / a[c][c];
-                for k in c..5 {
-                    a[r][k] -= f * a[c][k];
+                let pivot_row = a[c];
+                for (x, p) in a[r][c..].iter_mut().zip(&pivot_row[c..]) {
+                    *x -= f * p;
                 }
             }
         }

@@ -77,8 +77,9 @@ pub struct EvalArgs {
 /// The temporal filter, shared by `eval` and `experiment`.
 #[derive(Args, Clone, Debug)]
 pub struct FilterArgs {
-    /// Temporal filter: one-euro (adaptive low-pass, the default), gaussian (the paper's
-    /// half-Gaussian and bilateral filter) or off.
+    /// Temporal filter: adaptive (One Euro on the weights, constant velocity on the pose; the
+    /// default), one-euro (adaptive low-pass on all), gaussian (the paper's half-Gaussian and
+    /// bilateral filter) or off.
     #[arg(long, default_value_t = FilterSettings::default().method)]
     pub filter: FilterMethod,
     /// gaussian: σt, frames.
@@ -105,6 +106,12 @@ pub struct FilterArgs {
     /// one-euro: cutoff added per rad/s of rotation speed, Hz.
     #[arg(long, default_value_t = FilterSettings::default().rotation.beta)]
     pub rotation_beta: f32,
+    /// adaptive: constant-velocity position gain α of the translation, in (0, 1].
+    #[arg(long, default_value_t = FilterSettings::default().translation_gain)]
+    pub translation_gain: f32,
+    /// adaptive: constant-velocity position gain α of the rotation, in (0, 1].
+    #[arg(long, default_value_t = FilterSettings::default().rotation_gain)]
+    pub rotation_gain: f32,
 }
 
 impl FilterArgs {
@@ -129,6 +136,8 @@ impl FilterArgs {
                 beta: self.rotation_beta,
                 ..d.rotation
             },
+            translation_gain: self.translation_gain,
+            rotation_gain: self.rotation_gain,
             ..d
         };
         s.validate()?;

@@ -20,14 +20,13 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     )
 });
 
-/// The paper's σt = 3.5 frames and σv = 0.05.
-const DEFAULT_SIGMA_T: f32 = 3.5;
-const DEFAULT_SIGMA_V: f32 = 0.05;
 /// σt = 30 frames already averages ⌈3σt⌉ = 90 frames (3 s at 30 fps).
 const MAX_SIGMA_T: f32 = 30.0;
 const MAX_SIGMA_V: f32 = 10.0;
-const DEFAULT_METHOD: Method = Method::OneEuro;
+const DEFAULT_METHOD: Method = Method::Adaptive;
 const MAX_CUTOFF: f32 = 1000.0;
+/// The smallest constant-velocity gain: below it the pose would take seconds to settle.
+const MIN_GAIN: f32 = 0.01;
 const MAX_BETA: f32 = 10_000.0;
 
 /// The One Euro properties: (name, nick, blurb, default, maximum, which parameter).
@@ -41,7 +40,7 @@ const EURO_PROPERTIES: [(&str, &str, &str, EuroParam, usize); 6] = [
     (
         "weights-cutoff",
         "Weights cutoff (Hz)",
-        "method=one-euro: cutoff frequency of each blend weight when it holds still; lower \
+        "method=adaptive or one-euro: cutoff frequency of each blend weight when it holds still; lower \
          smooths more and lags more",
         EuroParam::Cutoff,
         0,
@@ -49,7 +48,7 @@ const EURO_PROPERTIES: [(&str, &str, &str, EuroParam, usize); 6] = [
     (
         "weights-beta",
         "Weights speed coefficient",
-        "method=one-euro: cutoff added per unit of blend-weight speed (Hz per weight/s); \
+        "method=adaptive or one-euro: cutoff added per unit of blend-weight speed (Hz per weight/s); \
          higher follows fast expression changes with less lag",
         EuroParam::Beta,
         0,
@@ -93,6 +92,9 @@ struct Settings {
     sigma_v: f32,
     /// One Euro parameters of the weights, the translation and the rotation.
     euro: [OneEuro; 3],
+    /// Adaptive: constant-velocity position gains α of the translation and the rotation.
+    translation_gain: f32,
+    rotation_gain: f32,
     skip_bad_lines: bool,
 }
 
@@ -101,9 +103,11 @@ impl Default for Settings {
         let d = FilterSettings::default();
         Settings {
             method: DEFAULT_METHOD,
-            sigma_t: DEFAULT_SIGMA_T,
-            sigma_v: DEFAULT_SIGMA_V,
+            sigma_t: d.sigma_t,
+            sigma_v: d.sigma_v,
             euro: [d.weights, d.translation, d.rotation],
+            translation_gain: d.translation_gain,
+            rotation_gain: d.rotation_gain,
             skip_bad_lines: DEFAULT_SKIP_BAD_LINES,
         }
     }
@@ -118,6 +122,8 @@ impl Settings {
             weights: self.euro[0],
             translation: self.euro[1],
             rotation: self.euro[2],
+            translation_gain: self.translation_gain,
+            rotation_gain: self.rotation_gain,
             ..FilterSettings::default()
         }
     }
@@ -169,8 +175,10 @@ impl ObjectImpl for FaceFilter {
                 glib::ParamSpecEnum::builder_with_default("method", DEFAULT_METHOD)
                     .nick("Filter method")
                     .blurb(
-                        "one-euro: adaptive low-pass that smooths jitter when still and follows \
-                         fast changes without trailing; gaussian: the paper's causal \
+                        "adaptive: One Euro on the blend weights and a constant-velocity filter \
+                         on the head pose, which follows a moving head without trailing; \
+                         one-euro: adaptive low-pass on weights and pose that smooths jitter \
+                         when still and follows fast changes; gaussian: the paper's causal \
                          half-Gaussian and bilateral filter (sigma-t, sigma-v); off: no \
                          filtering. A change restarts the filter",
                     )
@@ -186,7 +194,7 @@ impl ObjectImpl for FaceFilter {
                     )
                     .minimum(0.0)
                     .maximum(MAX_SIGMA_T)
-                    .default_value(DEFAULT_SIGMA_T)
+                    .default_value(d.sigma_t)
                     .mutable_playing()
                     .build(),
                 glib::ParamSpecFloat::builder("sigma-v")
@@ -200,7 +208,32 @@ impl ObjectImpl for FaceFilter {
                     )
                     .minimum(0.0)
                     .maximum(MAX_SIGMA_V)
-                    .default_value(DEFAULT_SIGMA_V)
+                    .default_value(d.sigma_v)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecFloat::builder("translation-gain")
+                    .nick("Translation gain")
+                    .blurb(
+                        "method=adaptive: position gain alpha of the constant-velocity filter \
+                         on the head translation, per frame (velocity gain alpha^2/(2-alpha)); \
+                         lower smooths more, 1 passes the translation unfiltered. A change \
+                         restarts the filter",
+                    )
+                    .minimum(MIN_GAIN)
+                    .maximum(1.0)
+                    .default_value(d.translation_gain)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecFloat::builder("rotation-gain")
+                    .nick("Rotation gain")
+                    .blurb(
+                        "method=adaptive: position gain alpha of the constant-velocity filter \
+                         on the head rotation, per frame; lower smooths more, 1 passes the \
+                         rotation unfiltered. A change restarts the filter",
+                    )
+                    .minimum(MIN_GAIN)
+                    .maximum(1.0)
+                    .default_value(d.rotation_gain)
                     .mutable_playing()
                     .build(),
                 glib::ParamSpecBoolean::builder("skip-bad-lines")
@@ -259,6 +292,19 @@ impl ObjectImpl for FaceFilter {
                 settings.sigma_v = value.get().expect("type checked upstream");
                 gst::info!(CAT, imp = self, "sigma-v: {}", settings.sigma_v);
             }
+            "translation-gain" => {
+                settings.translation_gain = value.get().expect("type checked upstream");
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "translation-gain: {}",
+                    settings.translation_gain
+                );
+            }
+            "rotation-gain" => {
+                settings.rotation_gain = value.get().expect("type checked upstream");
+                gst::info!(CAT, imp = self, "rotation-gain: {}", settings.rotation_gain);
+            }
             "skip-bad-lines" => {
                 settings.skip_bad_lines = value.get().unwrap_or(DEFAULT_SKIP_BAD_LINES);
                 gst::info!(
@@ -288,6 +334,8 @@ impl ObjectImpl for FaceFilter {
             "method" => settings.method.to_value(),
             "sigma-t" => settings.sigma_t.to_value(),
             "sigma-v" => settings.sigma_v.to_value(),
+            "translation-gain" => settings.translation_gain.to_value(),
+            "rotation-gain" => settings.rotation_gain.to_value(),
             "skip-bad-lines" => settings.skip_bad_lines.to_value(),
             "bad-lines" => self.bad_lines.total().to_value(),
             name => match EURO_PROPERTIES.iter().find(|p| p.0 == name) {

@@ -3,10 +3,12 @@
 //! A BaseTransform on `application/x-ferncap-state` (one [`StateRecord`] JSON line per
 //! buffer), in place: each buffer's line is replaced by the filtered state, and its
 //! timestamps, flags and metas (the ground-truth meta included) stay. The filter is
-//! [`TemporalFilter`], chosen by `method`: `one-euro` (default), an adaptive low-pass per
+//! [`TemporalFilter`], chosen by `method`: `adaptive` (default), a One Euro low-pass per
+//! blend weight and a constant-velocity α-β filter on the translation and the rotation
+//! (`translation-gain`, `rotation-gain`: α); `one-euro`, an adaptive low-pass per
 //! blend weight, on the translation and on the rotation, whose cutoff rises with speed, so
 //! jitter is smoothed when still and fast changes are followed without trailing (time from
-//! the buffers' PTS); `gaussian`, the paper's (§4.2): causal, over the last ⌈3σt⌉ frames, a
+//! the buffers' PTS, in whole frames at the caps' frame rate); `gaussian`, the paper's (§4.2): causal, over the last ⌈3σt⌉ frames, a
 //! half-Gaussian on the head pose and a bilateral filter on each blend weight; or `off`.
 //! `frame`, `pts_ns`, `confidence` and `tracking` are copied unchanged.
 //!
@@ -18,7 +20,7 @@
 //! most once a second; empty GAP buffers pass through untouched.
 //!
 //! ```text
-//! gst-launch-1.0 … ! fernregress model=actor.ferns ! facefilter method=one-euro ! oscsink
+//! gst-launch-1.0 … ! fernregress model=actor.ferns ! facefilter method=adaptive ! oscsink
 //! ```
 //!
 //! [`StateRecord`]: ferncap_core::state::StateRecord
@@ -34,8 +36,16 @@ mod imp;
 #[repr(u32)]
 #[enum_type(name = "GstFerncapFilterMethod")]
 pub enum Method {
-    /// The One Euro adaptive low-pass: smooth when still, opens with speed (no trailing).
+    /// One Euro on the blend weights, a constant-velocity (α-β) filter on the head pose.
     #[default]
+    #[enum_value(
+        name = "Adaptive: One Euro on the blend weights, a constant-velocity alpha-beta filter \
+                on the head pose (translation-gain, rotation-gain), which follows a moving \
+                head without trailing",
+        nick = "adaptive"
+    )]
+    Adaptive = 3,
+    /// The One Euro adaptive low-pass: smooth when still, opens with speed (no trailing).
     #[enum_value(
         name = "One Euro adaptive low-pass: smooths jitter when still, follows fast changes \
                 without trailing (Casiez et al. 2012)",
@@ -57,6 +67,7 @@ pub enum Method {
 impl From<Method> for ferncap_core::filter::FilterMethod {
     fn from(m: Method) -> Self {
         match m {
+            Method::Adaptive => ferncap_core::filter::FilterMethod::Adaptive,
             Method::OneEuro => ferncap_core::filter::FilterMethod::OneEuro,
             Method::Gaussian => ferncap_core::filter::FilterMethod::Gaussian,
             Method::Off => ferncap_core::filter::FilterMethod::Off,

@@ -405,7 +405,7 @@ impl ObjectImpl for FernTrain {
                     .build(),
                 glib::ParamSpecUInt64::builder("frames")
                     .nick("Frames collected")
-                    .blurb("Training frames collected since the element started")
+                    .blurb("Frames collected since the element started: training pairs and held-out validation renders together")
                     .read_only()
                     .build(),
             ]
