@@ -14,6 +14,10 @@ use clap::{Parser, Subcommand};
     about = "Real-time markerless facial performance capture"
 )]
 struct Cli {
+    /// Let rig, camera-rig and calibration files name files outside their own folder
+    /// (absolute paths, ../); by default such references are refused.
+    #[arg(long, global = true)]
+    allow_outside_references: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -48,10 +52,18 @@ enum Command {
     Export(cmd::export::ExportArgs),
     /// Read a Live Link Face CSV into a take.
     ImportCsv(cmd::export::ImportCsvArgs),
+    /// Find the actor's head placement in the camera rig from neutral frames; write the
+    /// aligned camera rig.
+    Align(cmd::align::AlignArgs),
+    /// List the V4L2 cameras, lock their exposure, write a stage launch line for them.
+    Cameras(cmd::cameras::CamerasArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if cli.allow_outside_references {
+        ferncap_core::limits::allow_outside_references(true);
+    }
     let result = match cli.command {
         Command::Rig(c) => cmd::rig::run(c),
         Command::Model(c) => cmd::model::run(c),
@@ -65,9 +77,15 @@ fn main() -> ExitCode {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Export(a) => cmd::export::run(a),
         Command::ImportCsv(a) => cmd::export::import_csv(a),
+        Command::Align(a) => cmd::align::run(a),
+        Command::Cameras(a) => cmd::cameras::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<cmd::Interrupted>().is_some() => {
+            eprintln!("ferncap: {e}");
+            ExitCode::from(cmd::EXIT_INTERRUPTED)
+        }
         Err(e) => {
             eprintln!("ferncap: error: {e}");
             ExitCode::FAILURE

@@ -58,6 +58,53 @@ impl Default for Augmentation {
 }
 
 impl Augmentation {
+    /// The most expression seeds per pair (me).
+    pub const MAX_ME: usize = 1000;
+    /// The most rotation or translation steps per direction (mr, mt).
+    pub const MAX_STEPS: usize = 100;
+    /// The largest rotation step sr, degrees.
+    pub const MAX_SR_DEG: f32 = 45.0;
+    /// The largest translation step st, mm.
+    pub const MAX_ST_MM: f32 = 100.0;
+
+    /// Checks the counts and steps (ranges as ferntrain's properties; steps finite and ≥ 0).
+    /// The most blendshapes weight noise perturbs per initial state.
+    pub const MAX_NOISE_SHAPES: usize = 64;
+
+    pub fn validate(&self) -> crate::Result<()> {
+        let bad = |m: String| Err(crate::Error::invalid("augmentation", m));
+        if self.me > Self::MAX_ME {
+            return bad(format!("me must be 0..={}, got {}", Self::MAX_ME, self.me));
+        }
+        for (name, v) in [("mr", self.mr), ("mt", self.mt)] {
+            if v > Self::MAX_STEPS {
+                return bad(format!("{name} must be 0..={}, got {v}", Self::MAX_STEPS));
+            }
+        }
+        for (name, v, max) in [
+            ("sr (degrees)", self.sr_deg, Self::MAX_SR_DEG),
+            ("st (mm)", self.st_mm, Self::MAX_ST_MM),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return bad(format!("{name} must be in [0, {max}], got {v}"));
+            }
+        }
+        if self.noise_shapes > Self::MAX_NOISE_SHAPES {
+            return bad(format!(
+                "noise shapes must be 0..={}, got {}",
+                Self::MAX_NOISE_SHAPES,
+                self.noise_shapes
+            ));
+        }
+        if !(self.noise_max.is_finite() && (0.0..=1.0).contains(&self.noise_max)) {
+            return bad(format!(
+                "noise max must be in [0, 1], got {}",
+                self.noise_max
+            ));
+        }
+        Ok(())
+    }
+
     /// Samples per training pair: me + 6·mr + 6·mt (me limited by the distinct expressions).
     pub fn per_pair(&self, distinct_expressions: usize) -> usize {
         self.me.min(distinct_expressions) + 6 * self.mr + 6 * self.mt
@@ -107,7 +154,7 @@ pub fn augment(
 ) -> Vec<Sample> {
     let mut out = clean_samples(states, metric, aug);
     if aug.noise_shapes > 0 && aug.noise_max > 0.0 {
-        let mut rng = crate::rng::Rng::new(seed ^ 0x9015_E5);
+        let mut rng = crate::rng::Rng::new(seed ^ 0x0090_15E5);
         for s in out.iter_mut().skip(1).step_by(2) {
             let b = s.init.weights.len();
             for j in rng.distinct(b, aug.noise_shapes.min(b)) {

@@ -9,7 +9,7 @@ use glam::{Mat3, Quat, Vec2, Vec3};
 
 use super::{Model, Stage};
 use crate::camera::Camera;
-use crate::imgproc::{Views, sample, to_level};
+use crate::imgproc::{Intensity, Views, sample, to_level};
 
 /// A stage's ferns, flattened.
 #[derive(Clone, Debug)]
@@ -30,6 +30,7 @@ pub struct Compiled {
     pub ferns: usize,
     pub dim: usize,
     pub level: u32,
+    pub intensity: Intensity,
 }
 
 impl Compiled {
@@ -66,6 +67,7 @@ impl Compiled {
             ferns: model.settings.ferns,
             dim: model.dim(),
             level: model.settings.sample_level,
+            intensity: model.settings.intensity,
         }
     }
 }
@@ -85,26 +87,14 @@ pub fn deform_points(stage: &Stage, a: &[f32], pos: &mut Vec<f32>) {
     }
 }
 
-/// Per camera, the combined transform head → camera for rig transform (q, t).
-#[inline]
-pub fn camera_transforms(cams: &[Camera], q: Quat, t: Vec3) -> Vec<(Mat3, Vec3)> {
-    let r = Mat3::from_quat(q);
-    cams.iter()
-        .map(|c| {
-            (
-                c.pose.rotation * r,
-                c.pose.rotation * t + c.pose.translation,
-            )
-        })
-        .collect()
-}
-
 /// The appearance vector g (`[u][c]`, 0 where a point is not visible in a camera) of `stage`
 /// under the flat state `state`, sampled from `views` at pyramid level `level`.
+#[allow(clippy::too_many_arguments)]
 pub fn appearance(
     stage: &Stage,
     cams: &[Camera],
     level: u32,
+    intensity: Intensity,
     state: &[f32],
     views: &Views,
     pos: &mut Vec<f32>,
@@ -116,9 +106,14 @@ pub fn appearance(
     let t = Vec3::new(state[b + 4], state[b + 5], state[b + 6]);
     let u_count = stage.points;
     let nc = cams.len();
-    let xforms = camera_transforms(cams, q, t);
     let (w, h) = (views.width, views.height);
-    for (c, (cam, (m, tr))) in cams.iter().zip(&xforms).enumerate() {
+    let r = Mat3::from_quat(q);
+    for (c, cam) in cams.iter().enumerate() {
+        // head → camera for rig transform (q, t); no allocation (this runs per frame)
+        let (m, tr) = (
+            &(cam.pose.rotation * r),
+            &(cam.pose.rotation * t + cam.pose.translation),
+        );
         let img = views.view(c);
         let k = &cam.intrinsics;
         for u in 0..u_count {
@@ -131,7 +126,13 @@ pub fn appearance(
             let x = *m * p + *tr;
             let z = x.z.max(1e-3);
             let px = k.to_pixel(k.distort_normalized(Vec2::new(x.x / z, x.y / z)));
-            *out = sample(img, w, h, to_level(px.x, level), to_level(px.y, level));
+            *out = intensity.map(sample(
+                img,
+                w,
+                h,
+                to_level(px.x, level),
+                to_level(px.y, level),
+            ));
         }
     }
 }
@@ -202,6 +203,7 @@ pub fn run(
             stage,
             &model.cameras.cameras,
             comp.level,
+            comp.intensity,
             state,
             views,
             &mut scratch.pos,

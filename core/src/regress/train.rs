@@ -13,9 +13,10 @@
 //! Residuals of the quaternion are taken after aligning the target's sign with the current
 //! estimate (q and −q are the same rotation). Weights are never clamped mid-cascade.
 
+use std::ops::ControlFlow;
 use std::time::Instant;
 
-use glam::{Quat, Vec3};
+use glam::Vec3;
 use rayon::prelude::*;
 
 use super::cascade::{appearance, normalize_quat};
@@ -111,6 +112,30 @@ pub fn candidates(
     out
 }
 
+/// A stage (no ferns yet) holding sampled points: SoA positions, `[j][axis][u]` deltas.
+fn stage_points(pts: &super::points::StagePoints, nb: usize) -> Stage {
+    let u_count = pts.pos0.len();
+    Stage {
+        points: u_count,
+        pos0: (0..3)
+            .flat_map(|a| pts.pos0.iter().map(move |p| p[a]))
+            .collect(),
+        deltas: {
+            let mut d = Vec::with_capacity(nb * 3 * u_count);
+            for j in 0..nb {
+                for a in 0..3 {
+                    d.extend(pts.deltas.iter().map(|pd| pd[j][a]));
+                }
+            }
+            d
+        },
+        visibility: pts.visibility.clone(),
+        foreshortening: pts.foreshortening.clone(),
+        features: Vec::new(),
+        bins: Vec::new(),
+    }
+}
+
 /// Bin outputs (Eq. 6): the sum of the residuals in each bin divided by (ω + |Ω_b|).
 pub fn bin_outputs(
     residuals: &[f32],
@@ -154,7 +179,8 @@ fn align_target(target: &mut [f32], current: &[f32]) {
     }
 }
 
-/// Trains a regressor on a rendered training set.
+/// Trains a regressor on a rendered training set. `progress` is called when each stage
+/// starts, after every tenth fern of a stage, and once at the end (`stage == stages`).
 pub fn train(
     rig: &Rig,
     cams: &CameraRig,
@@ -163,6 +189,31 @@ pub fn train(
     shake: ShakeRange,
     progress: &(dyn Fn(TrainProgress) + Sync),
 ) -> Result<Model> {
+    train_cancellable(rig, cams, set, settings, shake, &|p| {
+        if p.fern % 10 == 0 {
+            progress(p);
+        }
+        ControlFlow::Continue(())
+    })
+}
+
+/// [`train`] that can be stopped: `progress` is called when each stage starts, after every
+/// fern, and once at the end (`stage == stages`), and training stops with
+/// [`Error::Cancelled`] as soon as it answers `Break` (within one fern: a few milliseconds at
+/// the paper's settings). The answers change nothing else: a run that is never cancelled
+/// gives the same model as [`train`].
+pub fn train_cancellable(
+    rig: &Rig,
+    cams: &CameraRig,
+    set: &TrainingSet,
+    settings: &TrainSettings,
+    shake: ShakeRange,
+    progress: &(dyn Fn(TrainProgress) -> ControlFlow<()> + Sync),
+) -> Result<Model> {
+    let report_progress = |p: TrainProgress| match progress(p) {
+        ControlFlow::Continue(()) => Ok(()),
+        ControlFlow::Break(()) => Err(Error::Cancelled),
+    };
     let start = Instant::now();
     settings.validate()?;
     cams.validate()?;
@@ -209,7 +260,7 @@ pub fn train(
         }
     }
 
-    let mut rng = Rng::new(settings.seed);
+    let rng = Rng::new(settings.seed);
     let metric = ShapeMetric::new(rig, settings.metric_points, settings.seed ^ 0x3E7);
     let samples = augment(&set.states, &metric, &settings.augmentation, settings.seed);
     let m = samples.len();
@@ -255,12 +306,12 @@ pub fn train(
 
     let mut stages = Vec::with_capacity(settings.stages);
     for t in 0..settings.stages {
-        progress(TrainProgress {
+        report_progress(TrainProgress {
             stage: t,
             stages: settings.stages,
             fern: 0,
             ferns: settings.ferns,
-        });
+        })?;
         let mut srng = rng.fork(t as u64);
         let pts = sampler.sample(
             cams,
@@ -270,25 +321,9 @@ pub fn train(
             &mut srng,
         )?;
         let u_count = pts.pos0.len();
-        let mut stage = Stage {
-            points: u_count,
-            pos0: (0..3)
-                .flat_map(|a| pts.pos0.iter().map(move |p| p[a]))
-                .collect(),
-            deltas: {
-                let mut d = Vec::with_capacity(nb * 3 * u_count);
-                for j in 0..nb {
-                    for a in 0..3 {
-                        d.extend(pts.deltas.iter().map(|pd| pd[j][a]));
-                    }
-                }
-                d
-            },
-            visibility: pts.visibility.clone(),
-            foreshortening: pts.foreshortening.clone(),
-            features: Vec::with_capacity(settings.ferns * depth),
-            bins: Vec::with_capacity(settings.ferns * nbins * dim),
-        };
+        let mut stage = stage_points(&pts, nb);
+        stage.features.reserve(settings.ferns * depth);
+        stage.bins.reserve(settings.ferns * nbins * dim);
 
         // Appearance of every sample at its current state, then transposed to rows over m.
         let gw = u_count * nc;
@@ -302,6 +337,7 @@ pub fn train(
                     &stage,
                     &cams.cameras,
                     settings.sample_level,
+                    settings.intensity,
                     s,
                     &set.images[sample.pair],
                     pos,
@@ -474,14 +510,12 @@ pub fn train(
                     }
                 });
             stage.bins.extend_from_slice(&out);
-            if f % 10 == 9 {
-                progress(TrainProgress {
-                    stage: t,
-                    stages: settings.stages,
-                    fern: f + 1,
-                    ferns: settings.ferns,
-                });
-            }
+            report_progress(TrainProgress {
+                stage: t,
+                stages: settings.stages,
+                fern: f + 1,
+                ferns: settings.ferns,
+            })?;
         }
         // Eq. 2: S^t = S^{t−1} + R^t = Ŝ − (remaining residual).
         cur.par_chunks_mut(dim)
@@ -498,12 +532,12 @@ pub fn train(
         report.stage_error_mm.push(error_of(&cur));
         stages.push(stage);
     }
-    progress(TrainProgress {
+    report_progress(TrainProgress {
         stage: settings.stages,
         stages: settings.stages,
         fern: 0,
         ferns: settings.ferns,
-    });
+    })?;
 
     let expressions = distinct_expressions(&set.states);
     let mut transforms: Vec<([f32; 4], [f32; 3])> = Vec::new();
@@ -513,8 +547,43 @@ pub fn train(
             transforms.push(tr);
         }
     }
+    // The appearance check: points of their own, templates per training expression.
+    let mut crng = rng.fork(0xC4EC);
+    let check_pts = sampler.sample(
+        cams,
+        super::check::CHECK_POINTS,
+        0,
+        settings.min_foreshortening,
+        &mut crng,
+    )?;
+    let expr_of: Vec<usize> = set
+        .states
+        .iter()
+        .map(|s| {
+            expressions
+                .iter()
+                .position(|e| *e == s.weights)
+                .unwrap_or(0)
+        })
+        .collect();
+    let truths: Vec<Vec<f32>> = set
+        .states
+        .iter()
+        .map(|s| {
+            let mut v = vec![0f32; dim];
+            s.to_flat(&mut v);
+            v
+        })
+        .collect();
+    let check = super::check::AppearanceCheck::build(
+        stage_points(&check_pts, nb),
+        &cams.cameras,
+        settings.sample_level,
+        settings.intensity,
+        expressions.len(),
+        (0..set.len()).map(|i| (expr_of[i], truths[i].as_slice(), &set.images[i])),
+    );
     report.seconds = start.elapsed().as_secs_f64();
-    let _ = (Quat::IDENTITY, &mut rng);
     Ok(Model {
         rig_name: rig.name().to_string(),
         rig_source: rig.source().to_string(),
@@ -529,6 +598,7 @@ pub fn train(
         stages,
         report,
         observability: Vec::new(),
+        check,
     })
 }
 

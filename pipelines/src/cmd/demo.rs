@@ -13,14 +13,14 @@ use ferncap_core::rig::Rig;
 use ferncap_core::state::{FaceState, StateRecord};
 use gst::prelude::*;
 
-use super::CliResult;
 use super::run::{init_gst, parse, run_pipeline};
+use super::{CliResult, args};
 use crate::launch;
 
 #[derive(Args)]
 pub struct DemoArgs {
-    /// Seconds of live performance.
-    #[arg(long, default_value_t = 20.0)]
+    /// Seconds of live performance (0.1 to 86400).
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true, value_parser = args::number(0.1, 86_400.0))]
     seconds: f32,
     /// Camera rig of the synthetic helmet.
     #[arg(long, default_value = "helmet-wide")]
@@ -39,6 +39,77 @@ pub struct DemoArgs {
     /// Retrain even when a cached model exists.
     #[arg(long)]
     retrain: bool,
+    /// Soak test: write one CSV row a minute here (minute, RSS MB, fps, median latency ms,
+    /// mean error mm, frames lost) and, at the end, judge whether RSS and the frame rate
+    /// stayed flat (exit status 1 when not). For `--seconds 3600`, the one-hour soak.
+    #[arg(long)]
+    soak: Option<PathBuf>,
+    /// Seconds between soak rows (default one minute).
+    #[arg(long, default_value_t = 60.0, allow_negative_numbers = true,
+          value_parser = args::number(1.0, 3600.0))]
+    soak_interval: f32,
+}
+
+/// The process's resident set size, MB (Linux `/proc/self/status`).
+fn rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// One soak row.
+#[derive(Clone, Copy, Debug)]
+struct SoakRow {
+    minute: f64,
+    rss_mb: f64,
+    fps: f64,
+    latency_ms: f64,
+    error_mm: f64,
+    lost: usize,
+}
+
+/// Whether RSS and the frame rate stayed flat over the soak, after the first two rows
+/// (warm-up): RSS grows by at most 5% (or 8 MB, whichever is larger) from the mean of the
+/// first half to the last row, and the mean fps of the last third is within 10% of the first
+/// third's. The frame rate is judged by its trend, not minute by minute: on a shared machine
+/// single minutes vary with other work, while a leak or a growing queue shows as a decline.
+fn soak_verdict(rows: &[SoakRow]) -> Result<String, String> {
+    let steady: Vec<&SoakRow> = rows.iter().skip(2).collect();
+    if steady.len() < 3 {
+        return Err(format!(
+            "{} rows: too short to judge (at least 5 intervals are needed)",
+            rows.len()
+        ));
+    }
+    let mean = |r: &[&SoakRow], f: fn(&SoakRow) -> f64| {
+        r.iter().map(|x| f(x)).sum::<f64>() / r.len() as f64
+    };
+    let half = &steady[..steady.len().div_ceil(2)];
+    let base = mean(half, |r| r.rss_mb);
+    let last = steady[steady.len() - 1].rss_mb;
+    let growth = last - base;
+    let third = steady.len().div_ceil(3);
+    let early = mean(&steady[..third], |r| r.fps);
+    let late = mean(&steady[steady.len() - third..], |r| r.fps);
+    let change = (late - early) / early.max(1e-9);
+    let (lo, hi) = steady.iter().fold((f64::MAX, f64::MIN), |(a, b), r| {
+        (a.min(r.fps), b.max(r.fps))
+    });
+    let text = format!(
+        "RSS {base:.1} MB → {last:.1} MB ({growth:+.1} MB); fps {early:.1} in the first third, \
+         {late:.1} in the last ({:+.1}%), {lo:.1}–{hi:.1} by interval",
+        change * 100.0
+    );
+    if growth > (0.05 * base).max(8.0) || change.abs() > 0.10 {
+        Err(format!("not flat: {text}"))
+    } else {
+        Ok(format!("flat: {text}"))
+    }
 }
 
 /// The cache folder: `$XDG_CACHE_HOME/ferncap` or `~/.cache/ferncap`.
@@ -142,6 +213,16 @@ pub fn run(a: DemoArgs) -> CliResult {
         a.port
     );
     let mut reported = f64::NAN;
+    let mut soak = match &a.soak {
+        Some(p) => {
+            let mut f = std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?;
+            use std::io::Write;
+            writeln!(f, "minute,rss_mb,fps,latency_ms,error_mm,lost")?;
+            Some((f, Vec::<SoakRow>::new(), Instant::now(), 0usize))
+        }
+        None => None,
+    };
+    let interval = Duration::from_secs_f32(a.soak_interval);
     let mut on_msg = |_: Option<&gst::Message>| {
         if reported.is_nan() && stats.frames > 0 {
             let mut q = gst::query::Latency::new();
@@ -188,6 +269,40 @@ pub fn run(a: DemoArgs) -> CliResult {
                 stats.rest.push(err(&p_rest) as f64);
             }
         }
+        if let Some((file, rows, since, frames_then)) = soak.as_mut()
+            && since.elapsed() >= interval
+        {
+            use std::io::Write;
+            let dt = since.elapsed().as_secs_f64();
+            let mut l = stats.latency_ms.clone();
+            l.sort_by(f64::total_cmp);
+            let row = SoakRow {
+                minute: start.elapsed().as_secs_f64() / 60.0,
+                rss_mb: rss_mb(),
+                fps: (stats.frames - *frames_then) as f64 / dt,
+                latency_ms: l.get(l.len() / 2).copied().unwrap_or(f64::NAN),
+                error_mm: stats.err.iter().sum::<f64>() / stats.err.len().max(1) as f64,
+                lost: stats.lost,
+            };
+            let _ = writeln!(
+                file,
+                "{:.2},{:.1},{:.2},{:.1},{:.3},{}",
+                row.minute, row.rss_mb, row.fps, row.latency_ms, row.error_mm, row.lost
+            );
+            let _ = file.flush();
+            println!(
+                "  soak {:6.1} min  RSS {:6.1} MB  {:5.1} fps  latency {:5.1} ms",
+                row.minute, row.rss_mb, row.fps, row.latency_ms
+            );
+            rows.push(row);
+            *frames_then = stats.frames;
+            *since = Instant::now();
+            // Per-frame figures are kept only for the interval, so that the soak measures the
+            // pipeline's memory and not the statistics'.
+            stats.latency_ms.clear();
+            stats.err.clear();
+            stats.rest.clear();
+        }
         if last_print.elapsed() > Duration::from_secs(1) {
             last_print = Instant::now();
             let secs = start.elapsed().as_secs_f64();
@@ -207,6 +322,15 @@ pub fn run(a: DemoArgs) -> CliResult {
     // `reported` was queried while the pipeline played (a stopped pipeline answers 0).
     result?;
     stats.summary(secs, reported);
+    if let Some((_, rows, _, _)) = soak {
+        let verdict = soak_verdict(&rows);
+        let path = a.soak.as_ref().map(|p| p.display().to_string());
+        let path = path.unwrap_or_default();
+        match verdict {
+            Ok(v) => println!("ferncap demo soak: {v} ({} rows in {path})", rows.len()),
+            Err(v) => return Err(format!("soak {v} ({} rows in {path})", rows.len()).into()),
+        }
+    }
     Ok(())
 }
 
@@ -258,5 +382,38 @@ impl Stats {
             mean(&self.rest),
             mean(&self.err) / mean(&self.rest).max(1e-9)
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rows(rss: &[f64], fps: &[f64]) -> Vec<SoakRow> {
+        rss.iter()
+            .zip(fps)
+            .enumerate()
+            .map(|(i, (&rss_mb, &fps))| SoakRow {
+                minute: i as f64 + 1.0,
+                rss_mb,
+                fps,
+                latency_ms: 50.0,
+                error_mm: 1.0,
+                lost: 0,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_soak_verdict_catches_leaks_and_declines_not_noise() {
+        let flat_rss = [90.0, 110.0, 112.0, 112.1, 112.0, 112.2, 112.1, 112.1];
+        let noisy = [30.0, 34.0, 29.0, 41.0, 36.0, 28.0, 40.0, 33.0];
+        assert!(soak_verdict(&rows(&flat_rss, &noisy)).is_ok());
+        let leak = [90.0, 110.0, 112.0, 116.0, 120.0, 124.0, 128.0, 132.0];
+        let e = soak_verdict(&rows(&leak, &noisy)).unwrap_err();
+        assert!(e.contains("RSS"), "{e}");
+        let decline = [60.0, 60.0, 60.0, 59.0, 55.0, 50.0, 45.0, 40.0];
+        assert!(soak_verdict(&rows(&flat_rss, &decline)).is_err());
+        assert!(soak_verdict(&rows(&flat_rss[..4], &noisy[..4])).is_err());
     }
 }

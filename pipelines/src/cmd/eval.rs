@@ -15,8 +15,8 @@ use ferncap_core::render::{Lighting, RenderSettings};
 use ferncap_core::rig::Rig;
 use ferncap_core::track::TrackSettings;
 
-use super::CliResult;
 use super::train::bar;
+use super::{CliResult, args};
 
 #[derive(Args)]
 pub struct EvalArgs {
@@ -55,11 +55,11 @@ pub struct EvalArgs {
     /// calibration error).
     #[arg(long)]
     render_cameras: Option<String>,
-    /// le: expression seeds per frame.
-    #[arg(long, default_value_t = 10)]
+    /// le: expression seeds per frame (0 to 1000).
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     le: usize,
-    /// lT: transform seeds per frame.
-    #[arg(long, default_value_t = 10)]
+    /// lT: transform seeds per frame (0 to 1000).
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     lt: usize,
     #[command(flatten)]
     filter: FilterArgs,
@@ -73,6 +73,9 @@ pub struct EvalArgs {
     /// Refinement regressions from the fused state (0: the paper's single pass).
     #[arg(long, default_value_t = TrackSettings::default().refine)]
     refine: usize,
+    /// Cascade passes of every regression (1: the paper's).
+    #[arg(long, default_value_t = TrackSettings::default().passes)]
+    passes: usize,
     /// Write the summary as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -114,8 +117,9 @@ impl std::str::FromStr for Frames {
 /// The temporal filter, shared by `eval` and `experiment`.
 #[derive(Args, Clone, Debug)]
 pub struct FilterArgs {
-    /// Temporal filter: one-euro (adaptive low-pass, the default), gaussian (the paper's
-    /// half-Gaussian and bilateral filter) or off.
+    /// Temporal filter: adaptive (One Euro on the weights, constant velocity on the pose; the
+    /// default), one-euro (adaptive low-pass on all), gaussian (the paper's half-Gaussian and
+    /// bilateral filter) or off.
     #[arg(long, default_value_t = FilterSettings::default().method)]
     pub filter: FilterMethod,
     /// gaussian: σt, frames.
@@ -142,6 +146,12 @@ pub struct FilterArgs {
     /// one-euro: cutoff added per rad/s of rotation speed, Hz.
     #[arg(long, default_value_t = FilterSettings::default().rotation.beta)]
     pub rotation_beta: f32,
+    /// adaptive: constant-velocity position gain α of the translation, in (0, 1].
+    #[arg(long, default_value_t = FilterSettings::default().translation_gain)]
+    pub translation_gain: f32,
+    /// adaptive: constant-velocity position gain α of the rotation, in (0, 1].
+    #[arg(long, default_value_t = FilterSettings::default().rotation_gain)]
+    pub rotation_gain: f32,
 }
 
 impl FilterArgs {
@@ -166,6 +176,8 @@ impl FilterArgs {
                 beta: self.rotation_beta,
                 ..d.rotation
             },
+            translation_gain: self.translation_gain,
+            rotation_gain: self.rotation_gain,
             ..d
         };
         s.validate()?;
@@ -238,6 +250,7 @@ pub fn run(a: EvalArgs) -> CliResult {
             f => return Err(format!("--fusion {f:?}: expected mean or median").into()),
         },
         refine: a.refine,
+        passes: a.passes,
         ..TrackSettings::default()
     };
     let mut filter = a.filter.settings()?;

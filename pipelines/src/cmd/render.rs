@@ -12,8 +12,8 @@ use ferncap_core::rig::Rig;
 use glam::{Quat, Vec3};
 use rayon::prelude::*;
 
-use super::CliResult;
 use super::performance::PerformanceArgs;
+use super::{CliResult, args};
 
 #[derive(Args)]
 pub struct RenderArgs {
@@ -33,15 +33,18 @@ pub struct RenderArgs {
     /// probe (default: studio, or the performance's own).
     #[arg(long)]
     light: Option<String>,
-    /// Rotation of the light about the vertical axis, degrees.
-    #[arg(long, default_value_t = 0.0)]
+    /// Rotation of the light about the vertical axis, degrees (-360 to 360).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true,
+          value_parser = args::number(-360.0, 360.0))]
     light_rotation: f32,
-    /// Head rotation in the rig, degrees about x, y, z.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, 0.0])]
-    rotation_deg: Vec<f32>,
-    /// Head translation in the rig, mm.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, 0.0])]
-    translation_mm: Vec<f32>,
+    /// Head rotation in the rig, degrees about x, y, z (each -180 to 180), e.g. -3,0,0.
+    #[arg(long, value_name = "X,Y,Z", default_value = "0,0,0", allow_hyphen_values = true,
+          value_parser = args::triple(-180.0, 180.0))]
+    rotation_deg: [f32; 3],
+    /// Head translation in the rig, mm along x, y, z (each -1000 to 1000), e.g. 0,-2.5,4.
+    #[arg(long, value_name = "X,Y,Z", default_value = "0,0,0", allow_hyphen_values = true,
+          value_parser = args::triple(-1000.0, 1000.0))]
+    translation_mm: [f32; 3],
     /// Sensor noise seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -86,6 +89,9 @@ pub fn run(a: RenderArgs) -> CliResult {
     let weights = rig.parse_weights(&a.weights)?;
     let mut light = Lighting::load(a.light.as_deref().unwrap_or("studio"))?;
     light.rotation = Quat::from_rotation_y(a.light_rotation.to_radians());
+    if a.rotation_deg.len() != 3 || a.translation_mm.len() != 3 {
+        return Err("--rotation-deg and --translation-mm take three comma-separated values".into());
+    }
     let r = &a.rotation_deg;
     let q = Quat::from_euler(
         glam::EulerRot::XYZ,

@@ -20,14 +20,13 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     )
 });
 
-/// The paper's σt = 3.5 frames and σv = 0.05.
-const DEFAULT_SIGMA_T: f32 = 3.5;
-const DEFAULT_SIGMA_V: f32 = 0.05;
 /// σt = 30 frames already averages ⌈3σt⌉ = 90 frames (3 s at 30 fps).
 const MAX_SIGMA_T: f32 = 30.0;
 const MAX_SIGMA_V: f32 = 10.0;
-const DEFAULT_METHOD: Method = Method::OneEuro;
+const DEFAULT_METHOD: Method = Method::Adaptive;
 const MAX_CUTOFF: f32 = 1000.0;
+/// The smallest constant-velocity gain: below it the pose would take seconds to settle.
+const MIN_GAIN: f32 = 0.01;
 const MAX_BETA: f32 = 10_000.0;
 
 /// The One Euro properties: (name, nick, blurb, default, maximum, which parameter).
@@ -41,7 +40,7 @@ const EURO_PROPERTIES: [(&str, &str, &str, EuroParam, usize); 6] = [
     (
         "weights-cutoff",
         "Weights cutoff (Hz)",
-        "method=one-euro: cutoff frequency of each blend weight when it holds still; lower \
+        "method=adaptive or one-euro: cutoff frequency of each blend weight when it holds still; lower \
          smooths more and lags more",
         EuroParam::Cutoff,
         0,
@@ -49,7 +48,7 @@ const EURO_PROPERTIES: [(&str, &str, &str, EuroParam, usize); 6] = [
     (
         "weights-beta",
         "Weights speed coefficient",
-        "method=one-euro: cutoff added per unit of blend-weight speed (Hz per weight/s); \
+        "method=adaptive or one-euro: cutoff added per unit of blend-weight speed (Hz per weight/s); \
          higher follows fast expression changes with less lag",
         EuroParam::Beta,
         0,
@@ -83,6 +82,8 @@ const EURO_PROPERTIES: [(&str, &str, &str, EuroParam, usize); 6] = [
         2,
     ),
 ];
+/// A take file given to facefilter is read strictly by default: a bad line is an error.
+const DEFAULT_SKIP_BAD_LINES: bool = false;
 
 #[derive(Debug, Clone, Copy)]
 struct Settings {
@@ -91,6 +92,10 @@ struct Settings {
     sigma_v: f32,
     /// One Euro parameters of the weights, the translation and the rotation.
     euro: [OneEuro; 3],
+    /// Adaptive: constant-velocity position gains α of the translation and the rotation.
+    translation_gain: f32,
+    rotation_gain: f32,
+    skip_bad_lines: bool,
 }
 
 impl Default for Settings {
@@ -98,9 +103,12 @@ impl Default for Settings {
         let d = FilterSettings::default();
         Settings {
             method: DEFAULT_METHOD,
-            sigma_t: DEFAULT_SIGMA_T,
-            sigma_v: DEFAULT_SIGMA_V,
+            sigma_t: d.sigma_t,
+            sigma_v: d.sigma_v,
             euro: [d.weights, d.translation, d.rotation],
+            translation_gain: d.translation_gain,
+            rotation_gain: d.rotation_gain,
+            skip_bad_lines: DEFAULT_SKIP_BAD_LINES,
         }
     }
 }
@@ -114,6 +122,8 @@ impl Settings {
             weights: self.euro[0],
             translation: self.euro[1],
             rotation: self.euro[2],
+            translation_gain: self.translation_gain,
+            rotation_gain: self.rotation_gain,
             ..FilterSettings::default()
         }
     }
@@ -145,6 +155,9 @@ impl State {
 pub struct FaceFilter {
     settings: Mutex<Settings>,
     state: Mutex<Option<State>>,
+    /// The frame rate of the sink caps (`framerate`, as fernregress sets it), when given.
+    fps: Mutex<Option<f64>>,
+    bad_lines: common::BadLines,
 }
 
 #[glib::object_subclass]
@@ -162,8 +175,10 @@ impl ObjectImpl for FaceFilter {
                 glib::ParamSpecEnum::builder_with_default("method", DEFAULT_METHOD)
                     .nick("Filter method")
                     .blurb(
-                        "one-euro: adaptive low-pass that smooths jitter when still and follows \
-                         fast changes without trailing; gaussian: the paper's causal \
+                        "adaptive: One Euro on the blend weights and a constant-velocity filter \
+                         on the head pose, which follows a moving head without trailing; \
+                         one-euro: adaptive low-pass on weights and pose that smooths jitter \
+                         when still and follows fast changes; gaussian: the paper's causal \
                          half-Gaussian and bilateral filter (sigma-t, sigma-v); off: no \
                          filtering. A change restarts the filter",
                     )
@@ -179,7 +194,7 @@ impl ObjectImpl for FaceFilter {
                     )
                     .minimum(0.0)
                     .maximum(MAX_SIGMA_T)
-                    .default_value(DEFAULT_SIGMA_T)
+                    .default_value(d.sigma_t)
                     .mutable_playing()
                     .build(),
                 glib::ParamSpecFloat::builder("sigma-v")
@@ -193,8 +208,52 @@ impl ObjectImpl for FaceFilter {
                     )
                     .minimum(0.0)
                     .maximum(MAX_SIGMA_V)
-                    .default_value(DEFAULT_SIGMA_V)
+                    .default_value(d.sigma_v)
                     .mutable_playing()
+                    .build(),
+                glib::ParamSpecFloat::builder("translation-gain")
+                    .nick("Translation gain")
+                    .blurb(
+                        "method=adaptive: position gain alpha of the constant-velocity filter \
+                         on the head translation, per frame (velocity gain alpha^2/(2-alpha)); \
+                         lower smooths more, 1 passes the translation unfiltered. A change \
+                         restarts the filter",
+                    )
+                    .minimum(MIN_GAIN)
+                    .maximum(1.0)
+                    .default_value(d.translation_gain)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecFloat::builder("rotation-gain")
+                    .nick("Rotation gain")
+                    .blurb(
+                        "method=adaptive: position gain alpha of the constant-velocity filter \
+                         on the head rotation, per frame; lower smooths more, 1 passes the \
+                         rotation unfiltered. A change restarts the filter",
+                    )
+                    .minimum(MIN_GAIN)
+                    .maximum(1.0)
+                    .default_value(d.rotation_gain)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecBoolean::builder("skip-bad-lines")
+                    .nick("Skip bad lines")
+                    .blurb(
+                        "Drop a buffer that is not a valid state line (counted in bad-lines, \
+                         with a warning at most once a second) instead of failing, for a live \
+                         feed where one malformed line must not stop the stream. Off by \
+                         default: a take file is read strictly",
+                    )
+                    .default_value(DEFAULT_SKIP_BAD_LINES)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecUInt64::builder("bad-lines")
+                    .nick("Bad lines skipped")
+                    .blurb(
+                        "Number of buffers that were not valid state lines and were dropped \
+                         (skip-bad-lines=true) since the element started",
+                    )
+                    .read_only()
                     .build(),
             ];
             for (name, nick, blurb, which, group) in EURO_PROPERTIES {
@@ -233,6 +292,28 @@ impl ObjectImpl for FaceFilter {
                 settings.sigma_v = value.get().expect("type checked upstream");
                 gst::info!(CAT, imp = self, "sigma-v: {}", settings.sigma_v);
             }
+            "translation-gain" => {
+                settings.translation_gain = value.get().expect("type checked upstream");
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "translation-gain: {}",
+                    settings.translation_gain
+                );
+            }
+            "rotation-gain" => {
+                settings.rotation_gain = value.get().expect("type checked upstream");
+                gst::info!(CAT, imp = self, "rotation-gain: {}", settings.rotation_gain);
+            }
+            "skip-bad-lines" => {
+                settings.skip_bad_lines = value.get().unwrap_or(DEFAULT_SKIP_BAD_LINES);
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "skip-bad-lines: {}",
+                    settings.skip_bad_lines
+                );
+            }
             name => match EURO_PROPERTIES.iter().find(|p| p.0 == name) {
                 Some(&(_, _, _, which, group)) => {
                     let v: f32 = value.get().expect("type checked upstream");
@@ -253,6 +334,10 @@ impl ObjectImpl for FaceFilter {
             "method" => settings.method.to_value(),
             "sigma-t" => settings.sigma_t.to_value(),
             "sigma-v" => settings.sigma_v.to_value(),
+            "translation-gain" => settings.translation_gain.to_value(),
+            "rotation-gain" => settings.rotation_gain.to_value(),
+            "skip-bad-lines" => settings.skip_bad_lines.to_value(),
+            "bad-lines" => self.bad_lines.total().to_value(),
             name => match EURO_PROPERTIES.iter().find(|p| p.0 == name) {
                 Some(&(_, _, _, EuroParam::Cutoff, group)) => {
                     settings.euro[group].min_cutoff_hz.to_value()
@@ -306,6 +391,29 @@ impl ElementImpl for FaceFilter {
 }
 
 impl FaceFilter {
+    /// Counts a dropped bad line and warns about it when due.
+    fn skip_bad_line(&self, why: &str, pts: Option<gst::ClockTime>, summary: &str) {
+        gst::debug!(
+            CAT,
+            imp = self,
+            "dropping a bad line (PTS {}): {why}",
+            pts.display()
+        );
+        if let Some((since, total)) = self.bad_lines.skip() {
+            gst::element_imp_warning!(
+                self,
+                gst::StreamError::Decode,
+                (
+                    "Dropped {} buffer(s) that were not valid face state lines ({} in all): {}",
+                    since,
+                    total,
+                    why
+                ),
+                ["last at PTS {}, {}", pts.display(), summary]
+            );
+        }
+    }
+
     fn reset(&self, why: &str) {
         if let Some(st) = lock(&self.state).as_mut() {
             gst::debug!(
@@ -328,6 +436,7 @@ impl BaseTransformImpl for FaceFilter {
 
     fn start(&self) -> Result<(), gst::ErrorMessage> {
         *lock(&self.state) = None;
+        self.bad_lines.reset();
         Ok(())
     }
 
@@ -337,8 +446,18 @@ impl BaseTransformImpl for FaceFilter {
     }
 
     fn sink_event(&self, event: gst::Event) -> bool {
-        if let gst::EventView::FlushStop(_) = event.view() {
-            self.reset("flush");
+        match event.view() {
+            gst::EventView::FlushStop(_) => self.reset("flush"),
+            gst::EventView::Caps(c) => {
+                let fps = c
+                    .caps()
+                    .structure(0)
+                    .and_then(|s| s.get::<gst::Fraction>("framerate").ok())
+                    .filter(|f| f.numer() > 0 && f.denom() > 0)
+                    .map(|f| f.numer() as f64 / f.denom() as f64);
+                *lock(&self.fps) = fps;
+            }
+            _ => {}
         }
         self.parent_sink_event(event)
     }
@@ -357,11 +476,22 @@ impl BaseTransformImpl for FaceFilter {
                 Ok(r) => r,
                 Err(why) => {
                     let summary = common::summarize_buffer(map.as_slice());
+                    let pts = buf.pts();
+                    drop(map);
+                    if lock(&self.settings).skip_bad_lines {
+                        self.skip_bad_line(&why, pts, &summary);
+                        return Ok(gst_base::BASE_TRANSFORM_FLOW_DROPPED);
+                    }
                     gst::element_imp_error!(
                         self,
                         gst::StreamError::Decode,
                         ("Buffer is not a valid face state line: {}", why),
-                        ["buffer with PTS {}, {}", buf.pts().display(), summary]
+                        [
+                            "buffer with PTS {}, {}; set skip-bad-lines=true to drop such \
+                             buffers from a live feed",
+                            pts.display(),
+                            summary
+                        ]
                     );
                     return Err(gst::FlowError::Error);
                 }
@@ -408,7 +538,13 @@ impl BaseTransformImpl for FaceFilter {
             let pts = buf.pts();
             let dt = match (pts, st.last_pts) {
                 (Some(now), Some(before)) if now > before && st.history > 0 => {
-                    Some((now - before).nseconds() as f32 * 1e-9)
+                    let secs = (now - before).nseconds() as f64 * 1e-9;
+                    // whole frames at the stream's rate, so a recording whose container
+                    // rounded the timestamps filters exactly like the live stream
+                    Some(match *lock(&self.fps) {
+                        Some(fps) => (secs * fps).round().max(1.0) / fps,
+                        None => secs,
+                    } as f32)
                 }
                 _ => None,
             };
