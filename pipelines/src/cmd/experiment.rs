@@ -13,8 +13,11 @@ use super::{CliResult, args};
 
 #[derive(Args)]
 pub struct ExperimentArgs {
-    /// mono-vs-stereo (Fig. 5), baselines (Fig. 8) or features (multi-view vs stacked).
+    /// mono-vs-stereo (Fig. 5), baselines (Fig. 8), features (multi-view vs stacked) or
+    /// robustness (a model on perturbed renders).
     name: String,
+    #[command(flatten)]
+    robustness: super::robustness::RobustnessArgs,
     /// Rig: a .glb/.gltf file, or `default`.
     #[arg(long, default_value = "default")]
     rig: String,
@@ -104,6 +107,9 @@ fn run_loss(a: &ExperimentArgs) -> CliResult {
 }
 
 pub fn run(a: ExperimentArgs) -> CliResult {
+    if a.name == "robustness" {
+        return super::robustness::run(&a.robustness, a.frames, &a.design.light, a.out_dir);
+    }
     if a.name == "loss" {
         return run_loss(&a);
     }
