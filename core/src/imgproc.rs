@@ -163,12 +163,47 @@ pub fn sample(img: &[u8], w: usize, h: usize, x: f32, y: f32) -> f32 {
 /// [`LOG_SCALE`]·ln(v + [`LOG_OFFSET`]): a feature is then a log ratio of two nearby
 /// points' intensities, unchanged by a gain that multiplies both (exposure, the camera's
 /// gain, the strength of a light, and to first order a change of light that reaches both
-/// points alike). Sampling stays bilinear in the 8-bit image; the value is mapped after.
+/// points alike). `Normalized` standardises each view: v' = [`NORM_SCALE`]·(v − μ)/σ, μ and σ
+/// the mean and standard deviation of the view (at the sampled pyramid level) over a grid of
+/// every [`NORM_STRIDE`]th pixel, so a feature is unchanged by a gain and an offset of that
+/// camera (exposure, gain, black level, flare), camera by camera. Sampling stays bilinear in
+/// the 8-bit image; the value is mapped after.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Intensity {
     Linear,
     Log,
+    Normalized,
+}
+
+/// `Normalized`: feature units per standard deviation of the view (an 8-bit difference of
+/// about one σ of a typical face view is 50 levels, so thresholds stay in familiar units).
+pub const NORM_SCALE: f32 = 50.0;
+/// `Normalized`: the grid step, in pixels of the sampled level, of the view statistics.
+pub const NORM_STRIDE: usize = 4;
+
+/// The affine map `(mul, add)` of `intensity` for one view (`img`, `w × h`, GRAY8): a
+/// sampled value v becomes `mul · map(v) + add`. `(1, 0)` but for `Normalized`, whose σ is
+/// floored at one 8-bit level (a flat view is not amplified into noise).
+pub fn view_affine(intensity: Intensity, img: &[u8], w: usize, h: usize) -> (f32, f32) {
+    if intensity != Intensity::Normalized || w == 0 || h == 0 {
+        return (1.0, 0.0);
+    }
+    let (mut sum, mut sum2, mut n) = (0u64, 0u64, 0u64);
+    for row in img.chunks_exact(w).take(h).step_by(NORM_STRIDE) {
+        for &v in row.iter().step_by(NORM_STRIDE) {
+            sum += v as u64;
+            sum2 += (v as u64) * (v as u64);
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return (1.0, 0.0);
+    }
+    let mean = sum as f64 / n as f64;
+    let var = (sum2 as f64 / n as f64 - mean * mean).max(0.0);
+    let mul = NORM_SCALE as f64 / var.sqrt().max(1.0);
+    (mul as f32, (-mean * mul) as f32)
 }
 
 /// `Log` intensities: LOG_SCALE · ln(v + LOG_OFFSET), v the 8-bit value.
@@ -193,7 +228,7 @@ impl Intensity {
     #[inline(always)]
     pub fn map(self, v: f32) -> f32 {
         match self {
-            Intensity::Linear => v,
+            Intensity::Linear | Intensity::Normalized => v,
             Intensity::Log => log_table()[log_index(v)],
         }
     }
@@ -210,6 +245,7 @@ impl std::fmt::Display for Intensity {
         f.write_str(match self {
             Intensity::Linear => "linear",
             Intensity::Log => "log",
+            Intensity::Normalized => "normalized",
         })
     }
 }
@@ -220,9 +256,10 @@ impl std::str::FromStr for Intensity {
         match s {
             "linear" => Ok(Intensity::Linear),
             "log" => Ok(Intensity::Log),
+            "normalized" | "normalised" => Ok(Intensity::Normalized),
             _ => Err(crate::Error::invalid(
                 "intensity",
-                format!("{s:?}: expected linear or log"),
+                format!("{s:?}: expected linear, log or normalized"),
             )),
         }
     }
@@ -253,6 +290,57 @@ mod tests {
         assert!((l1 / l0 - g).abs() < 1e-6);
         assert_eq!(Intensity::Linear.map(37.5), 37.5);
         assert!(Intensity::Log.map(300.0).is_finite() && Intensity::Log.map(-5.0).is_finite());
+    }
+
+    #[test]
+    fn normalized_features_ignore_a_global_gain_and_offset() {
+        // a view with structure, then the same view under gain 0.6 and offset +40 (values
+        // stay within 8 bits): every feature (a difference of two mapped samples) is unchanged
+        // up to the 8-bit rounding, while the linear one moves by the gain
+        let (w, h) = (64, 48);
+        let img: Vec<u8> = (0..w * h)
+            .map(|i| (60.0 + 50.0 * ((i % w) as f32 * 0.3).sin() + (i / w) as f32) as u8)
+            .collect();
+        let other: Vec<u8> = img
+            .iter()
+            .map(|&v| (0.6 * v as f32 + 40.0).round() as u8)
+            .collect();
+        let (m0, a0) = view_affine(Intensity::Normalized, &img, w, h);
+        let (m1, a1) = view_affine(Intensity::Normalized, &other, w, h);
+        let feature = |im: &[u8], m: f32, a: f32, p: (usize, usize), q: (usize, usize)| {
+            let v =
+                |(x, y): (usize, usize)| m * Intensity::Normalized.map(im[y * w + x] as f32) + a;
+            v(p) - v(q)
+        };
+        let pairs = [((3, 4), (20, 30)), ((10, 10), (11, 10)), ((40, 2), (5, 45))];
+        for (p, q) in pairs {
+            let f0 = feature(&img, m0, a0, p, q);
+            let f1 = feature(&other, m1, a1, p, q);
+            assert!(
+                (f1 - f0).abs() < 0.02 * NORM_SCALE,
+                "{p:?}-{q:?}: {f0} vs {f1}"
+            );
+            // a single sample is standardised too: gain and offset both gone
+            let s0 = m0 * img[p.1 * w + p.0] as f32 + a0;
+            let s1 = m1 * other[p.1 * w + p.0] as f32 + a1;
+            assert!((s1 - s0).abs() < 0.02 * NORM_SCALE, "{s0} vs {s1}");
+        }
+        let (l0, l1) = (
+            img[4 * w + 3] as f32 - img[30 * w + 20] as f32,
+            other[4 * w + 3] as f32 - other[30 * w + 20] as f32,
+        );
+        assert!((l1 / l0 - 0.6).abs() < 0.05, "linear {l0} {l1}");
+        // linear and log views are not rescaled; a flat view is not amplified
+        assert_eq!(view_affine(Intensity::Linear, &img, w, h), (1.0, 0.0));
+        assert_eq!(view_affine(Intensity::Log, &img, w, h), (1.0, 0.0));
+        let flat = vec![128u8; w * h];
+        let (m, a) = view_affine(Intensity::Normalized, &flat, w, h);
+        assert_eq!(m, NORM_SCALE);
+        assert!((m * 128.0 + a).abs() < 1e-3);
+        assert_eq!(
+            "normalized".parse::<Intensity>().unwrap(),
+            Intensity::Normalized
+        );
     }
 
     #[test]

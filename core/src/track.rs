@@ -40,7 +40,15 @@ pub enum Fusion {
     Median,
 }
 
-/// Online tracking settings; the paper's le = lT = 10.
+/// Expression seeds le and transform seeds lT per frame. The paper's are 10 each; ferncap
+/// runs every regression twice ([`TrackSettings::passes`] = 2), so 5 + 5 costs the same
+/// cascade evaluations and reads closer to the truth (the fused mean of unconverged
+/// regressions is biased; see the README's weight measurements).
+pub const DEFAULT_SEEDS: usize = 5;
+/// Cascade passes per regression by default.
+pub const DEFAULT_PASSES: usize = 2;
+
+/// Online tracking settings (the paper's: le = lT = 10, one pass).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrackSettings {
     pub le: usize,
@@ -70,15 +78,15 @@ pub struct TrackSettings {
 impl Default for TrackSettings {
     fn default() -> Self {
         TrackSettings {
-            le: 10,
-            lt: 10,
+            le: DEFAULT_SEEDS,
+            lt: DEFAULT_SEEDS,
             spread_scale_mm: 3.0,
             min_confidence: 0.15,
             range_factor: 3.0,
             undistorted_input: false,
             clamp_weights: true,
             fusion: Fusion::Mean,
-            passes: 1,
+            passes: DEFAULT_PASSES,
             refine: 0,
         }
     }

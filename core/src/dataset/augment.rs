@@ -51,8 +51,8 @@ impl Default for Augmentation {
             mt: 2,
             sr_deg: 1.0,
             st_mm: 1.5,
-            noise_shapes: 0,
-            noise_max: 0.0,
+            noise_shapes: 8,
+            noise_max: 0.3,
         }
     }
 }

@@ -25,6 +25,34 @@ use crate::render::{Lighting, RenderSettings, Renderer};
 use crate::rig::Rig;
 use crate::rng::Rng;
 use crate::state::FaceState;
+
+/// The designs' stepped weights by default: every blendshape also at 0.5, so the training
+/// set holds partial expressions as well as the extremes (held shapes read closer to their
+/// value; measured in the README). `none` or an empty list: the paper's extremes only.
+pub const DEFAULT_STEPS: &str = "*:2";
+
+/// Parses stepped weights, `name:steps,…` (`jawOpen:4` adds jawOpen at 0.25, 0.5 and 0.75;
+/// `*` steps every blendshape; `none` or empty: no steps).
+pub fn parse_steps(spec: &str) -> Result<Vec<(String, usize)>> {
+    let mut out = Vec::new();
+    if spec.trim() == "none" {
+        return Ok(out);
+    }
+    for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let bad = |m: String| Error::invalid("design steps", m);
+        let (name, n) = item
+            .split_once(':')
+            .ok_or_else(|| bad(format!("{item:?} is not name:steps (e.g. jawOpen:4)")))?;
+        let n: usize = n
+            .trim()
+            .parse()
+            .ok()
+            .filter(|n| (1..=1000).contains(n))
+            .ok_or_else(|| bad(format!("{n:?} in {item:?} is not a count 1..=1000")))?;
+        out.push((name.trim().to_string(), n));
+    }
+    Ok(out)
+}
 use crate::{Error, Result};
 
 /// Named designs mirroring Table 1.
@@ -100,7 +128,7 @@ impl Design {
             illuminations: if kind == DesignKind::Lit { 20 } else { 1 },
             viewpoints: 72,
             combinations: if kind == DesignKind::Extended { 100 } else { 0 },
-            steps: Vec::new(),
+            steps: parse_steps(DEFAULT_STEPS).unwrap_or_default(),
             rotation_deg: 3.0,
             lateral_mm: 4.0,
             depth_mm: 8.0,

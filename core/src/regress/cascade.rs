@@ -115,6 +115,7 @@ pub fn appearance(
             &(cam.pose.rotation * t + cam.pose.translation),
         );
         let img = views.view(c);
+        let (mul, add) = crate::imgproc::view_affine(intensity, img, w, h);
         let k = &cam.intrinsics;
         for u in 0..u_count {
             let out = &mut g[u * nc + c];
@@ -126,13 +127,14 @@ pub fn appearance(
             let x = *m * p + *tr;
             let z = x.z.max(1e-3);
             let px = k.to_pixel(k.distort_normalized(Vec2::new(x.x / z, x.y / z)));
-            *out = intensity.map(sample(
+            let v = intensity.map(sample(
                 img,
                 w,
                 h,
                 to_level(px.x, level),
                 to_level(px.y, level),
             ));
+            *out = mul.mul_add(v, add);
         }
     }
 }

@@ -191,8 +191,8 @@ impl Default for TrainSettings {
             metric_points: 128,
             selection: Selection::Multiple,
             split: Split::Correlated,
-            beta_balance: 0.0,
-            eye_fraction: 0.0,
+            beta_balance: 1.0,
+            eye_fraction: 0.1,
             intensity: crate::imgproc::Intensity::Linear,
             seed: 1,
         }

@@ -64,6 +64,8 @@ pub struct FastModel {
     stages: Vec<FastStage>,
     /// The log table when features are log intensities.
     log: Option<&'static [f32]>,
+    /// How sampled intensities become features (for the per-view affine map).
+    intensity: crate::imgproc::Intensity,
     cams: Vec<LevelCam>,
     blendshapes: usize,
     dim: usize,
@@ -84,6 +86,8 @@ pub struct Work {
     acc: Vec<f32>,
     /// Weights of a group of regressions, transposed.
     wt: Vec<f32>,
+    /// Per camera, the affine map of the sampled values ([`crate::imgproc::view_affine`]).
+    affine: Vec<(f32, f32)>,
 }
 
 impl FastModel {
@@ -262,6 +266,7 @@ impl FastModel {
             stages,
             log: (model.settings.intensity == crate::imgproc::Intensity::Log)
                 .then(crate::imgproc::log_table),
+            intensity: model.settings.intensity,
             cams,
             blendshapes: b,
             dim: model.dim(),
@@ -284,6 +289,7 @@ impl FastModel {
             bins: vec![0; batch.max(1) * self.ferns],
             acc: vec![0.0; batch.max(1) * self.dim.div_ceil(8) * 8],
             wt: vec![0.0; 4 * self.blendshapes],
+            affine: vec![(1.0, 0.0); self.cams.len()],
         }
     }
 
@@ -301,8 +307,17 @@ impl FastModel {
             || work.gt.len() < nc * self.max_np * 8
             || work.bins.len() < n * self.ferns
             || work.acc.len() < n * self.dim.div_ceil(8) * 8
+            || work.affine.len() < nc
         {
             *work = self.work_for(n);
+        }
+        for (c, a) in work.affine.iter_mut().enumerate().take(nc) {
+            *a = crate::imgproc::view_affine(
+                self.intensity,
+                views.view(c),
+                views.width,
+                views.height,
+            );
         }
         for st in &self.stages {
             let np = st.np;
@@ -354,6 +369,7 @@ impl FastModel {
                             views.width,
                             views.height,
                             self.log,
+                            work.affine[c],
                             out,
                             lane,
                         );
@@ -510,6 +526,7 @@ fn project_sample(
     w: usize,
     h: usize,
     log: Option<&[f32]>,
+    (mul, add): (f32, f32),
     out: &mut [f32],
     lane: usize,
 ) {
@@ -564,7 +581,7 @@ fn project_sample(
         match log {
             None => {
                 for (l, v) in val.iter().enumerate() {
-                    out[(i + l) * 8 + lane] = *v;
+                    out[(i + l) * 8 + lane] = mul.mul_add(*v, add);
                 }
             }
             Some(table) => {

@@ -56,10 +56,10 @@ pub struct EvalArgs {
     #[arg(long)]
     render_cameras: Option<String>,
     /// le: expression seeds per frame (0 to 1000).
-    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
+    #[arg(long, default_value_t = ferncap_core::track::DEFAULT_SEEDS, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     le: usize,
     /// lT: transform seeds per frame (0 to 1000).
-    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
+    #[arg(long, default_value_t = ferncap_core::track::DEFAULT_SEEDS, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     lt: usize,
     #[command(flatten)]
     filter: FilterArgs,

@@ -34,24 +34,20 @@ pub struct ExperimentArgs {
     /// Output folder for summary.json, runs.json, per-frame CSVs and plots.
     #[arg(long)]
     out_dir: Option<PathBuf>,
-    /// loss: the model to measure (from `ferncap train`).
-    #[arg(long)]
-    model: Option<PathBuf>,
     /// loss: the camera rig of the other-rig negatives (same view count and size).
     #[arg(long, default_value = "helmet-narrow")]
     other_cameras: String,
-    /// loss: the positive performance (`seed=N`, `rom`, … or a file).
-    #[arg(long, default_value = "seed=1")]
-    performance: String,
 }
 
 /// `ferncap experiment loss`: the loss-of-tracking detector (see `ferncap_core::loss`).
 fn run_loss(a: &ExperimentArgs) -> CliResult {
     use std::sync::Arc;
-    let path = a
-        .model
-        .as_ref()
-        .ok_or("experiment loss needs --model MODEL (from ferncap train)")?;
+    // --model and --performance are shared with `robustness` (its flags).
+    let path = match a.robustness.model.as_slice() {
+        [p] => p,
+        [] => return Err("experiment loss needs --model MODEL (from ferncap train)".into()),
+        _ => return Err("experiment loss measures one model: give one --model".into()),
+    };
     let model = Arc::new(ferncap_core::regress::model_file::load(path)?);
     let rig_spec = if a.rig == "default" && model.rig_source != "default" {
         model.rig_source.clone()
@@ -60,7 +56,7 @@ fn run_loss(a: &ExperimentArgs) -> CliResult {
     };
     let rig = Rig::load(&rig_spec)?;
     let frames = a.frames.min(830);
-    let perf = super::eval::performance(&a.performance, frames, &model)?;
+    let perf = super::eval::performance(&a.robustness.performance, frames, &model)?;
     let lighting = ferncap_core::render::Lighting::load(&perf.light)?;
     let other = ferncap_core::camera::CameraRig::load(&a.other_cameras, rig.face_center())?;
     let pb = ProgressBar::new_spinner();

@@ -23,11 +23,13 @@ use super::CliResult;
 pub struct RobustnessArgs {
     /// robustness: the models to test, comma separated (variants side by side: train them
     /// with `ferncap train`, its --design and --render-options).
+    /// (`experiment loss` takes one.)
     #[arg(long, value_delimiter = ',')]
-    model: Vec<PathBuf>,
+    pub model: Vec<PathBuf>,
     /// robustness: the test performance (`seed=N`, `depth=N`, `rom`, `holds` or a file).
+    /// (`experiment loss`: its face frames.)
     #[arg(long, default_value = "seed=1")]
-    performance: String,
+    pub performance: String,
     /// robustness: only these perturbations, comma separated (specular, subsurface, light,
     /// moving light, exposure, response, vignetting, defocus, motion blur, noise, jpeg, h264,
     /// albedo, occlusion, calibration); the clean run is always made. h264 needs GStreamer's
@@ -66,7 +68,12 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
     let dir = out_dir.unwrap_or_else(|| PathBuf::from("experiments/robustness"));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let lighting = Lighting::load(light)?;
-    let wanted: Vec<&str> = a.only.split(',').map(str::trim).filter(|s| !s.is_empty()).collect();
+    let wanted: Vec<&str> = a
+        .only
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect();
     let h264 = wanted.is_empty() || wanted.contains(&"h264");
     let others: Vec<&str> = wanted.iter().copied().filter(|w| *w != "h264").collect();
     let suite = if !wanted.is_empty() && others.is_empty() {
@@ -78,9 +85,11 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
         super::run::init_gst()?;
         let found = gst::ElementFactory::find("x264enc").is_some();
         if !found && !wanted.is_empty() {
-            return Err("--only h264: GStreamer has no x264enc (Debian: apt-get install \
+            return Err(
+                "--only h264: GStreamer has no x264enc (Debian: apt-get install \
                         gstreamer1.0-plugins-ugly)"
-                .into());
+                    .into(),
+            );
         }
         if !found {
             println!(
@@ -124,7 +133,9 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
             for kbps in H264_KBPS {
                 pb.set_message(format!("{}: h264 {kbps} kbit/s", path.display()));
                 let file = dir.join(format!("h264-{kbps}.mkv"));
-                let row = h264_row(&model, &rig, &perf, &lighting, &clean, kbps, &file, &rows[0]);
+                let row = h264_row(
+                    &model, &rig, &perf, &lighting, &clean, kbps, &file, &rows[0],
+                );
                 let _ = std::fs::remove_file(&file);
                 // beside the other codec
                 let at = rows

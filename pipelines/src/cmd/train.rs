@@ -34,8 +34,9 @@ pub struct DesignArgs {
     /// NC: blendshape combinations of the extended design (default 100; 0 to 1000000).
     #[arg(long, allow_negative_numbers = true, value_parser = args::count(0usize, 1_000_000))]
     pub combinations: Option<usize>,
-    /// Stepped weights, `name:steps,…` (jawOpen:4 adds jawOpen at 0.25, 0.5, 0.75).
-    #[arg(long, default_value = "")]
+    /// Stepped weights, `name:steps,…` (jawOpen:4 adds jawOpen at 0.25, 0.5, 0.75; `*`:
+    /// every blendshape; `none`: the extremes only).
+    #[arg(long, default_value = ferncap_core::dataset::design::DEFAULT_STEPS)]
     pub steps: String,
     /// Rotation shake range, ± degrees (0 to 45).
     #[arg(long, default_value_t = 3.0, allow_negative_numbers = true, value_parser = args::number(0.0, 45.0))]
@@ -81,22 +82,8 @@ impl DesignArgs {
         if let Some(n) = self.combinations {
             d.combinations = n;
         }
-        for item in self
-            .steps
-            .split(',')
-            .map(str::trim)
-            .filter(|s| !s.is_empty())
-        {
-            let (name, n) = item
-                .split_once(':')
-                .ok_or_else(|| format!("--steps: {item:?} is not name:steps"))?;
-            let n: usize = n
-                .parse()
-                .ok()
-                .filter(|n| (1..=1000).contains(n))
-                .ok_or_else(|| format!("--steps: {n:?} in {item:?} is not a count 1..=1000"))?;
-            d.steps.push((name.to_string(), n));
-        }
+        d.steps = ferncap_core::dataset::design::parse_steps(&self.steps)
+            .map_err(|e| format!("--steps: {e}"))?;
         d.rotation_deg = self.rotation_deg;
         d.lateral_mm = self.lateral_mm;
         d.depth_mm = self.depth_mm;

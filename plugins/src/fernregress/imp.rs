@@ -44,8 +44,8 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     )
 });
 
-/// The paper's le = lT = 10.
-const DEFAULT_SEEDS: u32 = 10;
+/// le = lT = 5 with two passes per regression (the paper's: 10, one pass).
+const DEFAULT_SEEDS: u32 = ferncap_core::track::DEFAULT_SEEDS as u32;
 const MAX_SEEDS: u32 = 1000;
 const DEFAULT_MIN_CONFIDENCE: f32 = 0.15;
 /// 5 ms: the tracker's own time is about 2 ms per frame on a workstation.

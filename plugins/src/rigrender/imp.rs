@@ -402,7 +402,8 @@ impl ObjectImpl for RigRender {
                     .nick("Stepped weights")
                     .blurb(
                         "design: extra expressions stepping single weights, name:steps,… \
-                         (jawOpen:4 adds jawOpen at 0.25, 0.5 and 0.75)",
+                         (jawOpen:4 adds jawOpen at 0.25, 0.5 and 0.75; *: every blendshape; \
+                         none: the extremes only); unset: the designs' default, *:2",
                     )
                     .mutable_ready()
                     .build(),
@@ -668,24 +669,6 @@ fn fps_fraction(fps: f32) -> Option<gst::Fraction> {
     gst::Fraction::approximate_f32(fps)
 }
 
-/// Parses the `steps` property: `name:steps,…`.
-fn parse_steps(spec: &str) -> Result<Vec<(String, usize)>, String> {
-    let mut out = Vec::new();
-    for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let (name, n) = item
-            .split_once(':')
-            .ok_or_else(|| format!("steps: {item:?} is not name:steps (e.g. jawOpen:4)"))?;
-        let n: usize = n
-            .trim()
-            .parse()
-            .ok()
-            .filter(|&n| (1..=1000).contains(&n))
-            .ok_or_else(|| format!("steps: {n:?} in {item:?} is not a count 1..=1000"))?;
-        out.push((name.trim().to_string(), n));
-    }
-    Ok(out)
-}
-
 /// The `lights` property as a list (empty when unset).
 fn light_list(lights: &Option<String>) -> Vec<String> {
     lights
@@ -772,7 +755,8 @@ impl RigRender {
                 d.combinations = s.combinations as usize;
             }
             if let Some(steps) = &s.steps {
-                d.steps = parse_steps(steps).map_err(settings_error)?;
+                d.steps = ferncap_core::dataset::design::parse_steps(steps)
+                    .map_err(|e| settings_error(e.to_string()))?;
             }
             d.rotation_deg = shake.rotation_deg;
             d.lateral_mm = shake.lateral_mm;
