@@ -73,6 +73,10 @@ pub struct TrackSettings {
     /// Regressions run again from the fused state, each refining the previous one (0: the
     /// paper's single pass).
     pub refine: usize,
+    /// Gate every output weight by the model's measured noise floor τ ([`noise_gate`]:
+    /// 0 up to τ, unchanged from 2τ; [`crate::regress::observe`]), so a shape the actor
+    /// does not make reads 0 instead of the regression's noise. False: raw weights.
+    pub noise_floor: bool,
 }
 
 impl Default for TrackSettings {
@@ -88,6 +92,7 @@ impl Default for TrackSettings {
             fusion: Fusion::Mean,
             passes: DEFAULT_PASSES,
             refine: 0,
+            noise_floor: true,
         }
     }
 }
@@ -454,6 +459,11 @@ impl Tracker {
                 .iter_mut()
                 .for_each(|w| *w = w.clamp(0.0, 1.0));
         }
+        if self.settings.noise_floor {
+            for (w, o) in self.mean[..b].iter_mut().zip(&self.model.observability) {
+                *w = noise_gate(*w, o.floor);
+            }
+        }
         // Spread: mean distance of each regression's sparse points from the mean's.
         let kp = SPREAD_POINTS.min(nv);
         let st = &mut self.seeds;
@@ -528,5 +538,48 @@ impl Tracker {
         s.weights.iter().all(|w| (-0.5..=1.5).contains(w))
             && angle <= f * sh.rotation_deg.max(0.5) * 3f32.sqrt()
             && s.translation.length() <= f * max_t.max(1.0)
+    }
+}
+
+/// Weight `w` through the noise floor `tau`: 0 up to τ, `w` itself from 2τ, and between
+/// them `w · smoothstep((w − τ) / τ)`, which is continuous with a continuous slope and
+/// monotonic. Readings within the noise go to 0; a real expression of 2τ or more streams
+/// unchanged (unlike a soft threshold, which lowers every weight by τ).
+#[inline]
+pub fn noise_gate(w: f32, tau: f32) -> f32 {
+    if tau <= 0.0 || w >= 2.0 * tau {
+        w
+    } else if w <= tau {
+        0.0
+    } else {
+        let x = (w - tau) / tau;
+        w * x * x * (3.0 - 2.0 * x)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::noise_gate;
+
+    #[test]
+    fn noise_gate_zeroes_the_noise_and_keeps_real_weights() {
+        let tau = 0.1;
+        assert_eq!(noise_gate(0.05, tau), 0.0);
+        assert_eq!(noise_gate(0.1, tau), 0.0);
+        // continuous at τ and at 2τ, unchanged above
+        assert!(noise_gate(0.1001, tau) < 1e-4);
+        assert!((noise_gate(0.1999, tau) - 0.1999).abs() < 1e-4);
+        assert_eq!(noise_gate(0.2, tau), 0.2);
+        assert_eq!(noise_gate(0.7, tau), 0.7);
+        assert!((noise_gate(0.15, tau) - 0.075).abs() < 1e-6);
+        // monotonic
+        let mut last = 0.0;
+        for k in 0..=1000 {
+            let g = noise_gate(k as f32 / 1000.0, tau);
+            assert!(g >= last, "{k}");
+            last = g;
+        }
+        // no floor: unchanged
+        assert_eq!(noise_gate(0.03, 0.0), 0.03);
     }
 }

@@ -10,7 +10,14 @@
 //! - `response`: the mean estimate of j where j is at 1.0, minus its mean estimate where j is
 //!   0 (the other validation frames);
 //! - `pearson`: the correlation of j's estimate with its truth over all validation frames;
-//! - `observed`: response ≥ [`MIN_RESPONSE`] and r ≥ [`MIN_PEARSON`].
+//! - `observed`: response ≥ [`MIN_RESPONSE`] and r ≥ [`MIN_PEARSON`];
+//! - `floor`: the regression's noise floor for j, the [`FLOOR_QUANTILE`] quantile of j's
+//!   estimate (clamped to [0, 1]) over the validation frames where j's truth is 0: what j
+//!   reads when it is not there (its noise, and what other shapes leak into it).
+//!
+//! Tracking gates each output weight by its floor τ ([`crate::track::noise_gate`],
+//! `TrackSettings::noise_floor`): readings within the noise go to 0, readings of 2τ or more
+//! stream unchanged, with a smooth knee between.
 //!
 //! A blendshape the cameras cannot see (its motion falls outside what the sample points and
 //! views can resolve) would only ever stream the regression's noise: tracking holds it at 0
@@ -35,6 +42,8 @@ pub const SETTLE_FRAMES: usize = 8;
 pub const MIN_RESPONSE: f32 = 0.4;
 /// The least correlation with the truth of an observed blendshape.
 pub const MIN_PEARSON: f32 = 0.7;
+/// The quantile of a blendshape's absent readings taken as its noise floor.
+pub const FLOOR_QUANTILE: f32 = 0.95;
 /// The weights every blendshape is validated at.
 pub const VALIDATION_WEIGHTS: [f32; 2] = [0.5, 1.0];
 
@@ -47,6 +56,8 @@ pub struct Observability {
     /// Correlation of the estimate with the truth over the validation frames.
     pub pearson: f32,
     pub observed: bool,
+    /// Noise floor τ, weight units ([`FLOOR_QUANTILE`] of the estimate where the truth is 0).
+    pub floor: f32,
 }
 
 /// The validation states of `design` for `blendshapes` blendshapes: two neutral faces, then
@@ -141,11 +152,25 @@ pub fn score(names: &[String], truth: &[FaceState], est: &[Vec<f32>]) -> Vec<Obs
             };
             let response = mean_where(&|v| v >= 0.999) - mean_where(&|v| v.abs() < 1e-6);
             let pearson = crate::eval::weights::pearson(&t, &e).unwrap_or(0.0);
+            let mut absent: Vec<f32> = t
+                .iter()
+                .zip(&e)
+                .filter(|(tv, _)| tv.abs() < 1e-6)
+                .map(|(_, ev)| ev.clamp(0.0, 1.0))
+                .collect();
+            absent.sort_by(f32::total_cmp);
+            let floor = if absent.is_empty() {
+                0.0
+            } else {
+                let k = ((absent.len() - 1) as f32 * FLOOR_QUANTILE).round() as usize;
+                absent[k.min(absent.len() - 1)]
+            };
             Observability {
                 name: names[j].clone(),
                 response,
                 pearson,
                 observed: response >= MIN_RESPONSE && pearson >= MIN_PEARSON,
+                floor,
             }
         })
         .collect()
@@ -187,5 +212,9 @@ mod tests {
         let o = score(&names, &truth, &est);
         assert!(o[0].observed && (o[0].response - 0.9).abs() < 1e-5 && o[0].pearson > 0.99);
         assert!(!o[1].observed && o[1].response.abs() < 0.2, "{:?}", o[1]);
+        // floors: shape 0 reads exactly 0 where absent; shape 1's absent readings are
+        // 0, 0.1 and 0.2 in turn, so its 95 % quantile is 0.2
+        assert_eq!(o[0].floor, 0.0);
+        assert!((o[1].floor - 0.2).abs() < 1e-6, "{}", o[1].floor);
     }
 }

@@ -283,6 +283,9 @@ fn check_observability(m: &Model) -> std::result::Result<(), String> {
         if !(x.response.is_finite() && x.pearson.is_finite()) {
             return Err(format!("{n}: a non-finite figure"));
         }
+        if !(0.0..=1.0).contains(&x.floor) {
+            return Err(format!("{n}: noise floor {} outside [0, 1]", x.floor));
+        }
     }
     Ok(())
 }

@@ -76,6 +76,9 @@ pub struct EvalArgs {
     /// Cascade passes of every regression (1: the paper's).
     #[arg(long, default_value_t = TrackSettings::default().passes)]
     passes: usize,
+    /// Stream raw weights, without shrinking each by the model's noise floor.
+    #[arg(long)]
+    no_noise_floor: bool,
     /// Write the summary as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -251,6 +254,7 @@ pub fn run(a: EvalArgs) -> CliResult {
         },
         refine: a.refine,
         passes: a.passes,
+        noise_floor: !a.no_noise_floor,
         ..TrackSettings::default()
     };
     let mut filter = a.filter.settings()?;

@@ -104,15 +104,16 @@ pub fn run(cmd: ModelCommand) -> CliResult {
                 }
             );
             println!(
-                "{:<18} {:>9} {:>8}  observed",
-                "blendshape", "response", "r"
+                "{:<18} {:>9} {:>8} {:>7}  observed",
+                "blendshape", "response", "r", "floor"
             );
             for o in &m.observability {
                 println!(
-                    "{:<18} {:>9.3} {:>8.3}  {}",
+                    "{:<18} {:>9.3} {:>8.3} {:>7.3}  {}",
                     o.name,
                     o.response,
                     o.pearson,
+                    o.floor,
                     if o.observed { "yes" } else { "NO" }
                 );
             }

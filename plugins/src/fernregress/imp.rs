@@ -51,6 +51,7 @@ const DEFAULT_MIN_CONFIDENCE: f32 = 0.15;
 /// 5 ms: the tracker's own time is about 2 ms per frame on a workstation.
 const DEFAULT_PROCESSING_LATENCY: u64 = 5_000_000;
 const DEFAULT_LEAKY: Leaky = Leaky::Auto;
+const DEFAULT_NOISE_FLOOR: bool = true;
 const DEFAULT_QUEUE_SIZE: u32 = 2;
 const MAX_QUEUE_SIZE: u32 = 64;
 /// 0/1: the clock timecode runs at the stream's frame rate.
@@ -77,6 +78,7 @@ struct Settings {
     leaky: Leaky,
     queue_size: u32,
     undistorted: bool,
+    noise_floor: bool,
     timecode_rate: gst::Fraction,
     timecode_start: String,
 }
@@ -92,6 +94,7 @@ impl Default for Settings {
             leaky: DEFAULT_LEAKY,
             queue_size: DEFAULT_QUEUE_SIZE,
             undistorted: false,
+            noise_floor: DEFAULT_NOISE_FLOOR,
             timecode_rate: DEFAULT_TIMECODE_RATE,
             timecode_start: DEFAULT_TIMECODE_START.to_string(),
         }
@@ -105,6 +108,7 @@ impl Settings {
             lt: self.transform_seeds as usize,
             min_confidence: self.min_confidence,
             undistorted_input: self.undistorted,
+            noise_floor: self.noise_floor,
             ..TrackSettings::default()
         }
     }
@@ -328,6 +332,18 @@ impl ObjectImpl for FernRegress {
                     .default_value(false)
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecBoolean::builder("noise-floor")
+                    .nick("Noise floor")
+                    .blurb(
+                        "Gate every blend weight by the noise floor the model measured for it \
+                         on held-out renders: a reading within the noise streams 0, one of twice \
+                         the floor or more streams unchanged, with a smooth knee between, so \
+                         shapes the actor does not make stay at rest on the avatar. False \
+                         streams the raw weights",
+                    )
+                    .default_value(DEFAULT_NOISE_FLOOR)
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecUInt::builder("expression-seeds")
                     .nick("Expression seeds (le)")
                     .blurb(
@@ -490,6 +506,10 @@ impl ObjectImpl for FernRegress {
                     .map(PathBuf::from);
                 gst::info!(CAT, imp = self, "model: {:?}", settings.model);
             }
+            "noise-floor" => {
+                settings.noise_floor = value.get().unwrap_or(DEFAULT_NOISE_FLOOR);
+                gst::info!(CAT, imp = self, "noise-floor: {}", settings.noise_floor);
+            }
             "undistorted" => {
                 settings.undistorted = value.get().unwrap_or(false);
                 gst::info!(CAT, imp = self, "undistorted: {}", settings.undistorted);
@@ -567,6 +587,7 @@ impl ObjectImpl for FernRegress {
                 .map(|p| p.to_string_lossy().into_owned())
                 .to_value(),
             "undistorted" => settings.undistorted.to_value(),
+            "noise-floor" => settings.noise_floor.to_value(),
             "expression-seeds" => settings.expression_seeds.to_value(),
             "transform-seeds" => settings.transform_seeds.to_value(),
             "min-confidence" => settings.min_confidence.to_value(),
