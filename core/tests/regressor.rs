@@ -74,7 +74,8 @@ fn training_reduces_the_error_every_stage_and_counts_match() {
     assert!(e.last().unwrap() < &(0.5 * e[0]));
     // M = (me + 6 mr + 6 mt) · N with the paper's me = 20, mr = mt = 2
     assert_eq!(m.report.samples, (20 + 12 + 12) * m.report.pairs);
-    assert_eq!(m.report.pairs, rig().blendshape_count() + 1 + 24);
+    // the neutral, every blendshape at 1 and at 0.5 (the default steps), 24 viewpoints
+    assert_eq!(m.report.pairs, 2 * rig().blendshape_count() + 1 + 24);
 }
 
 #[test]

@@ -207,8 +207,10 @@ fn defaults_and_descriptions() {
     init();
     let el = gst::ElementFactory::make("fernregress").build().unwrap();
     assert_eq!(el.property::<Option<String>>("model"), None);
-    assert_eq!(el.property::<u32>("expression-seeds"), 10);
-    assert_eq!(el.property::<u32>("transform-seeds"), 10);
+    // tracking's defaults, from core
+    let seeds = ferncap_core::track::DEFAULT_SEEDS as u32;
+    assert_eq!(el.property::<u32>("expression-seeds"), seeds);
+    assert_eq!(el.property::<u32>("transform-seeds"), seeds);
     assert!((el.property::<f32>("min-confidence") - 0.15).abs() < 1e-6);
     assert_eq!(el.property::<u64>("processing-latency"), 5_000_000);
     assert_eq!(el.property::<u32>("queue-size"), 2);

@@ -64,10 +64,10 @@ fn a_rendered_design_trains_a_model() {
         }
     }
     let trainer = pipeline.by_name("train").unwrap();
-    // 42 training pairs, then the held-out validation renders: two neutral faces and every
-    // blendshape at two weights.
+    // 79 training pairs (the neutral, 37 blendshapes at 1 and at 0.5, 4 viewpoints), then the
+    // held-out validation renders: two neutral faces and every blendshape at two weights.
     let blendshapes = Rig::load("default").unwrap().blendshape_names().len() as u64;
-    assert_eq!(trainer.property::<u64>("frames"), 42 + 2 + 2 * blendshapes);
+    assert_eq!(trainer.property::<u64>("frames"), 79 + 2 + 2 * blendshapes);
     pipeline.set_state(gst::State::Null).unwrap();
     assert!(eos, "no EOS");
 
@@ -85,7 +85,7 @@ fn a_rendered_design_trains_a_model() {
     }
     let done = done.expect("a ferntrain-done message");
     assert_eq!(done.location, location.display().to_string());
-    assert_eq!(done.pairs, 42);
+    assert_eq!(done.pairs, 79);
     assert!(done.samples > done.pairs);
     assert!(done.seconds > 0.0 && done.error_mm.is_finite());
 
@@ -99,7 +99,7 @@ fn a_rendered_design_trains_a_model() {
     assert_eq!(model.stages.len(), 2);
     assert_eq!(model.settings.ferns, 10);
     assert_eq!(model.settings.points, 200);
-    assert_eq!(model.report.pairs, 42);
+    assert_eq!(model.report.pairs, 79);
     // Observability was measured on the validation renders, one entry per blendshape.
     assert_eq!(model.observability.len(), model.blendshapes.len());
     assert!(model.observability.iter().all(|o| o.pearson.is_finite()));

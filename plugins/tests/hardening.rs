@@ -122,7 +122,7 @@ fn stopping_the_pipeline_while_training_cancels_and_keeps_the_old_model() {
 fn an_early_eos_writes_no_model_unless_a_partial_set_is_allowed() {
     let location = temp("partial.ferns");
     std::fs::write(&location, OLD).unwrap();
-    // viewpoints=4: 42 frames announced; the stream ends after 10 (identity passes N − 1).
+    // viewpoints=4: 79 frames announced (1 + 2·37 expressions + 4); the stream ends after 10 (identity passes N − 1).
     let launch = |extra: &str| {
         format!(
             "rigrender design=basic viewpoints=4 validation=false ! identity eos-after=11 ! ferntrain \
@@ -134,7 +134,7 @@ fn an_early_eos_writes_no_model_unless_a_partial_set_is_allowed() {
     let e = errors(&msgs);
     assert!(
         e.iter()
-            .any(|e| e.contains("10 of the 42 frames") && e.contains("no model written")),
+            .any(|e| e.contains("10 of the 79 frames") && e.contains("no model written")),
         "{e:?}"
     );
     assert!(done(&msgs).is_none());

@@ -264,7 +264,8 @@ fn design_mode_emits_every_pair_then_eos() {
     let mut design = Design::new(DesignKind::Basic);
     design.viewpoints = 4;
     let pairs = design.pairs(rig, &cams).unwrap();
-    assert_eq!(pairs.len(), 38 + 4);
+    // the neutral, each of 37 blendshapes at 1 and at 0.5 (the default steps), 4 viewpoints
+    assert_eq!(pairs.len(), 1 + 2 * 37 + 4);
     // The pairs, then the held-out validation renders (flagged), for ferntrain's observability.
     let validation = ferncap_core::regress::observe::validation_states(
         rig.blendshape_names().len(),
@@ -304,19 +305,51 @@ fn design_mode_emits_every_pair_then_eos() {
         );
     }
     // The viewpoint pairs are shaken: not at the identity.
-    assert!(r.truths()[40].translation_mm != [0.0; 3]);
+    assert!(r.truths()[76].translation_mm != [0.0; 3]);
     // EOS is the last thing the sink saw.
     assert!(matches!(r.items.last(), Some(Item::Event(e)) if e.type_() == gst::EventType::Eos));
 }
 
 #[test]
+fn varied_design_renders_what_ferncap_train_renders() {
+    let plain = run("design=basic viewpoints=2 validation=false cameras=mono-front").ok();
+    let r = run("design=basic viewpoints=2 validation=false variation=1 cameras=mono-front").ok();
+    let rig = rig();
+    let cams = CameraRig::load("mono-front", rig.face_center()).unwrap();
+    let mut design = Design::new(DesignKind::Basic);
+    design.viewpoints = 2;
+    design.variation = 1.0;
+    let set = render_training_set(
+        rig,
+        &cams,
+        &design,
+        &RenderSettings::default(),
+        0,
+        &|_, _| {},
+    )
+    .unwrap();
+    assert_eq!(r.buffers().len(), set.images.len());
+    let mut changed = 0;
+    for (i, img) in set.images.iter().enumerate() {
+        assert!(
+            r.data(i) == img.data,
+            "varied pair {i} differs from render_training_set"
+        );
+        changed += (r.data(i) != plain.data(i)) as usize;
+    }
+    // every pair's exposure, albedo, noise and calibration are drawn anew
+    assert_eq!(changed, set.images.len(), "only {changed} pairs vary");
+}
+
+#[test]
 fn lit_design_renders_each_expression_under_each_illumination() {
     let r = run("design=lit illuminations=2 viewpoints=0 validation=false cameras=mono-front").ok();
-    assert_eq!(r.buffers().len(), 2 * 38);
-    // Pair 0 and pair 38 are the neutral under two illuminations.
+    // 75 expressions (the neutral, 37 blendshapes at 1 and at 0.5) under 2 illuminations
+    assert_eq!(r.buffers().len(), 2 * 75);
+    // Pair 0 and pair 75 are the neutral under two illuminations.
     let t = r.truths();
-    assert_eq!(t[0].weights, t[38].weights);
-    let (a, b) = (r.data(0), r.data(38));
+    assert_eq!(t[0].weights, t[75].weights);
+    let (a, b) = (r.data(0), r.data(75));
     let differing = a.iter().zip(&b).filter(|(x, y)| x != y).count();
     assert!(differing > a.len() / 20, "{differing} pixels differ");
 }
@@ -395,9 +428,10 @@ fn the_rig_event_comes_before_the_first_buffer() {
             depth_mm: 8.0
         }
     );
-    // 38 expressions and 2 viewpoints, then 2 neutral and 2 per blendshape validation renders.
+    // 75 expressions (with the default steps) and 2 viewpoints, then 2 neutral and 2 per
+    // blendshape validation renders.
     let validation = 2 + 2 * rig.blendshape_names().len() as u64;
-    assert_eq!(info.frames, Some(38 + 2 + validation));
+    assert_eq!(info.frames, Some(75 + 2 + validation));
     assert_eq!(info.source, "design=basic");
     let cams = info.camera_rig().unwrap();
     assert_eq!(

@@ -93,7 +93,8 @@ fn the_train_graph_writes_a_model() {
     assert_eq!(m.stages.len(), 2);
     assert_eq!(
         m.report.pairs,
-        Rig::default_actor().blendshape_count() + 1 + 4
+        // the neutral, every blendshape at 1 and at 0.5 (the default steps), 4 viewpoints
+        2 * Rig::default_actor().blendshape_count() + 1 + 4
     );
 }
 

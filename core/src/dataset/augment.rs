@@ -254,6 +254,8 @@ mod tests {
             mt: 3,
             sr_deg: 1.0,
             st_mm: 1.5,
+            // the neighbours themselves, without the weight noise on top
+            noise_shapes: 0,
             ..Augmentation::default()
         };
         let samples = augment(&states, &metric(b), &aug, 1);

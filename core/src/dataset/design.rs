@@ -107,6 +107,12 @@ pub struct Design {
     /// Environments the lit design draws from: presets or probe files. Empty = the light
     /// probes in the shared assets when present, else the built-in presets.
     pub light_pool: Vec<String>,
+    /// Per-pair appearance variation strength in [0, 1] ([`super::variation`]): every
+    /// training pair rendered with its own skin, camera response, optics, compression,
+    /// occluder and calibration error around the render settings. 0: every pair with the
+    /// same settings (the paper's set).
+    #[serde(default)]
+    pub variation: f32,
     pub seed: u64,
 }
 
@@ -134,6 +140,7 @@ impl Design {
             depth_mm: 8.0,
             light: "studio".into(),
             light_pool: Vec::new(),
+            variation: 0.0,
             seed: 1,
         }
     }
@@ -149,12 +156,29 @@ impl Design {
         if !(self.rotation_deg >= 0.0 && self.lateral_mm >= 0.0 && self.depth_mm >= 0.0) {
             return bad("shake ranges must be ≥ 0");
         }
+        if !(0.0..=super::variation::MAX_STRENGTH).contains(&self.variation) {
+            return bad("the appearance variation must be in [0, 1]");
+        }
         if self.rotation_deg > 45.0 || self.lateral_mm > 100.0 || self.depth_mm > 100.0 {
             return bad(
                 "shake ranges are implausibly large (rotation ≤ 45°, translation ≤ 100 mm)",
             );
         }
         Ok(())
+    }
+
+    /// Training pair `i`'s render settings and true cameras ([`super::variation`] at this
+    /// design's strength; `None`: the nominal `cams`).
+    pub fn pair_appearance(
+        &self,
+        base: &RenderSettings,
+        cams: &CameraRig,
+        i: usize,
+    ) -> (RenderSettings, Option<CameraRig>) {
+        (
+            super::variation::pair_settings(base, self.variation, self.seed, i),
+            super::variation::pair_cameras(cams, self.variation, self.seed, i),
+        )
     }
 
     /// The expressions E (neutral first).
@@ -373,7 +397,7 @@ pub fn render_training_set(
         cams,
         &pairs,
         &lightings,
-        settings,
+        |i| design.pair_appearance(settings, cams, i),
         level,
         |i| design.seed.wrapping_mul(7919).wrapping_add(i as u64 * 31),
         progress,
@@ -409,7 +433,7 @@ pub fn render_validation_set(
         cams,
         &pairs,
         &lightings[..1],
-        settings,
+        |_| (*settings, None),
         level,
         |i| validation_seed(design.seed, i),
         &|_, _| {},
@@ -431,14 +455,15 @@ pub fn validation_seed(design_seed: u64, i: usize) -> u64 {
 }
 
 /// Renders `(state, lighting index)` pairs in parallel into views at `level`; `seed(i)` is
-/// frame i's sensor-noise seed.
+/// frame i's sensor-noise seed, `appearance(i)` its render settings and true cameras
+/// (`None`: `cams`).
 #[allow(clippy::too_many_arguments)]
 fn render_views(
     rig: &Rig,
     cams: &CameraRig,
     pairs: &[(FaceState, usize)],
     lightings: &[Lighting],
-    settings: &RenderSettings,
+    appearance: impl Fn(usize) -> (RenderSettings, Option<CameraRig>) + Sync,
     level: u32,
     seed: impl Fn(usize) -> u64 + Sync,
     progress: &(dyn Fn(usize, usize) + Sync),
@@ -460,13 +485,14 @@ fn render_views(
             },
             |(renderer, mesh, frame, scratch), (i, (state, li))| {
                 rig.deform(&state.weights, mesh);
+                let (settings, true_cams) = appearance(i);
                 renderer.render(
                     rig,
                     mesh,
                     &state.pose(),
-                    cams,
+                    true_cams.as_ref().unwrap_or(cams),
                     &lightings[*li],
-                    settings,
+                    &settings,
                     seed(i),
                     frame,
                 );

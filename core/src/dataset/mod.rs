@@ -3,11 +3,13 @@
 //! - [`design`]: the [E×I, V] training-set designs and rendering them.
 //! - [`augment`]: training-sample augmentation (§4.1.3).
 //! - [`performance`]: keyframed test performances.
+//! - [`variation`]: per-pair appearance variation of a training set.
 //! - [`ShapeMetric`]: the expression and transform similarity of §4.1.3 / §4.2.
 
 pub mod augment;
 pub mod design;
 pub mod performance;
+pub mod variation;
 
 use glam::{Quat, Vec3};
 use serde::{Deserialize, Serialize};

@@ -59,6 +59,11 @@ pub struct DesignArgs {
     /// README). Default: none, the paper's Lambertian renders.
     #[arg(long, default_value = "")]
     pub render_options: String,
+    /// Per-pair appearance variation, 0 to 1: each training pair rendered with its own
+    /// exposure, camera response, skin, blur, noise, JPEG, occluder and calibration error
+    /// around --render-options (0: none, the paper's set).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
+    pub variation: f32,
 }
 
 impl DesignArgs {
@@ -96,6 +101,7 @@ impl DesignArgs {
             .map(String::from)
             .collect();
         d.seed = seed;
+        d.variation = self.variation;
         d.validate()?;
         Ok(d)
     }
@@ -332,6 +338,7 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
         ("rotation-deg", d.rotation_deg.to_string()),
         ("lateral-mm", d.lateral_mm.to_string()),
         ("depth-mm", d.depth_mm.to_string()),
+        ("variation", d.variation.to_string()),
     ] {
         src.set_property_from_str(k, &v);
     }
@@ -341,9 +348,15 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
     if d.kind == DesignKind::Extended {
         src.set_property_from_str("combinations", &d.combinations.to_string());
     }
-    if !steps.is_empty() {
-        src.set_property_from_str("steps", &steps.join(","));
-    }
+    // Always set: rigrender's own default (*:2) would replace an empty list.
+    src.set_property_from_str(
+        "steps",
+        &if steps.is_empty() {
+            "none".to_string()
+        } else {
+            steps.join(",")
+        },
+    );
     if !job.render_options.is_empty() {
         src.set_property("render-options", &job.render_options);
     }

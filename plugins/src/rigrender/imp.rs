@@ -48,6 +48,8 @@ const DEFAULT_LIGHT: &str = "studio";
 const DEFAULT_VALIDATION: bool = true;
 /// The sensor-noise seeds `ferncap eval` renders performances with.
 const PERFORMANCE_NOISE_SEED: u64 = 0x5EED_0000;
+/// The design's per-pair appearance variation (0: none, as `Design::new`).
+const DEFAULT_VARIATION: f64 = 0.0;
 
 #[derive(Debug, Clone)]
 struct Settings {
@@ -72,6 +74,8 @@ struct Settings {
     render_options: Option<String>,
     /// design: append the held-out validation renders.
     validation: bool,
+    /// design: per-pair appearance variation strength.
+    variation: f64,
 }
 
 impl Default for Settings {
@@ -96,6 +100,7 @@ impl Default for Settings {
             framerate_set: false,
             render_options: None,
             validation: DEFAULT_VALIDATION,
+            variation: DEFAULT_VARIATION,
         }
     }
 }
@@ -107,6 +112,8 @@ enum Source {
         pairs: Vec<(FaceState, usize)>,
         lightings: Vec<Lighting>,
         seed: u64,
+        /// The design, for each pair's appearance variation.
+        design: Box<Design>,
         /// Held-out validation states, rendered after the pairs under the first lighting
         /// (see `ferncap_core::regress::observe`).
         validation: Vec<FaceState>,
@@ -155,6 +162,7 @@ impl Scene {
                 lightings,
                 seed,
                 validation,
+                ..
             } => {
                 if let Some(v) = k.checked_sub(pairs.len()) {
                     // As `render_validation_set` renders validation state v.
@@ -255,6 +263,13 @@ impl Started {
         let tight = w * h * views;
         let stride = usize::try_from(self.info.stride()[0]).unwrap_or(w);
         let pose = state.pose();
+        // A design's training pair k: its own appearance, as `render_training_set` draws it.
+        let (settings, true_cams) = match &scene.source {
+            Source::Design { design, pairs, .. } if (i as usize) < pairs.len() => {
+                design.pair_appearance(&work.settings, &scene.cams, i as usize)
+            }
+            _ => (work.settings, None),
+        };
         let target: &mut [u8] = if stride == w {
             &mut out[..tight]
         } else {
@@ -265,9 +280,9 @@ impl Started {
             &scene.rig,
             &work.mesh,
             &pose,
-            &scene.cams,
+            true_cams.as_ref().unwrap_or(&scene.cams),
             lighting,
-            &work.settings,
+            &settings,
             noise,
             target,
         );
@@ -418,6 +433,20 @@ impl ObjectImpl for RigRender {
                     .default_value(DEFAULT_VALIDATION)
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecDouble::builder("variation")
+                    .nick("Appearance variation")
+                    .blurb(
+                        "design: per-pair appearance variation strength, 0–1 (as ferncap train \
+                         --variation): every training pair rendered with its own exposure, \
+                         camera response, skin (albedo, specular, subsurface), blur, noise, \
+                         JPEG, occluder and calibration error, drawn from the seed; 0 renders \
+                         every pair with render-options alone",
+                    )
+                    .minimum(0.0)
+                    .maximum(1.0)
+                    .default_value(DEFAULT_VARIATION)
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecUInt64::builder("seed")
                     .nick("Seed")
                     .blurb(
@@ -546,6 +575,7 @@ impl ObjectImpl for RigRender {
             "steps" => s.steps = string(),
             "seed" => s.seed = value.get().unwrap_or(DEFAULT_SEED),
             "validation" => s.validation = value.get().expect("type checked upstream"),
+            "variation" => s.variation = value.get().expect("type checked upstream"),
             "rotation-deg" => s.rotation_deg = value.get().unwrap_or(DEFAULT_ROTATION_DEG),
             "lateral-mm" => s.lateral_mm = value.get().unwrap_or(DEFAULT_LATERAL_MM),
             "depth-mm" => s.depth_mm = value.get().unwrap_or(DEFAULT_DEPTH_MM),
@@ -581,6 +611,7 @@ impl ObjectImpl for RigRender {
             "steps" => s.steps.to_value(),
             "seed" => s.seed.to_value(),
             "validation" => s.validation.to_value(),
+            "variation" => s.variation.to_value(),
             "rotation-deg" => s.rotation_deg.to_value(),
             "lateral-mm" => s.lateral_mm.to_value(),
             "depth-mm" => s.depth_mm.to_value(),
@@ -762,6 +793,8 @@ impl RigRender {
             d.lateral_mm = shake.lateral_mm;
             d.depth_mm = shake.depth_mm;
             d.seed = s.seed;
+            d.variation = s.variation as f32;
+            d.validate().map_err(|e| core_error("variation", e))?;
             let lights = light_list(&s.lights);
             if kind == DesignKind::Lit {
                 d.light_pool = lights;
@@ -798,6 +831,7 @@ impl RigRender {
                 pairs,
                 lightings,
                 seed: d.seed,
+                design: Box::new(d),
                 validation,
             }
         } else if let Some(spec) = &s.performance {
