@@ -7,7 +7,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use ferncap_core::export::gltf::glb_json;
-use ferncap_core::export::livelink::{ARKIT_BLENDSHAPES, CsvReader, head_angles};
+use ferncap_core::export::livelink::{ARKIT_BLENDSHAPES, CsvReader, EyeColumns, head_angles};
 use ferncap_core::mapping::{Mapping, perfect_sync_name};
 use ferncap_core::rig::Rig;
 use ferncap_core::state::StateRecord;
@@ -233,6 +233,9 @@ fn csv_export_maps_every_rig_to_arkit_and_round_trips() {
         } else {
             Mapping::default()
         };
+        let eyes = EyeColumns::new(&names);
+        // Both ICT rigs have eyeLook* shapes (gaze); the built-in actor has none.
+        assert_eq!(eyes.tracked(), ict, "{spec}: gaze shapes");
         for (row, rec) in rows.iter().zip(&recs) {
             assert_eq!(row.timecode, format!("{}.000", rec.timecode.unwrap()));
             // Every ARKit column: the mean of the rig blendshapes mapped to it, or 0.
@@ -263,6 +266,22 @@ fn csv_export_maps_every_rig_to_arkit_and_round_trips() {
             for (got, want) in row.rotations.iter().zip(a) {
                 assert!((got - want).abs() < 1e-4);
             }
+            // The eye angles: the gaze of the rig's eyeLook* weights, LeftEye* the subject's
+            // right eye; 0 without gaze shapes.
+            let w: Vec<f32> = rec.weights.iter().map(|p| p.1).collect();
+            let want = eyes.values(&w);
+            for (got, want) in row.rotations[3..].iter().zip(want) {
+                assert!((got - want).abs() < 1e-5, "{spec}: eye {got} vs {want}");
+            }
+        }
+        if ict {
+            assert!(
+                rows.iter().any(|r| r.rotations[3].abs() > 0.05)
+                    && rows.iter().any(|r| r.rotations[7].abs() > 0.05),
+                "{spec}: the eyes turn"
+            );
+        } else {
+            assert!(rows.iter().all(|r| r.rotations[3..] == [0.0; 6]));
         }
         let jaw = rec_weight(&recs[7], "jawOpen");
         assert!((rows[7].blendshapes[col("JawOpen")] - jaw).abs() < 1e-6);
