@@ -112,6 +112,11 @@ pub fn run(a: ExportArgs) -> CliResult {
                     s.missing.join(", ")
                 );
             }
+            if !s.eyes {
+                eprintln!(
+                    "ferncap: the rig has no eyeLook* shapes: the eye angles are written as 0"
+                );
+            }
             format!("{} frames", s.frames)
         }),
     };
@@ -150,7 +155,8 @@ pub struct ImportCsvArgs {
 }
 
 /// A Live Link Face CSV as a take: blendshapes named as Apple does (`eyeBlinkLeft`), the head
-/// angles as the rotation, `pts_ns` and `timecode` from the Timecode column.
+/// angles as the rotation (the inverse of the export's), `pts_ns` and `timecode` from the
+/// Timecode column. The eye angles are not kept: the `eyeLook*` weights carry the gaze.
 pub fn import_csv(a: ImportCsvArgs) -> CliResult {
     let rate: Rate = a.fps.parse()?;
     let f = File::open(&a.csv).map_err(|e| format!("{}: {e}", a.csv.display()))?;
