@@ -3,8 +3,10 @@
 # 1280×1440) and retrack at tracking speed; they take 1.8 MB a frame (110 MB/s at 60 fps).
 # The take file gets every state: fernregress blocks instead of dropping (leaky=block) behind
 # a deep state queue, so a slow disk delays states but never loses one; a write error (a full
-# disk) stops the pipeline with an error naming the file. Defaults record the synthetic rig;
-# for cameras, replace the source.
+# disk) stops the pipeline with an error naming the file. The take keeps each frame's camera
+# timecode (its GstVideoTimeCodeMeta, else the clock's): retrack with timecodes=<the take> to
+# keep it (Matroska stores no timecode meta). Defaults record the synthetic rig; for cameras,
+# replace the source.
 rigrender rig={rig=default} cameras={cameras=helmet-wide} performance={performance=seed=1}
     frames={frames=600} is-live={live=true}
   ! tee name=t

@@ -1,8 +1,11 @@
 # Retrack a recorded take as fast as the CPU allows, writing the states as JSON lines. Raw
 # recordings (the record template's) need no decoding; FFV1 and other lossless recordings are
-# decoded by decodebin.
+# decoded by decodebin. timecodes=live.jsonl (the take recorded beside the recording) gives
+# every frame the timecode its live state had, the camera's own when the cameras sent one
+# (Matroska keeps no timecode meta); without it, frames are labelled from the clock at the
+# stream's rate from 00:00:00:00, as the live take was when the cameras sent none.
 filesrc location={in=take.mkv} ! matroskademux ! decodebin ! videoconvert
   ! video/x-raw,format=GRAY8
-  ! fernregress model={model}
+  ! fernregress model={model} timecode-take={timecodes=}
   ! facefilter sigma-t={sigma_t=3.5} sigma-v={sigma_v=0.05}
   ! filesink location={out=take.jsonl} sync=false

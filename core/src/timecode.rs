@@ -272,6 +272,13 @@ impl Timecode {
         )
     }
 
+    /// This timecode `n` frames later, or earlier for a negative `n` (wrapping at 24 hours).
+    pub fn offset_frames(&self, n: i64) -> Self {
+        let day = self.rate.frames_per_day(self.drop_frame) as i64;
+        let back = (n % day + day) % day;
+        self.add_frames(back as u64)
+    }
+
     /// Seconds since midnight on the clock: frames since midnight / fps.
     pub fn seconds_since_midnight(&self) -> f64 {
         self.frames_since_midnight() as f64 / self.rate.fps()
@@ -409,6 +416,12 @@ mod tests {
             "00:00:00:00"
         );
         assert!((tc.seconds_since_midnight() - 36000.4).abs() < 1e-9);
+        assert_eq!(tc.offset_frames(-13).to_string(), "09:59:59:29");
+        assert_eq!(tc.offset_frames(18), tc.add_frames(18));
+        assert_eq!(
+            Timecode::zero(rate).offset_frames(-1).to_string(),
+            "23:59:59:29"
+        );
         // A sub-frame suffix (Live Link Face) is read and ignored.
         assert_eq!(Timecode::parse("10:00:00:12.345", rate).unwrap(), tc);
         let t120 = Timecode::from_frames(125, r(120, 1), false);

@@ -835,3 +835,114 @@ fn states_carry_the_frames_timecode_meta_else_the_clock_timecode() {
         errors(&bus)
     );
 }
+
+#[test]
+fn timecode_take_labels_frames_by_timestamp_and_bad_takes_fail_the_start() {
+    use ferncap_core::timecode::{Rate, Timecode};
+    let dir = std::env::temp_dir();
+    let take = dir.join(format!("ferncap-tc-take-{}.jsonl", std::process::id()));
+    // A live take at 30 fps whose camera timecode jumps after its second state, with its
+    // timestamps rounded to milliseconds (as Matroska stores them for the recording).
+    let rate = Rate::new(30, 1).unwrap();
+    let tc = |s: &str| Timecode::parse(s, rate).unwrap();
+    let live: String = [
+        (0u64, "09:00:00:00"),
+        (1, "09:00:00:01"),
+        (2, "14:30:00:10"),
+    ]
+    .iter()
+    .map(|&(i, t)| {
+        let mut r = StateRecord::new(
+            i,
+            Some(i * FRAME_NS),
+            &fixture().model.blendshapes,
+            &FaceState::neutral(fixture().model.blendshapes.len()),
+            1.0,
+            true,
+        );
+        r.timecode = Some(tc(t));
+        r.to_line()
+    })
+    .collect();
+    std::fs::write(&take, &live).unwrap();
+    let path = take.to_str().unwrap();
+    let (mut h, bus) = negotiated(&[("timecode-take", path), ("timecode-start", "10:00:00:00")]);
+    let f = &frames()[0];
+    let at_ms = |i: u64| {
+        let mut b = frame_buffer(f, i);
+        b.get_mut().unwrap().set_pts(gst::ClockTime::from_mseconds(
+            (i * FRAME_NS).div_ceil(1_000_000),
+        ));
+        b
+    };
+    // frames 0–2 find their state; frame 4 has none (labelled from frame 2's, 2 frames on);
+    // a frame's own meta still wins
+    for i in [0, 1, 2, 4] {
+        assert_eq!(h.push(at_ms(i)), Ok(gst::FlowSuccess::Ok));
+    }
+    let mut b = at_ms(5);
+    let meta: gst_video::ValidVideoTimeCode = gst_video::VideoTimeCode::new(
+        gst::Fraction::new(30, 1),
+        None,
+        gst_video::VideoTimeCodeFlags::empty(),
+        1,
+        2,
+        3,
+        4,
+        0,
+    )
+    .try_into()
+    .unwrap();
+    gst_video::VideoTimeCodeMeta::add(b.get_mut().unwrap(), &meta);
+    assert_eq!(h.push(b), Ok(gst::FlowSuccess::Ok));
+    let tcs: Vec<String> = (0..5)
+        .map(|_| pull_record(&mut h).1.timecode.unwrap().to_string())
+        .collect();
+    assert_eq!(
+        tcs,
+        [
+            "09:00:00:00",
+            "09:00:00:01",
+            "14:30:00:10",
+            "14:30:00:12",
+            "01:02:03:04"
+        ]
+    );
+    let warnings: Vec<String> = bus
+        .iter()
+        .filter_map(|m| match m.view() {
+            gst::MessageView::Warning(w) => Some(w.error().to_string()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(warnings[0].contains("Frame 3"), "{warnings:?}");
+    drop(h);
+
+    // A take without timecodes, or a missing one, fails the start naming the file.
+    let start_error = |value: &str| -> String {
+        let (el, bus) = element(&[("timecode-take", value)]);
+        assert!(el.set_state(gst::State::Paused).is_err());
+        el.set_state(gst::State::Null).unwrap();
+        errors(&bus).join("\n")
+    };
+    let bare = dir.join(format!("ferncap-tc-bare-{}.jsonl", std::process::id()));
+    let no_tc: String = live
+        .lines()
+        .map(|l| {
+            let mut r = StateRecord::from_line(l).unwrap();
+            r.timecode = None;
+            r.to_line()
+        })
+        .collect();
+    std::fs::write(&bare, no_tc).unwrap();
+    let e = start_error(bare.to_str().unwrap());
+    assert!(
+        e.contains("timecode-take") && e.contains("line 1") && e.contains("no timecode"),
+        "{e}"
+    );
+    let e = start_error("/nonexistent/live.jsonl");
+    assert!(e.contains("/nonexistent/live.jsonl"), "{e}");
+    let _ = std::fs::remove_file(&take);
+    let _ = std::fs::remove_file(&bare);
+}

@@ -322,6 +322,87 @@ fn truth_meta_of_first_view_is_copied() {
     }
 }
 
+/// A camera frame's SMPTE timecode, 30 fps, `frames` after 10:00:00:00.
+fn camera_timecode(frames: u32) -> gst_video::ValidVideoTimeCode {
+    let mut tc: gst_video::ValidVideoTimeCode = gst_video::VideoTimeCode::new(
+        gst::Fraction::new(30, 1),
+        None,
+        gst_video::VideoTimeCodeFlags::empty(),
+        10,
+        0,
+        0,
+        0,
+        0,
+    )
+    .try_into()
+    .unwrap();
+    for _ in 0..frames {
+        tc.increment_frame();
+    }
+    tc
+}
+
+#[test]
+fn camera_timecode_meta_is_carried_onto_the_stacked_frame() {
+    let mut f = fixture(&[(8, 4); 2], |_| {});
+    // sink_0 carries no timecode on its first frame; sink_1 ends early.
+    let s0: Vec<_> = (0..5u64)
+        .map(|k| {
+            let mut b = frame(8, 4, 1, k * FRAME);
+            if k > 0 {
+                gst_video::VideoTimeCodeMeta::add(b.get_mut().unwrap(), &camera_timecode(k as u32));
+            }
+            b
+        })
+        .collect();
+    let s1: Vec<_> = (0..2u64)
+        .map(|k| {
+            let mut b = frame(8, 4, 2, k * FRAME);
+            gst_video::VideoTimeCodeMeta::add(
+                b.get_mut().unwrap(),
+                &camera_timecode(100 + k as u32),
+            );
+            b
+        })
+        .collect();
+    // and after its frame 2, sink_0 stops sending timecodes: counted on by a frame
+    let s0: Vec<_> = s0
+        .into_iter()
+        .enumerate()
+        .map(|(k, mut b)| {
+            if k >= 3 {
+                let b = b.make_mut();
+                while let Some(m) = b.meta_mut::<gst_video::VideoTimeCodeMeta>() {
+                    m.remove().unwrap();
+                }
+            }
+            b
+        })
+        .collect();
+    let outputs = run_threaded(&mut f, vec![s0, s1]);
+    assert_eq!(outputs.len(), 5);
+    let got: Vec<String> = outputs
+        .iter()
+        .map(|o| {
+            o.meta::<gst_video::VideoTimeCodeMeta>()
+                .expect("a timecode meta on every stacked frame")
+                .tc()
+                .to_string()
+        })
+        .collect();
+    // frame 0: sink_0 has none, sink_1's; then sink_0's; then counted on from the last
+    assert_eq!(
+        got,
+        [
+            "10:00:03:10",
+            "10:00:00:01",
+            "10:00:00:02",
+            "10:00:00:03",
+            "10:00:00:04"
+        ]
+    );
+}
+
 #[test]
 fn no_truth_meta_without_one_on_first_view() {
     let mut f = fixture(&[(8, 4); 2], |_| {});

@@ -362,6 +362,120 @@ fn recording_then_retracking_gives_the_live_states() {
     }
 }
 
+/// The record template with its source stamped like a camera that sends SMPTE timecode
+/// (a `GstVideoTimeCodeMeta` on every frame, 60 fps from 09:59:59:50, jumping 5 minutes after
+/// frame 29), run in-process; then the recording retracked with and without its live take.
+#[test]
+fn the_camera_timecode_survives_recording_and_retracking() {
+    let _heavy = heavy();
+    let model = small_model();
+    let dir = scratch("record-timecode");
+    let mkv = dir.join("take.mkv");
+    let live = dir.join("live.jsonl");
+    let mut c = Command::new(ferncap_bin());
+    c.args(["run", "record", "--print", "frames=60", "live=false"])
+        .arg(format!("model={}", model.display()))
+        .arg(format!("out={}", mkv.display()))
+        .arg(format!("take={}", live.display()));
+    let line = String::from_utf8(run_ok(c, "ferncap run record --print").stdout).unwrap();
+    let line = line
+        .trim()
+        .replacen(" ! tee name=t", " ! identity name=camera ! tee name=t", 1);
+    assert!(line.contains("name=camera"), "{line}");
+    gst::init().unwrap();
+    gst::Plugin::load_file(plugin_path()).unwrap();
+    let pipeline = gst::parse::launch(&line)
+        .unwrap()
+        .downcast::<gst::Pipeline>()
+        .unwrap();
+    let camera_tc = |k: u32| -> gst_video::ValidVideoTimeCode {
+        let mut tc: gst_video::ValidVideoTimeCode = gst_video::VideoTimeCode::new(
+            gst::Fraction::new(60, 1),
+            None,
+            gst_video::VideoTimeCodeFlags::empty(),
+            9,
+            59,
+            59,
+            50,
+            0,
+        )
+        .try_into()
+        .unwrap();
+        for _ in 0..k + if k >= 30 { 5 * 60 * 60 } else { 0 } {
+            tc.increment_frame();
+        }
+        tc
+    };
+    let count = std::sync::Arc::new(std::sync::atomic::AtomicU32::new(0));
+    let n = count.clone();
+    pipeline
+        .by_name("camera")
+        .unwrap()
+        .static_pad("src")
+        .unwrap()
+        .add_probe(gst::PadProbeType::BUFFER, move |_, info| {
+            if let Some(gst::PadProbeData::Buffer(ref mut buffer)) = info.data {
+                let k = n.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                gst_video::VideoTimeCodeMeta::add(buffer.make_mut(), &camera_tc(k));
+            }
+            gst::PadProbeReturn::Ok
+        })
+        .unwrap();
+    pipeline.set_state(gst::State::Playing).unwrap();
+    let bus = pipeline.bus().unwrap();
+    let msg = bus
+        .timed_pop_filtered(
+            gst::ClockTime::from_seconds(120),
+            &[gst::MessageType::Eos, gst::MessageType::Error],
+        )
+        .expect("the recording ends");
+    if let gst::MessageView::Error(e) = msg.view() {
+        panic!("recording failed: {} ({:?})", e.error(), e.debug());
+    }
+    pipeline.set_state(gst::State::Null).unwrap();
+    assert_eq!(count.load(std::sync::atomic::Ordering::SeqCst), 60);
+
+    let retrack = |out: &std::path::Path, timecodes: Option<&std::path::Path>| {
+        let mut c = Command::new(ferncap_bin());
+        c.args(["run", "retrack"])
+            .arg(format!("model={}", model.display()))
+            .arg(format!("in={}", mkv.display()))
+            .arg(format!("out={}", out.display()));
+        if let Some(t) = timecodes {
+            c.arg(format!("timecodes={}", t.display()));
+        }
+        run_ok(c, "ferncap run retrack");
+        ferncap_core::state::read_take(out).unwrap()
+    };
+    let live_states = ferncap_core::state::read_take(&live).unwrap();
+    let kept = retrack(&dir.join("kept.jsonl"), Some(&live));
+    let clock = retrack(&dir.join("clock.jsonl"), None);
+    assert_eq!(live_states.len(), 60, "live take");
+    assert_eq!(kept.len(), 60, "retracked take");
+    for (k, (a, b)) in live_states.iter().zip(&kept).enumerate() {
+        // The live take has the camera's timecode, the retracked one the same, frame for frame.
+        let want = camera_tc(k as u32).to_string();
+        assert_eq!(
+            a.timecode.map(|t| t.to_string()),
+            Some(want.clone()),
+            "live {k}"
+        );
+        assert_eq!(
+            b.timecode.map(|t| t.to_string()),
+            Some(want),
+            "retracked {k}"
+        );
+    }
+    // Without the live take, the retrack labels frames from the clock: not the camera's.
+    assert_eq!(clock[0].timecode.unwrap().to_string(), "00:00:00:00");
+    assert!(
+        clock
+            .iter()
+            .zip(&kept)
+            .all(|(c, k)| c.timecode != k.timecode)
+    );
+}
+
 #[test]
 fn a_live_replay_keeps_the_recorded_timing_at_an_osc_receiver() {
     let _heavy = heavy();

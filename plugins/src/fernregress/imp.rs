@@ -34,7 +34,7 @@ use gst_video::prelude::*;
 
 use super::Leaky;
 use crate::common::{self, lock};
-use crate::timecode::{self as tc, Stamper};
+use crate::timecode::{self as tc, Stamper, TakeTimecodes};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -79,6 +79,7 @@ struct Settings {
     undistorted: bool,
     timecode_rate: gst::Fraction,
     timecode_start: String,
+    timecode_take: Option<PathBuf>,
 }
 
 impl Default for Settings {
@@ -94,6 +95,7 @@ impl Default for Settings {
             undistorted: false,
             timecode_rate: DEFAULT_TIMECODE_RATE,
             timecode_start: DEFAULT_TIMECODE_START.to_string(),
+            timecode_take: None,
         }
     }
 }
@@ -421,6 +423,17 @@ impl ObjectImpl for FernRegress {
                     .default_value(Some(DEFAULT_TIMECODE_START))
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecString::builder("timecode-take")
+                    .nick("Timecode take")
+                    .blurb(
+                        "A take (JSON lines with pts_ns and timecode) whose states label the \
+                         frames of the same timestamp, for frames without a \
+                         GstVideoTimeCodeMeta: a recording's live take, so that retracking \
+                         the recording keeps the camera's timecode (Matroska does not store \
+                         the meta); empty: timecode-start and the clock",
+                    )
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecUInt64::builder("frames")
                     .nick("Frames tracked")
                     .blurb("Number of frames tracked since the element started")
@@ -541,6 +554,13 @@ impl ObjectImpl for FernRegress {
                     .expect("type checked upstream")
                     .unwrap_or_else(|| DEFAULT_TIMECODE_START.to_string());
             }
+            "timecode-take" => {
+                settings.timecode_take = value
+                    .get::<Option<String>>()
+                    .expect("type checked upstream")
+                    .filter(|s| !s.is_empty())
+                    .map(PathBuf::from);
+            }
             "queue-size" => {
                 settings.queue_size = value.get().unwrap_or(DEFAULT_QUEUE_SIZE);
                 gst::info!(CAT, imp = self, "queue-size: {}", settings.queue_size);
@@ -575,6 +595,11 @@ impl ObjectImpl for FernRegress {
             "queue-size" => settings.queue_size.to_value(),
             "timecode-rate" => settings.timecode_rate.to_value(),
             "timecode-start" => settings.timecode_start.to_value(),
+            "timecode-take" => settings
+                .timecode_take
+                .as_ref()
+                .map(|p| p.to_string_lossy().into_owned())
+                .to_value(),
             other => {
                 gst::warning!(CAT, imp = self, "no readable property {other:?}");
                 pspec.default_value().clone()
@@ -725,9 +750,29 @@ impl FernRegress {
                 )?,
             ),
         };
-        let timecode = Stamper::new(&settings.timecode_start, rate).map_err(|e| {
+        let mut timecode = Stamper::new(&settings.timecode_start, rate).map_err(|e| {
             gst::error_msg!(gst::ResourceError::Settings, ("timecode-start: {}", e))
         })?;
+        if let Some(take) = &settings.timecode_take {
+            let t = TakeTimecodes::load(take).map_err(|e| {
+                gst::error_msg!(
+                    gst::ResourceError::OpenRead,
+                    (
+                        "timecode-take: cannot read the timecodes of {}: {}",
+                        take.display(),
+                        e
+                    )
+                )
+            })?;
+            gst::info!(
+                CAT,
+                imp = self,
+                "timecodes of {} states from {}",
+                t.len(),
+                take.display()
+            );
+            timecode.set_take(t);
+        }
         let (w, h) = model.cameras.view_size();
         gst::info!(
             CAT,
@@ -1013,6 +1058,7 @@ impl FernRegress {
         }
         let frame_no = st.frame;
         st.frame += 1;
+        let mut take_miss = None;
         let timecode = match tc::from_meta(buffer) {
             Some(Ok(t)) => Some(t),
             Some(Err(e)) => {
@@ -1024,9 +1070,22 @@ impl FernRegress {
                         "unusable timecode meta ({e}): using the clock"
                     );
                 }
-                st.timecode.clock_timecode(buffer.pts())
+                st.timecode.fallback_timecode(buffer.pts()).0
             }
-            None => st.timecode.clock_timecode(buffer.pts()),
+            None => {
+                let (t, miss) = st.timecode.fallback_timecode(buffer.pts());
+                if miss && st.timecode.take_misses == 1 {
+                    take_miss = Some(format!(
+                        "Frame {} (at {}) has no state of the timecode take within half a \
+                         frame: it is labelled {} from the nearest state, counted on at its \
+                         rate (was the take recorded with this recording?)",
+                        frame_no,
+                        buffer.pts().display(),
+                        t.map(|t| t.to_string()).unwrap_or_default()
+                    ));
+                }
+                t
+            }
         };
         let mut record = StateRecord::new(
             frame_no,
@@ -1039,6 +1098,9 @@ impl FernRegress {
         record.timecode = timecode;
         let edge = Self::range_edge(st, &res.state, res.tracking, buffer.pts(), frame_no);
         drop(guard);
+        if let Some(msg) = take_miss {
+            gst::element_imp_warning!(self, gst::StreamError::Format, ("{}", msg));
+        }
         if let Some(msg) = edge {
             gst::info!(CAT, imp = self, "{msg}");
             let obj = self.obj();

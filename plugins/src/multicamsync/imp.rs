@@ -97,6 +97,9 @@ struct State {
     /// Duration of view 0's last buffer (for variable framerates).
     observed_duration: Option<gst::ClockTime>,
     frames_out: u64,
+    /// The camera timecode of the last output frame (from the first view whose frame had a
+    /// `GstVideoTimeCodeMeta`), counted on by a frame when no fresh frame carries one.
+    last_timecode: Option<gst_video::ValidVideoTimeCode>,
 }
 
 /// What a view has for the current instant.
@@ -864,6 +867,7 @@ impl AggregatorImpl for MultiCamSync {
         })?;
         let mut notices = Vec::new();
         let mut truth = None;
+        let mut timecode: Option<gst_video::ValidVideoTimeCode> = None;
         let mut fatal = None;
         let mut observed = None;
         {
@@ -900,6 +904,10 @@ impl AggregatorImpl for MultiCamSync {
                                 fresh = true;
                                 view.last_rt = rt.or(view.last_rt);
                                 view.last_truth = common::truth(&buf).and_then(Result::ok);
+                                if timecode.is_none() {
+                                    timecode =
+                                        buf.meta::<gst_video::VideoTimeCodeMeta>().map(|m| m.tc());
+                                }
                                 if k == 0 && buf.duration().is_some() {
                                     observed = buf.duration();
                                 }
@@ -968,6 +976,15 @@ impl AggregatorImpl for MultiCamSync {
         }
         state.next_rt = Some(t + d);
         state.frames_out += 1;
+        // The cameras' timecode: the first fresh frame's, else the last one counted on (a
+        // stalled camera's repeated frame is the next frame of the timeline).
+        let timecode = timecode.or_else(|| {
+            state.last_timecode.clone().map(|mut tc| {
+                tc.increment_frame();
+                tc
+            })
+        });
+        state.last_timecode.clone_from(&timecode);
         drop(state);
 
         let segment = self.obj().src_pad().segment();
@@ -982,6 +999,9 @@ impl AggregatorImpl for MultiCamSync {
                 && let Err(e) = common::set_truth(outref, rec)
             {
                 gst::warning!(CAT, imp = self, "Cannot attach the truth meta: {e}");
+            }
+            if let Some(tc) = &timecode {
+                gst_video::VideoTimeCodeMeta::add(outref, tc);
             }
         }
         self.post(notices);
