@@ -558,14 +558,22 @@ fn a_live_replay_keeps_the_recorded_timing_at_an_osc_receiver() {
     errs.sort_by(f64::total_cmp);
     let pct = |q: f64| errs[((errs.len() - 1) as f64 * q) as usize];
     println!(
-        "replay timing error per frame: median {:.3} ms, p95 {:.3} ms, max {:.3} ms",
+        "replay timing error per frame: median {:.3} ms, p95 {:.3} ms, max {:.3} ms (load \
+         average {})",
         pct(0.5),
         pct(0.95),
-        pct(1.0)
+        pct(1.0),
+        std::fs::read_to_string("/proc/loadavg")
+            .unwrap_or_default()
+            .split_whitespace()
+            .take(3)
+            .collect::<Vec<_>>()
+            .join(" ")
     );
     // Pacing, not speed: a shared machine delays some datagrams, so the test only asserts
     // that states arrive within a frame period of their recorded time (unpaced, the median
-    // error would be about a second). The measured figure is in the README.
+    // error would be about a second). The timing is measured by `cargo bench -p
+    // ferncap-tests --bench replay` (figures in the README).
     assert!(
         pct(0.5) <= 1e3 / 60.0,
         "median replay timing error {:.3} ms: the replay is not paced",

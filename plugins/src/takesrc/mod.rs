@@ -13,13 +13,18 @@
 //!   sink (oscsink) still renders them at their time.
 //! * `is-live=true`: each state is pushed when the clock reaches its time, as if it were
 //!   being tracked now. Its PTS is then the running time it is pushed at (a live source's
-//!   capture time), so the spacing of the recorded timestamps is kept.
+//!   capture time), so the spacing of the recorded timestamps is kept. Downstream of it,
+//!   `oscsink processing-deadline=0` sends each state as it comes: BaseSink's default
+//!   deadline (20 ms) is added to the latency a live sink waits for, which would hold every
+//!   datagram 20 ms (and block takesrc's push, so that its own wait never sleeps). Measured
+//!   at a UDP receiver by `cargo bench -p ferncap-tests --bench replay`.
 //!
 //! Seeking (TIME, flushing or not) jumps to the first state at or after the position; EOS
 //! follows the last state (or the segment's stop).
 //!
 //! ```text
-//! gst-launch-1.0 takesrc location=take.jsonl is-live=true ! oscsink host=192.168.1.20
+//! gst-launch-1.0 takesrc location=take.jsonl is-live=true \
+//!     ! oscsink host=192.168.1.20 processing-deadline=0
 //! ```
 
 use gst::glib;
