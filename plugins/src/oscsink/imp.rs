@@ -37,6 +37,8 @@ const MIN_BUNDLE_SIZE: u32 = 128;
 const MAX_BUNDLE_SIZE: u32 = 65507;
 const DEFAULT_SEND_POSE: bool = true;
 const DEFAULT_SEND_EYES: bool = true;
+/// The sink's processing deadline (BaseSink `processing-deadline`), ns: 1 ms.
+const DEFAULT_PROCESSING_DEADLINE_NS: u64 = 1_000_000;
 const DEFAULT_NAMES_INTERVAL: u32 = 0;
 /// Strict by default: a bad line is an error.
 const DEFAULT_SKIP_BAD_LINES: bool = false;
@@ -310,6 +312,14 @@ impl ObjectImpl for OscSink {
                 pspec.default_value().clone()
             }
         }
+    }
+
+    fn constructed(&self) {
+        self.parent_constructed();
+        // Sending a frame's datagrams takes microseconds: BaseSink's default 20 ms processing
+        // deadline would only hold every frame 20 ms longer in a live graph.
+        self.obj()
+            .set_processing_deadline(gst::ClockTime::from_nseconds(DEFAULT_PROCESSING_DEADLINE_NS));
     }
 }
 
