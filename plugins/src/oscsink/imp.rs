@@ -11,6 +11,7 @@ use ferncap_core::state::StateRecord;
 use gst::glib;
 use gst::prelude::*;
 use gst::subclass::prelude::*;
+use gst_base::prelude::*;
 use gst_base::subclass::prelude::*;
 
 use super::Protocol;
@@ -319,7 +320,9 @@ impl ObjectImpl for OscSink {
         // Sending a frame's datagrams takes microseconds: BaseSink's default 20 ms processing
         // deadline would only hold every frame 20 ms longer in a live graph.
         self.obj()
-            .set_processing_deadline(gst::ClockTime::from_nseconds(DEFAULT_PROCESSING_DEADLINE_NS));
+            .set_processing_deadline(gst::ClockTime::from_nseconds(
+                DEFAULT_PROCESSING_DEADLINE_NS,
+            ));
     }
 }
 
