@@ -14,12 +14,16 @@
 //! - `occluded`: a large flat occluder over the middle of every view (a hand, a mic).
 //!
 //! The first [`SETTLE_FRAMES`] frames of each negative run are not scored: a detector is
-//! allowed a few frames to notice.
+//! allowed a few frames to notice. After each run the face comes back for up to
+//! [`RECOVERY_FRAMES`] frames, to measure how soon tracking recovers (those frames are not
+//! scored either).
 //!
-//! Reported: per class, the mean confidence and the fraction of frames still reported as
-//! `tracking = true` (the false positives at the tracker's threshold); over all, the ROC
-//! area of the confidence (positives against every negative class) and the false-positive
-//! and true-positive rates at the threshold.
+//! Reported: per class, the mean confidence, the distribution of the appearance check's NCC
+//! (min, 1st percentile, median, 99th percentile, max), the fraction of frames still
+//! reported as `tracking = true` (the false positives at the tracker's threshold), the frame
+//! of the run on which tracking was first reported lost and the frames the face then took to
+//! be tracked again; over all, the ROC area of the confidence (positives against every
+//! negative class) and the false-positive and true-positive rates at the threshold.
 
 use std::sync::Arc;
 
@@ -38,6 +42,8 @@ use crate::{Error, Result};
 pub const NEGATIVE_FRAMES: usize = 30;
 /// Frames at the start of a negative run that are not scored.
 pub const SETTLE_FRAMES: usize = 3;
+/// Face frames after a negative run in which tracking must come back.
+pub const RECOVERY_FRAMES: usize = 30;
 /// The negative classes.
 pub const CLASSES: [&str; 7] = [
     "black",
@@ -56,8 +62,21 @@ pub struct ClassReport {
     pub frames: usize,
     pub mean_confidence: f32,
     pub mean_appearance: f32,
+    /// The appearance NCC of the scored frames: min, 1st percentile, median, 99th
+    /// percentile, max.
+    pub appearance_quantiles: [f32; 5],
     /// Fraction of scored frames with `tracking = true`.
     pub tracking_rate: f32,
+    /// Negative runs: the first frame of the run (0-based) reported with `tracking = false`;
+    /// `None` when tracking was never lost.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lost_at: Option<usize>,
+    /// Negative runs: face frames after the run until one is reported with `tracking =
+    /// true` (1: the first); `None` when it did not recover within [`RECOVERY_FRAMES`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recovered_after: Option<usize>,
+    #[serde(skip)]
+    appearances: Vec<f32>,
 }
 
 /// The detector's figures.
@@ -188,6 +207,7 @@ pub fn run(
             class: class.to_string(),
             ..Default::default()
         };
+        let mut lost_at = None;
         for f in 0..NEGATIVE_FRAMES {
             let i = start + 10 + f;
             match *class {
@@ -212,9 +232,20 @@ pub fn run(
                 }
             }
             let r = tracker.track_frame(&frame)?;
+            if !r.tracking && lost_at.is_none() {
+                lost_at = Some(f);
+            }
             if f >= SETTLE_FRAMES {
                 add(&mut rep, r.confidence, r.appearance, r.tracking);
                 scores.push((r.confidence, false));
+            }
+        }
+        rep.lost_at = lost_at;
+        for k in 0..RECOVERY_FRAMES {
+            render(start + 10 + NEGATIVE_FRAMES + k, &cams, &mut frame);
+            if tracker.track_frame(&frame)?.tracking {
+                rep.recovered_after = Some(k + 1);
+                break;
             }
         }
         finish(&mut rep);
@@ -238,6 +269,7 @@ fn add(r: &mut ClassReport, confidence: f32, appearance: f32, tracking: bool) {
     r.frames += 1;
     r.mean_confidence += confidence;
     r.mean_appearance += appearance;
+    r.appearances.push(appearance);
     r.tracking_rate += tracking as u8 as f32;
 }
 
@@ -246,6 +278,19 @@ fn finish(r: &mut ClassReport) {
     r.mean_confidence /= n;
     r.mean_appearance /= n;
     r.tracking_rate /= n;
+    r.appearances.sort_by(f32::total_cmp);
+    r.appearance_quantiles = [0.0, 0.01, 0.5, 0.99, 1.0].map(|q| quantile(&r.appearances, q));
+}
+
+/// The `q` quantile of sorted `v` (linear between ranks); NaN when empty.
+pub fn quantile(v: &[f32], q: f32) -> f32 {
+    if v.is_empty() {
+        return f32::NAN;
+    }
+    let x = q.clamp(0.0, 1.0) * (v.len() - 1) as f32;
+    let (i, f) = (x.floor() as usize, x.fract());
+    let j = (i + 1).min(v.len() - 1);
+    v[i] + f * (v[j] - v[i])
 }
 
 /// Vertical grey bars over the top half of each view, a checkerboard below.
@@ -296,5 +341,16 @@ mod tests {
         let s = [(0.9, true), (0.3, true), (0.5, false), (0.1, false)];
         assert!((roc_auc(&s) - 0.75).abs() < 1e-6);
         assert!(roc_auc(&[(0.5, true)]).is_nan());
+    }
+
+    #[test]
+    fn quantiles_interpolate_between_ranks() {
+        let v = [0.0, 1.0, 2.0, 3.0, 4.0];
+        assert_eq!(quantile(&v, 0.0), 0.0);
+        assert_eq!(quantile(&v, 1.0), 4.0);
+        assert_eq!(quantile(&v, 0.5), 2.0);
+        assert!((quantile(&v, 0.01) - 0.04).abs() < 1e-6);
+        assert_eq!(quantile(&[7.0], 0.99), 7.0);
+        assert!(quantile(&[], 0.5).is_nan());
     }
 }

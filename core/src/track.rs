@@ -11,12 +11,35 @@
 //! Blendshapes the model lists as unobserved ([`crate::regress::observe`]) are held at 0 in
 //! every seed and in the output: the cameras cannot see them, so they would stream noise.
 //!
-//! Confidence is `exp(−spread / spread_scale_mm)`, where spread is the mean distance (over the
-//! sparse points) between each regression's result and the average. Tracking is lost when
-//! confidence falls below `min_confidence` or the state leaves the trained range (a weight
-//! outside [−0.5, 1.5], or a rotation or translation beyond `range_factor` × the trained shake
-//! range); that frame is reported with `tracking = false` and the next frame starts again from
-//! neutral at identity, as the first frame does.
+//! # Confidence and loss of tracking
+//!
+//! The regressions always return a face, whatever they are shown, and on a black frame, noise
+//! or a test pattern they still agree fairly well: the spread alone cannot tell a face from no
+//! face. Confidence is the least of three terms, each in [0, 1]:
+//! - agreement: `exp(−spread / spread_scale_mm)`, where spread is the mean distance (mm, over
+//!   the sparse points) between each regression's result and the fused state;
+//! - appearance: the appearance check's NCC ([`crate::regress::check`]: the lowest per-camera
+//!   correlation of what the cameras show at the tracked state with the training template of
+//!   the nearest expression) through a linear ramp, 0 at or below `appearance_lost` and 1 at
+//!   or above `appearance_good`. A face that is not there, or not where the state says (the
+//!   wrong camera rig, a covered camera), correlates poorly in at least one view;
+//! - freshness: 0 while a view is frozen, 1 otherwise. A stalled camera repeats its last frame
+//!   (multicamsync does exactly that), and a repeated view correlates perfectly with the face
+//!   it showed. [`Tracker::track_frame`] compares each view with the previous frame on a
+//!   strided sample of [`FROZEN_STRIDE`]: a view whose mean absolute difference stays within
+//!   `frozen_tolerance_dn` for `frozen_frames` consecutive frames is frozen. A live sensor
+//!   never repeats a frame: its read noise alone moves the mean absolute difference by more
+//!   than 1 DN.
+//!
+//! A frame is good when its confidence is at least `min_confidence` and the state is in the
+//! trained range (every weight in [−0.5, 1.5], the rotation and translation within
+//! `range_factor` × the trained shake range). A frame that is not good is reported with
+//! `tracking = false`, and the next frame starts again from neutral at identity, as the first
+//! frame does: recovery is automatic. After a loss, `tracking` comes back only after
+//! `recover_frames` consecutive good frames (hysteresis: one lucky frame in a run of noise is
+//! not a face); the tracker keeps its solution from those frames, so it is converged when it
+//! reports again. The first frame after [`Tracker::new`] or [`Tracker::reset`] needs no such
+//! run.
 
 use std::sync::Arc;
 
@@ -40,15 +63,42 @@ pub enum Fusion {
     Median,
 }
 
+/// Default [`TrackSettings::appearance_lost`].
+pub const APPEARANCE_LOST: f32 = 0.5;
+/// Default [`TrackSettings::appearance_good`].
+pub const APPEARANCE_GOOD: f32 = 0.8;
+/// Stride, in pixels, of the sample of each view that frozen-view detection compares with
+/// the previous frame (a prime, so that the sample walks across columns: 15,100 pixels of a
+/// 1280×720 view).
+pub const FROZEN_STRIDE: usize = 61;
+
 /// Online tracking settings; the paper's le = lT = 10.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrackSettings {
     pub le: usize,
     pub lt: usize,
-    /// Spread (mm) at which confidence is 1/e.
+    /// Spread (mm) at which the agreement term of confidence is 1/e.
     pub spread_scale_mm: f32,
     /// Below this confidence tracking is lost.
     pub min_confidence: f32,
+    /// Appearance NCC at or below which the appearance term of confidence is 0. Chosen from
+    /// measurements (README, "Loss of tracking"): a clean face scores 0.98 on average and
+    /// its 1st percentile is above 0.9; a frame with no face scores below 0.1, another camera
+    /// rig's frames below 0.6.
+    pub appearance_lost: f32,
+    /// Appearance NCC at or above which the appearance term is 1 (a linear ramp from
+    /// `appearance_lost`). With the default `min_confidence`, tracking needs an NCC of
+    /// `appearance_lost + min_confidence × (appearance_good − appearance_lost)`.
+    pub appearance_good: f32,
+    /// Consecutive repeats after which a view is frozen (0: never; for synthetic input
+    /// without sensor noise, where a still face repeats exactly).
+    pub frozen_frames: usize,
+    /// Mean absolute difference (DN, over the strided sample) from the previous frame at or
+    /// below which a view counts as a repeat: 0 is bit-identical; a live sensor's read noise
+    /// alone gives more than 1 DN.
+    pub frozen_tolerance_dn: f32,
+    /// After a loss, consecutive good frames before `tracking` is reported again.
+    pub recover_frames: usize,
     /// Rotation/translation beyond this multiple of the trained ranges loses tracking.
     pub range_factor: f32,
     /// The frames were undistorted upstream (the `undistort` element): sample them through
@@ -74,6 +124,11 @@ impl Default for TrackSettings {
             lt: 10,
             spread_scale_mm: 3.0,
             min_confidence: 0.15,
+            appearance_lost: APPEARANCE_LOST,
+            appearance_good: APPEARANCE_GOOD,
+            frozen_frames: 3,
+            frozen_tolerance_dn: 0.1,
+            recover_frames: 3,
             range_factor: 3.0,
             undistorted_input: false,
             clamp_weights: true,
@@ -88,9 +143,13 @@ impl Default for TrackSettings {
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrackResult {
     pub state: FaceState,
+    /// In [0, 1]: the least of the agreement, appearance and freshness terms (module doc).
     pub confidence: f32,
-    /// False when tracking was lost on this frame (the next frame re-initialises).
+    /// False when tracking was lost on this frame (the next frame re-initialises), or is
+    /// not yet back after a loss (`recover_frames`).
     pub tracking: bool,
+    /// A view repeated its pixels for `frozen_frames` frames (confidence 0).
+    pub frozen: bool,
     /// Spread of the regressions, mm.
     pub spread_mm: f32,
     /// The appearance check's score ([`crate::regress::check`]): the lowest per-camera
@@ -131,6 +190,65 @@ pub struct Tracker {
     check_cams: Vec<crate::camera::Camera>,
     check_pos: Vec<f32>,
     check_g: Vec<f32>,
+    frozen: FrozenViews,
+    /// Lost since the last reported tracking frame: the next good frames are counted before
+    /// `tracking` comes back.
+    recovering: bool,
+    /// Consecutive good frames so far.
+    good_run: usize,
+}
+
+/// Frozen-view detection: a strided sample of every view of the previous frame, and how
+/// many consecutive frames each view has repeated.
+struct FrozenViews {
+    /// `[view][k]`: pixel `k × FROZEN_STRIDE` of each view.
+    samples: Vec<u8>,
+    per_view: usize,
+    repeats: Vec<usize>,
+    /// `samples` holds a frame.
+    primed: bool,
+}
+
+impl FrozenViews {
+    fn new(pixels_per_view: usize, views: usize) -> Self {
+        let per_view = pixels_per_view.div_ceil(FROZEN_STRIDE);
+        FrozenViews {
+            samples: vec![0; per_view * views],
+            per_view,
+            repeats: vec![0; views],
+            primed: false,
+        }
+    }
+
+    fn reset(&mut self) {
+        self.primed = false;
+        self.repeats.iter_mut().for_each(|r| *r = 0);
+    }
+
+    /// Compares each view of `frame` (views of `pixels` bytes, stacked) with the previous
+    /// frame and stores its sample. Returns the most consecutive repeats of any view.
+    fn update(&mut self, frame: &[u8], pixels: usize, tolerance_dn: f32) -> usize {
+        let n = self.per_view;
+        let mut most = 0;
+        for (v, (prev, repeats)) in self
+            .samples
+            .chunks_exact_mut(n)
+            .zip(self.repeats.iter_mut())
+            .enumerate()
+        {
+            let view = &frame[v * pixels..(v + 1) * pixels];
+            let mut sad = 0u64;
+            for (p, &x) in prev.iter_mut().zip(view.iter().step_by(FROZEN_STRIDE)) {
+                sad += u64::from(p.abs_diff(x));
+                *p = x;
+            }
+            let same = self.primed && sad as f64 <= f64::from(tolerance_dn) * n as f64;
+            *repeats = if same { *repeats + 1 } else { 0 };
+            most = most.max(*repeats);
+        }
+        self.primed = true;
+        most
+    }
 }
 
 /// Precomputed sparse-point tables that make seeding and the spread cheap per frame.
@@ -193,6 +311,28 @@ impl SeedTables {
     }
 }
 
+/// A frame's confidence (see the module doc): the least of the agreement term of `spread_mm`,
+/// the appearance ramp of the check's NCC `appearance`, and 0 when a view is `frozen`.
+pub fn confidence(settings: &TrackSettings, spread_mm: f32, appearance: f32, frozen: bool) -> f32 {
+    if frozen {
+        return 0.0;
+    }
+    let agreement = (-spread_mm / settings.spread_scale_mm).exp();
+    let span = settings.appearance_good - settings.appearance_lost;
+    let look = if span > 0.0 {
+        ((appearance - settings.appearance_lost) / span).clamp(0.0, 1.0)
+    } else if appearance >= settings.appearance_good {
+        1.0
+    } else {
+        0.0
+    };
+    if agreement.is_nan() || look.is_nan() {
+        // A diverged regression: the caller sees a non-finite confidence.
+        return f32::NAN;
+    }
+    agreement.min(look)
+}
+
 /// Rig-space positions of the first `k` metric points under a flat state.
 fn st_rig_points(points: &[Vec3], deltas: &[Vec3], s: &[f32], k: usize, out: &mut [Vec3]) {
     let b = s.len() - 7;
@@ -211,6 +351,22 @@ impl Tracker {
     pub fn new(model: Arc<Model>, settings: TrackSettings) -> Result<Self> {
         if settings.le + settings.lt == 0 {
             return Err(Error::invalid("tracking", "le + lT must be at least 1"));
+        }
+        let (lost, good) = (settings.appearance_lost, settings.appearance_good);
+        if !(lost.is_finite() && good.is_finite() && lost <= good) {
+            return Err(Error::invalid(
+                "tracking",
+                format!(
+                    "the appearance levels must be finite with lost ≤ good (lost {lost}, good {good})"
+                ),
+            ));
+        }
+        let tol = settings.frozen_tolerance_dn;
+        if !(tol.is_finite() && tol >= 0.0) {
+            return Err(Error::invalid(
+                "tracking",
+                format!("the frozen-view tolerance must be a finite DN ≥ 0, not {tol}"),
+            ));
         }
         let mut check_cams = model.cameras.cameras.clone();
         let fast = if settings.undistorted_input {
@@ -241,6 +397,7 @@ impl Tracker {
                 tracking: false,
                 spread_mm: 0.0,
                 appearance: 0.0,
+                frozen: false,
             },
             views: Views::default(),
             pyr_scratch: Vec::new(),
@@ -256,6 +413,12 @@ impl Tracker {
             check_cams,
             check_pos: Vec::with_capacity(3 * model.check.points.points),
             check_g: Vec::with_capacity(model.check.points.points * model.views()),
+            frozen: {
+                let (w, h) = model.cameras.view_size();
+                FrozenViews::new(w as usize * h as usize, model.views())
+            },
+            recovering: false,
+            good_run: 0,
             model,
         })
     }
@@ -279,9 +442,13 @@ impl Tracker {
         &self.states
     }
 
-    /// Forgets the previous solution: the next frame starts from neutral at identity.
+    /// Forgets the previous solution and frames: the next frame is tracked as a fresh
+    /// tracker's first (from neutral at identity, no frozen-view or recovery history).
     pub fn reset(&mut self) {
         self.has_prev = false;
+        self.recovering = false;
+        self.good_run = 0;
+        self.frozen.reset();
     }
 
     /// Tracks one full-resolution stacked frame (views × width × height bytes, GRAY8).
@@ -301,15 +468,25 @@ impl Tracker {
                 ),
             ));
         }
+        let repeats = self
+            .frozen
+            .update(frame, w * h, self.settings.frozen_tolerance_dn);
+        let frozen = self.settings.frozen_frames > 0 && repeats >= self.settings.frozen_frames;
         let mut views = std::mem::take(&mut self.views);
         views.downsample_from(frame, w, h, c, self.level, &mut self.pyr_scratch);
-        self.track_views(&views);
+        self.track(&views, frozen);
         self.views = views;
         Ok(&self.result)
     }
 
     /// Tracks a frame already at the model's sampling level (see [`Self::track_frame`]).
+    /// Views given this way are not checked for freezing (that needs the full-resolution
+    /// frames, with their sensor noise).
     pub fn track_views(&mut self, views: &Views) -> &TrackResult {
+        self.track(views, false)
+    }
+
+    fn track(&mut self, views: &Views, frozen: bool) -> &TrackResult {
         let model = &*self.model;
         let b = model.blendshapes.len();
         let prev = if self.has_prev {
@@ -498,15 +675,24 @@ impl Tracker {
             &mut self.check_g,
         );
         self.result.state.set_from_flat(&self.mean);
-        let confidence = (-spread / self.settings.spread_scale_mm).exp();
-        let tracking =
-            confidence >= self.settings.min_confidence && self.in_range(&self.result.state);
+        let confidence = confidence(&self.settings, spread, appearance, frozen);
+        let good = confidence >= self.settings.min_confidence && self.in_range(&self.result.state);
+        // Hysteresis: after a loss, `recover_frames` good frames in a row.
+        self.good_run = if good { self.good_run + 1 } else { 0 };
+        let tracking = good && (!self.recovering || self.good_run >= self.settings.recover_frames);
+        if tracking {
+            self.recovering = false;
+        } else if !good {
+            self.recovering = true;
+        }
         self.result.confidence = confidence;
         self.result.tracking = tracking;
         self.result.spread_mm = spread;
         self.result.appearance = appearance;
-        self.has_prev = tracking;
-        if tracking {
+        self.result.frozen = frozen;
+        // A good frame seeds the next one even while recovery is being confirmed.
+        self.has_prev = good;
+        if good {
             self.prev.clone_from(&self.result.state);
         }
         &self.result

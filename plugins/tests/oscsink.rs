@@ -243,6 +243,10 @@ fn defaults_and_descriptions() {
     );
     assert_eq!(el.property::<u64>("sent"), 0);
     assert_eq!(el.property::<u64>("send-errors"), 0);
+    let v = el.property_value("on-loss");
+    assert_eq!(glib::EnumValue::from_value(&v).unwrap().1.nick(), "ease");
+    assert_eq!(el.property::<f64>("ease-time"), 1.0);
+    assert_eq!(el.property::<u64>("held"), 0);
     el.set_property_from_str("protocol", "raw");
     let v = el.property_value("protocol");
     assert_eq!(glib::EnumValue::from_value(&v).unwrap().1.nick(), "raw");
@@ -258,6 +262,9 @@ fn defaults_and_descriptions() {
         "bundle-size",
         "send-pose",
         "names-interval",
+        "on-loss",
+        "ease-time",
+        "held",
         "sent",
         "send-errors",
     ] {
@@ -456,7 +463,9 @@ fn raw_frames_names_weights_and_pose() {
     let mut renamed = names.clone();
     renamed[7] = "other".to_string();
 
-    let mut r = rig(&[("protocol", "raw")]);
+    // on-loss=pass: this test checks the encoding of every frame's own fields, frame 2's
+    // (tracking=false) included; what is sent in place of lost frames is tested below.
+    let mut r = rig(&[("protocol", "raw"), ("on-loss", "pass")]);
     r.push(&make(0, &names), None);
     r.push(&make(1, &names), Some(77));
     r.push(&make(2, &names), None);
@@ -688,4 +697,129 @@ fn a_bad_mapping_or_host_fails_at_start() {
     let el = gst::ElementFactory::make("oscsink").build().unwrap();
     el.set_state(gst::State::Paused).unwrap();
     el.set_state(gst::State::Null).unwrap();
+}
+
+/// One raw frame as received: (tracking flag, confidence, weights, pose).
+type RawFrame = (bool, f32, Vec<f32>, Vec<f32>);
+
+/// Splits a raw stream into frames at each `/ferncap/frame`.
+fn raw_frames(msgs: &[OscMessage]) -> Vec<RawFrame> {
+    let mut frames: Vec<Vec<&OscMessage>> = vec![];
+    for m in msgs {
+        match m.addr.as_str() {
+            "/ferncap/frame" => frames.push(vec![m]),
+            "/ferncap/names" => {}
+            _ => frames.last_mut().expect("frame first").push(m),
+        }
+    }
+    frames
+        .iter()
+        .map(|fm| {
+            let OscType::Bool(tracking) = fm[0].args[3] else {
+                panic!("tracking flag")
+            };
+            let weights: Vec<&OscMessage> = fm
+                .iter()
+                .copied()
+                .filter(|m| m.addr == "/ferncap/weights")
+                .collect();
+            let pose = fm.iter().find(|m| m.addr == "/ferncap/pose").unwrap();
+            (
+                tracking,
+                float(&fm[0].args[2]),
+                raw_list(&weights).iter().map(float).collect(),
+                pose.args.iter().map(float).collect(),
+            )
+        })
+        .collect()
+}
+
+/// A raw state of 53 weights all `w`, yawed `deg`, at `t_s` seconds.
+fn lossy(frame: u64, w: f32, deg: f32, tracking: bool, t_s: f64) -> (StateRecord, u64) {
+    let mut r = record(frame, None);
+    r.weights.iter_mut().for_each(|(_, v)| *v = w);
+    r.rotation = yaw(deg);
+    r.translation_mm = [w, 0.0, 0.0];
+    r.confidence = if tracking { 0.8 } else { 0.05 };
+    r.tracking = tracking;
+    (r, (t_s * 1e9) as u64)
+}
+
+fn sent_weight_and_yaw(f: &RawFrame) -> (f32, f32) {
+    assert!(f.2.iter().all(|v| *v == f.2[0]), "one weight value");
+    let q = Quat::from_array([f.3[0], f.3[1], f.3[2], f.3[3]]);
+    (f.2[0], q.to_euler(glam::EulerRot::YXZ).0.to_degrees())
+}
+
+#[test]
+fn on_loss_hold_repeats_the_last_tracked_state_and_pass_sends_it_as_is() {
+    // (weight, yaw °, tracking, seconds)
+    let feed = [
+        (0.4, 10.0, true, 0.0),
+        (0.9, -25.0, false, 0.1),
+        (0.1, 40.0, false, 0.2),
+        (0.7, 5.0, true, 0.3),
+    ];
+    for mode in ["hold", "pass"] {
+        let mut r = rig(&[("protocol", "raw"), ("on-loss", mode)]);
+        for (i, &(w, d, t, s)) in feed.iter().enumerate() {
+            let (rec, pts) = lossy(i as u64, w, d, t, s);
+            r.push(&rec, Some(pts));
+        }
+        let frames = raw_frames(&r.messages());
+        assert_eq!(frames.len(), 4, "{mode}");
+        for (f, &(w, d, t, _)) in frames.iter().zip(&feed) {
+            // the frame's own flag and confidence, whatever is sent for its state
+            assert_eq!(f.0, t);
+            assert_eq!(f.1, if t { 0.8 } else { 0.05 });
+            let (sw, sd) = sent_weight_and_yaw(f);
+            let (ew, ed) = if mode == "hold" && !t { (0.4, 10.0) } else { (w, d) };
+            assert_eq!(sw, ew, "{mode}: {f:?}");
+            assert!((sd - ed).abs() < 1e-3, "{mode}: yaw {sd} for {ed}");
+            assert_eq!(f.3[4], ew, "{mode}: translation");
+        }
+        let held = r.counter("held");
+        assert_eq!(held, if mode == "hold" { 2 } else { 0 }, "{mode}");
+    }
+}
+
+#[test]
+fn on_loss_ease_goes_to_neutral_holding_the_pose_and_eases_back() {
+    let mut r = rig(&[("protocol", "raw"), ("ease-time", "1.0")]);
+    // tracked at 0 s; lost from 1 s to 3 s; tracked again from 3 s.
+    let feed = [
+        (0.4, 10.0, true, 0.0),
+        (0.9, -25.0, false, 1.0),
+        (0.9, -25.0, false, 1.5),
+        (0.9, -25.0, false, 2.5),
+        (0.8, 30.0, true, 3.0),
+        (0.8, 30.0, true, 3.5),
+        (0.8, 30.0, true, 4.0),
+    ];
+    for (i, &(w, d, t, s)) in feed.iter().enumerate() {
+        let (rec, pts) = lossy(i as u64, w, d, t, s);
+        r.push(&rec, Some(pts));
+    }
+    let frames = raw_frames(&r.messages());
+    assert_eq!(frames.len(), feed.len());
+    let got: Vec<(f32, f32)> = frames.iter().map(sent_weight_and_yaw).collect();
+    // smoothstep(0.5) = 0.5: half way at mid-ease, in both directions
+    let want = [
+        (0.4, 10.0),
+        (0.4, 10.0),
+        (0.2, 10.0),
+        (0.0, 10.0),
+        (0.0, 10.0),
+        (0.4, 20.0),
+        (0.8, 30.0),
+    ];
+    for (k, ((gw, gd), (ww, wd))) in got.iter().zip(want).enumerate() {
+        assert!((gw - ww).abs() < 1e-5, "frame {k}: weight {gw}, want {ww}");
+        assert!((gd - wd).abs() < 1e-3, "frame {k}: yaw {gd}, want {wd}");
+    }
+    assert_eq!(
+        frames.iter().map(|f| f.0).collect::<Vec<_>>(),
+        feed.iter().map(|f| f.2).collect::<Vec<_>>()
+    );
+    assert_eq!(r.counter("held"), 3);
 }

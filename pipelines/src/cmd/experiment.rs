@@ -34,24 +34,20 @@ pub struct ExperimentArgs {
     /// Output folder for summary.json, runs.json, per-frame CSVs and plots.
     #[arg(long)]
     out_dir: Option<PathBuf>,
-    /// loss: the model to measure (from `ferncap train`).
-    #[arg(long)]
-    model: Option<PathBuf>,
     /// loss: the camera rig of the other-rig negatives (same view count and size).
     #[arg(long, default_value = "helmet-narrow")]
     other_cameras: String,
-    /// loss: the positive performance (`seed=N`, `rom`, … or a file).
-    #[arg(long, default_value = "seed=1")]
-    performance: String,
 }
 
 /// `ferncap experiment loss`: the loss-of-tracking detector (see `ferncap_core::loss`).
 fn run_loss(a: &ExperimentArgs) -> CliResult {
     use std::sync::Arc;
-    let path = a
-        .model
-        .as_ref()
-        .ok_or("experiment loss needs --model MODEL (from ferncap train)")?;
+    // `--model` and `--performance` are the robustness suite's flags (one set of names).
+    let path = match a.robustness.model.as_slice() {
+        [one] => one,
+        [] => return Err("experiment loss needs --model MODEL (from ferncap train)".into()),
+        _ => return Err("experiment loss measures one model: give --model once".into()),
+    };
     let model = Arc::new(ferncap_core::regress::model_file::load(path)?);
     let rig_spec = if a.rig == "default" && model.rig_source != "default" {
         model.rig_source.clone()
@@ -60,7 +56,7 @@ fn run_loss(a: &ExperimentArgs) -> CliResult {
     };
     let rig = Rig::load(&rig_spec)?;
     let frames = a.frames.min(830);
-    let perf = super::eval::performance(&a.performance, frames, &model)?;
+    let perf = super::eval::performance(&a.robustness.performance, frames, &model)?;
     let lighting = ferncap_core::render::Lighting::load(&perf.light)?;
     let other = ferncap_core::camera::CameraRig::load(&a.other_cameras, rig.face_center())?;
     let pb = ProgressBar::new_spinner();
@@ -89,19 +85,39 @@ fn run_loss(a: &ExperimentArgs) -> CliResult {
         100.0 * r.true_positive_rate
     );
     println!(
-        "{:<10} {:>7} {:>11} {:>11} {:>9}",
-        "frames", "count", "confidence", "appearance", "tracking"
+        "{:<10} {:>6} {:>10} {:>40} {:>9} {:>7} {:>9}",
+        "frames",
+        "count",
+        "confidence",
+        "appearance NCC: min  1 %  median  99 %  max",
+        "tracking",
+        "lost at",
+        "recovered"
     );
+    let frame_no = |v: Option<usize>| v.map_or("-".to_string(), |v| v.to_string());
     for c in std::iter::once(&r.positives).chain(&r.negatives) {
+        let q = c.appearance_quantiles;
         println!(
-            "{:<10} {:>7} {:>11.3} {:>11.3} {:>8.1}%",
+            "{:<10} {:>6} {:>10.3} {:>10.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>8.1}% {:>7} {:>9}",
             c.class,
             c.frames,
             c.mean_confidence,
-            c.mean_appearance,
-            100.0 * c.tracking_rate
+            q[0],
+            q[1],
+            q[2],
+            q[3],
+            q[4],
+            100.0 * c.tracking_rate,
+            frame_no(c.lost_at),
+            frame_no(c.recovered_after)
         );
     }
+    println!(
+        "lost at: the first frame of the {}-frame run reported lost (0-based; the first {} are not \
+         scored); recovered: face frames after the run until tracking",
+        ferncap_core::loss::NEGATIVE_FRAMES,
+        ferncap_core::loss::SETTLE_FRAMES
+    );
     println!("wrote {}", dir.join("summary.json").display());
     Ok(())
 }

@@ -22,12 +22,13 @@ use super::CliResult;
 #[derive(Args, Clone, Debug)]
 pub struct RobustnessArgs {
     /// robustness: the models to test, comma separated (variants side by side: train them
-    /// with `ferncap train`, its --design and --render-options).
+    /// with `ferncap train`, its --design and --render-options); loss: the model to measure.
     #[arg(long, value_delimiter = ',')]
-    model: Vec<PathBuf>,
-    /// robustness: the test performance (`seed=N`, `depth=N`, `rom`, `holds` or a file).
+    pub(super) model: Vec<PathBuf>,
+    /// robustness, loss: the test performance (`seed=N`, `depth=N`, `rom`, `holds` or a
+    /// file).
     #[arg(long, default_value = "seed=1")]
-    performance: String,
+    pub(super) performance: String,
     /// robustness: only these perturbations, comma separated (specular, subsurface, light,
     /// moving light, exposure, response, vignetting, defocus, motion blur, noise, jpeg, h264,
     /// albedo, occlusion, calibration); the clean run is always made. h264 needs GStreamer's

@@ -13,7 +13,8 @@ use gst::prelude::*;
 use gst::subclass::prelude::*;
 use gst_base::subclass::prelude::*;
 
-use super::Protocol;
+use super::hold::LossHold;
+use super::{OnLoss, Protocol};
 use super::{packet, raw, vmc};
 use crate::common::{self, STATE_CAPS, lock};
 use ferncap_core::mapping::{Mapping, Rule};
@@ -40,6 +41,14 @@ const DEFAULT_SEND_EYES: bool = true;
 const DEFAULT_NAMES_INTERVAL: u32 = 0;
 /// Strict by default: a bad line is an error.
 const DEFAULT_SKIP_BAD_LINES: bool = false;
+/// Ease to neutral: a long loss (the actor off camera, a covered lens) does not leave the
+/// character frozen in a stale expression, while a dropout of a few frames looks like a hold
+/// (over 1 s, 3 lost frames at 60 fps move the weights 0.3 % toward neutral: the
+/// smoothstep's start; the ease back lasts as long as the loss did).
+const DEFAULT_ON_LOSS: OnLoss = OnLoss::Ease;
+/// Seconds.
+const DEFAULT_EASE_TIME: f64 = 1.0;
+const MAX_EASE_TIME: f64 = 60.0;
 
 #[derive(Debug, Clone)]
 struct Settings {
@@ -52,6 +61,8 @@ struct Settings {
     send_eyes: bool,
     names_interval: u32,
     skip_bad_lines: bool,
+    on_loss: OnLoss,
+    ease_time: f64,
 }
 
 impl Default for Settings {
@@ -66,6 +77,8 @@ impl Default for Settings {
             send_eyes: DEFAULT_SEND_EYES,
             names_interval: DEFAULT_NAMES_INTERVAL,
             skip_bad_lines: DEFAULT_SKIP_BAD_LINES,
+            on_loss: DEFAULT_ON_LOSS,
+            ease_time: DEFAULT_EASE_TIME,
         }
     }
 }
@@ -94,6 +107,8 @@ struct Started {
     failing: bool,
     /// Failed datagrams in the current episode.
     episode_errors: u64,
+    /// What is sent while tracking is lost.
+    hold: LossHold,
 }
 
 #[derive(Default)]
@@ -102,6 +117,7 @@ pub struct OscSink {
     state: Mutex<Option<Started>>,
     sent: AtomicU64,
     send_errors: AtomicU64,
+    held: AtomicU64,
     bad_lines: common::BadLines,
 }
 
@@ -208,6 +224,38 @@ impl ObjectImpl for OscSink {
                     .default_value(DEFAULT_SKIP_BAD_LINES)
                     .mutable_playing()
                     .build(),
+                glib::ParamSpecEnum::builder_with_default("on-loss", DEFAULT_ON_LOSS)
+                    .nick("On loss of tracking")
+                    .blurb(
+                        "What to send for states with tracking=false (no usable face): ease \
+                         (hold the head pose, ease the weights to neutral over ease-time, then \
+                         back to the live state on recovery), hold (repeat the last weights \
+                         and pose sent) or pass (send them as they are). raw still sends the \
+                         frame's own confidence and tracking flag",
+                    )
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecDouble::builder("ease-time")
+                    .nick("Ease time")
+                    .blurb(
+                        "on-loss=ease: seconds over which the weights ease to neutral after \
+                         tracking is lost; on recovery they and the pose ease back to the live \
+                         state over as long as the loss lasted, at most this (smoothstep, on \
+                         the frames' timestamps); 0 switches at once",
+                    )
+                    .minimum(0.0)
+                    .maximum(MAX_EASE_TIME)
+                    .default_value(DEFAULT_EASE_TIME)
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecUInt64::builder("held")
+                    .nick("Frames held")
+                    .blurb(
+                        "Number of frames since the element started that were sent held or \
+                         eased instead of as tracked, because tracking was lost (on-loss)",
+                    )
+                    .read_only()
+                    .build(),
                 glib::ParamSpecUInt64::builder("bad-lines")
                     .nick("Bad lines skipped")
                     .blurb(
@@ -274,6 +322,13 @@ impl ObjectImpl for OscSink {
             "send-eyes" => {
                 settings.send_eyes = value.get().expect("type checked upstream");
             }
+            "on-loss" => {
+                settings.on_loss = value.get().unwrap_or(DEFAULT_ON_LOSS);
+                gst::info!(CAT, imp = self, "on-loss: {:?}", settings.on_loss);
+            }
+            "ease-time" => {
+                settings.ease_time = value.get().unwrap_or(DEFAULT_EASE_TIME);
+            }
             "names-interval" => {
                 settings.names_interval = value.get().unwrap_or(DEFAULT_NAMES_INTERVAL);
             }
@@ -302,6 +357,9 @@ impl ObjectImpl for OscSink {
             "send-eyes" => settings.send_eyes.to_value(),
             "names-interval" => settings.names_interval.to_value(),
             "skip-bad-lines" => settings.skip_bad_lines.to_value(),
+            "on-loss" => settings.on_loss.to_value(),
+            "ease-time" => settings.ease_time.to_value(),
+            "held" => self.held.load(Ordering::Relaxed).to_value(),
             "bad-lines" => self.bad_lines.total().to_value(),
             "sent" => self.sent.load(Ordering::Relaxed).to_value(),
             "send-errors" => self.send_errors.load(Ordering::Relaxed).to_value(),
@@ -627,6 +685,7 @@ impl BaseSinkImpl for OscSink {
 
         self.sent.store(0, Ordering::Relaxed);
         self.send_errors.store(0, Ordering::Relaxed);
+        self.held.store(0, Ordering::Relaxed);
         gst::info!(
             CAT,
             imp = self,
@@ -654,6 +713,7 @@ impl BaseSinkImpl for OscSink {
             started_at: Instant::now(),
             failing: false,
             episode_errors: 0,
+            hold: LossHold::new(settings.on_loss, settings.ease_time),
         });
         Ok(())
     }
@@ -681,7 +741,7 @@ impl BaseSinkImpl for OscSink {
             gst::element_imp_error!(self, gst::CoreError::Failed, ("Failed to map buffer"));
             gst::FlowError::Error
         })?;
-        let rec = match common::parse_state_buffer(map.as_slice()) {
+        let mut rec = match common::parse_state_buffer(map.as_slice()) {
             Ok(r) => r,
             Err(why) => {
                 let summary = common::summarize_buffer(map.as_slice());
@@ -727,6 +787,14 @@ impl BaseSinkImpl for OscSink {
                 gst::element_imp_error!(self, gst::CoreError::Failed, ("Not started"));
                 return Err(gst::FlowError::Error);
             };
+            let now_s = match pts_ns {
+                Some(ns) => ns as f64 / 1e9,
+                None => st.started_at.elapsed().as_secs_f64(),
+            };
+            st.hold.apply(&mut rec, now_s);
+            if st.hold.holding() {
+                self.held.fetch_add(1, Ordering::Relaxed);
+            }
             (self.send_frame(st, &rec, pts_ns), st.dest)
         };
 

@@ -26,6 +26,14 @@
 //! quoting the start of its text; with `skip-bad-lines=true` (a live feed) it is skipped and
 //! counted in `bad-lines`, with a warning at most once a second.
 //!
+//! While tracking is lost (states with `tracking = false`), `on-loss` says what is sent
+//! instead of the lost frames' weights and pose: `ease` (default) holds the pose and eases
+//! the weights to neutral over `ease-time` seconds, then eases back to the live state on
+//! recovery (over as long as the loss lasted, at most `ease-time`); `hold` repeats the last
+//! state sent; `pass` sends the lost states as they are. `held` counts the frames sent in
+//! place of lost ones.
+//! See [`hold`].
+//!
 //! ```text
 //! gst-launch-1.0 filesrc location=take.jsonl ! … ! oscsink host=192.168.1.20 port=39539
 //! ```
@@ -35,6 +43,7 @@
 use gst::glib;
 use gst::prelude::*;
 
+pub(crate) mod hold;
 mod imp;
 pub(crate) mod packet;
 pub(crate) mod raw;
@@ -61,6 +70,35 @@ pub enum Protocol {
     Raw = 1,
 }
 
+/// What oscsink sends while tracking is lost (see [`hold`]).
+#[derive(Debug, Default, Eq, PartialEq, Ord, PartialOrd, Hash, Clone, Copy, glib::Enum)]
+#[repr(u32)]
+#[enum_type(name = "GstFerncapOscOnLoss")]
+pub enum OnLoss {
+    /// Hold the pose, ease the weights to neutral over `ease-time`, ease back on recovery.
+    #[default]
+    #[enum_value(
+        name = "Ease: hold the last head pose, ease the blend weights to neutral (0) over \
+                ease-time, and ease back to the live state on recovery",
+        nick = "ease"
+    )]
+    Ease = 0,
+    /// Repeat the last weights and pose sent until tracking is back.
+    #[enum_value(
+        name = "Hold: repeat the last blend weights and head pose sent until tracking is back, \
+                then send the live state at once",
+        nick = "hold"
+    )]
+    Hold = 1,
+    /// Send every state as it is.
+    #[enum_value(
+        name = "Pass: send the lost states' weights and pose as they are (the receiver reads \
+                the tracking flag itself)",
+        nick = "pass"
+    )]
+    Pass = 2,
+}
+
 glib::wrapper! {
     /// The `oscsink` element.
     pub struct OscSink(ObjectSubclass<imp::OscSink>)
@@ -70,6 +108,7 @@ glib::wrapper! {
 /// Registers `oscsink` with the plugin.
 pub fn register(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     Protocol::static_type().mark_as_plugin_api(gst::PluginAPIFlags::empty());
+    OnLoss::static_type().mark_as_plugin_api(gst::PluginAPIFlags::empty());
     gst::Element::register(
         Some(plugin),
         "oscsink",
