@@ -63,6 +63,14 @@ pub enum Fusion {
     Median,
 }
 
+/// Expression seeds le and transform seeds lT per frame. The paper's are 10 each; ferncap
+/// runs every regression twice ([`TrackSettings::passes`] = 2), so 5 + 5 costs the same
+/// cascade evaluations and reads closer to the truth (the fused mean of unconverged
+/// regressions is biased; see the README's weight measurements).
+pub const DEFAULT_SEEDS: usize = 5;
+/// Cascade passes per regression by default.
+pub const DEFAULT_PASSES: usize = 2;
+
 /// Default [`TrackSettings::appearance_lost`].
 pub const APPEARANCE_LOST: f32 = 0.5;
 /// Default [`TrackSettings::appearance_good`].
@@ -72,7 +80,7 @@ pub const APPEARANCE_GOOD: f32 = 0.8;
 /// 1280×720 view).
 pub const FROZEN_STRIDE: usize = 61;
 
-/// Online tracking settings; the paper's le = lT = 10.
+/// Online tracking settings (the paper's: le = lT = 10, one pass).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrackSettings {
     pub le: usize,
@@ -120,8 +128,8 @@ pub struct TrackSettings {
 impl Default for TrackSettings {
     fn default() -> Self {
         TrackSettings {
-            le: 10,
-            lt: 10,
+            le: DEFAULT_SEEDS,
+            lt: DEFAULT_SEEDS,
             spread_scale_mm: 3.0,
             min_confidence: 0.15,
             appearance_lost: APPEARANCE_LOST,
@@ -133,7 +141,7 @@ impl Default for TrackSettings {
             undistorted_input: false,
             clamp_weights: true,
             fusion: Fusion::Mean,
-            passes: 1,
+            passes: DEFAULT_PASSES,
             refine: 0,
         }
     }

@@ -773,7 +773,11 @@ fn on_loss_hold_repeats_the_last_tracked_state_and_pass_sends_it_as_is() {
             assert_eq!(f.0, t);
             assert_eq!(f.1, if t { 0.8 } else { 0.05 });
             let (sw, sd) = sent_weight_and_yaw(f);
-            let (ew, ed) = if mode == "hold" && !t { (0.4, 10.0) } else { (w, d) };
+            let (ew, ed) = if mode == "hold" && !t {
+                (0.4, 10.0)
+            } else {
+                (w, d)
+            };
             assert_eq!(sw, ew, "{mode}: {f:?}");
             assert!((sd - ed).abs() < 1e-3, "{mode}: yaw {sd} for {ed}");
             assert_eq!(f.3[4], ew, "{mode}: translation");

@@ -42,11 +42,11 @@ pub struct ExperimentArgs {
 /// `ferncap experiment loss`: the loss-of-tracking detector (see `ferncap_core::loss`).
 fn run_loss(a: &ExperimentArgs) -> CliResult {
     use std::sync::Arc;
-    // `--model` and `--performance` are the robustness suite's flags (one set of names).
+    // --model and --performance are shared with `robustness` (its flags).
     let path = match a.robustness.model.as_slice() {
-        [one] => one,
+        [p] => p,
         [] => return Err("experiment loss needs --model MODEL (from ferncap train)".into()),
-        _ => return Err("experiment loss measures one model: give --model once".into()),
+        _ => return Err("experiment loss measures one model: give one --model".into()),
     };
     let model = Arc::new(ferncap_core::regress::model_file::load(path)?);
     let rig_spec = if a.rig == "default" && model.rig_source != "default" {

@@ -175,7 +175,10 @@ impl LossHold {
             (self.rotation, self.translation) = if s >= 1.0 {
                 (live_q, live_t)
             } else {
-                (from_q.slerp(live_q, s), self.from_translation.lerp(live_t, s))
+                (
+                    from_q.slerp(live_q, s),
+                    self.from_translation.lerp(live_t, s),
+                )
             };
             if s >= 1.0 {
                 // Send the live values bit for bit.
@@ -217,7 +220,11 @@ mod tests {
     fn hold_repeats_the_last_sent_state_and_resumes_at_once() {
         let mut h = LossHold::new(OnLoss::Hold, 1.0);
         let good = run(&mut h, 0.4, 10.0, true, 0.0);
-        assert_eq!(good, rec(0.4, 10.0, true), "a tracked state is sent as it is");
+        assert_eq!(
+            good,
+            rec(0.4, 10.0, true),
+            "a tracked state is sent as it is"
+        );
         for t in [0.1, 5.0] {
             let held = run(&mut h, 0.9, -20.0, false, t);
             assert!(!held.tracking && h.holding());
