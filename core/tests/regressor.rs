@@ -16,7 +16,7 @@ use ferncap_core::regress::{Model, TrainSettings, model_file};
 use ferncap_core::render::{Lighting, RenderSettings};
 use ferncap_core::rig::Rig;
 use ferncap_core::state::FaceState;
-use ferncap_core::track::TrackSettings;
+use ferncap_core::track::{TrackSettings, Tracker};
 
 fn rig() -> &'static Rig {
     static RIG: OnceLock<Rig> = OnceLock::new();
@@ -74,7 +74,8 @@ fn training_reduces_the_error_every_stage_and_counts_match() {
     assert!(e.last().unwrap() < &(0.5 * e[0]));
     // M = (me + 6 mr + 6 mt) · N with the paper's me = 20, mr = mt = 2
     assert_eq!(m.report.samples, (20 + 12 + 12) * m.report.pairs);
-    assert_eq!(m.report.pairs, rig().blendshape_count() + 1 + 24);
+    // every blendshape at 1 and at 0.5 (the default steps `*:2`), the neutral, 24 viewpoints
+    assert_eq!(m.report.pairs, 2 * rig().blendshape_count() + 1 + 24);
 }
 
 #[test]
@@ -252,4 +253,182 @@ fn regressor_beats_the_rest_pose_on_a_test_performance() {
     );
     assert_eq!(r.lost_frames, 0);
     assert_eq!(r.per_frame.len(), 150);
+}
+
+/// Renders `frames` frames of performance `seed=S` through the model's cameras, stacked.
+fn performance_frames(seed: u64, frames: usize) -> Vec<Vec<u8>> {
+    let m = model();
+    let rig = rig();
+    let mut spec = PerformanceSpec::parse(&format!("seed={seed}")).unwrap();
+    spec.frames = frames;
+    let perf = Performance::generate(
+        &spec,
+        &rig.blendshape_names(),
+        &small_design(),
+        m.cameras.depth_axis(),
+    );
+    let (w, h) = m.cameras.view_size();
+    let len = (w * h) as usize * m.cameras.len();
+    let mut r = ferncap_core::render::Renderer::new();
+    let light = Lighting::load("studio").unwrap();
+    (0..frames)
+        .map(|i| {
+            let s = perf.state(i);
+            let mut out = vec![0u8; len];
+            r.render(
+                rig,
+                &rig.deformed(&s.weights),
+                &s.pose(),
+                &m.cameras,
+                &light,
+                &RenderSettings::default(),
+                1000 + i as u64,
+                &mut out,
+            );
+            out
+        })
+        .collect()
+}
+
+/// Tracks `frames` and returns each frame's (tracking, frozen, confidence, appearance).
+fn track_all(t: &mut Tracker, frames: &[Vec<u8>]) -> Vec<(bool, bool, f32, f32)> {
+    frames
+        .iter()
+        .map(|f| {
+            let r = t.track_frame(f).unwrap();
+            (r.tracking, r.frozen, r.confidence, r.appearance)
+        })
+        .collect()
+}
+
+#[test]
+fn no_face_loses_tracking_at_once_and_a_face_brings_it_back() {
+    let m = model();
+    let faces = performance_frames(3, 30);
+    let len = faces[0].len();
+    let settings = TrackSettings::default();
+    let mut t = Tracker::new(m.clone(), settings).unwrap();
+    let tracked = track_all(&mut t, &faces[..10]);
+    println!("faces: {tracked:?}");
+    assert!(
+        tracked.iter().all(|r| r.0),
+        "a face is tracked: {tracked:?}"
+    );
+
+    // black, white, then noise that changes every frame (never frozen)
+    let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+    let mut noise = || -> Vec<u8> {
+        (0..len)
+            .map(|_| {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                (rng >> 56) as u8
+            })
+            .collect()
+    };
+    let runs: [(&str, Vec<Vec<u8>>); 3] = [
+        ("black", vec![vec![0u8; len]; 6]),
+        ("white", vec![vec![255u8; len]; 6]),
+        ("noise", (0..6).map(|_| noise()).collect()),
+    ];
+    for (name, frames) in runs {
+        let lost = track_all(&mut t, &frames);
+        println!("{name}: {lost:?}");
+        // lost on the first frame, on appearance alone (nothing is frozen yet)...
+        assert!(!lost[0].0 && !lost[0].1, "{name}: {lost:?}");
+        assert!(lost[0].3 < settings.appearance_lost, "{name}: {lost:?}");
+        // ... and on every frame after it
+        assert!(lost.iter().all(|r| !r.0), "{name}: {lost:?}");
+        // the face again: back after `recover_frames` good frames, and it stays
+        let back = track_all(&mut t, &faces[10..20]);
+        println!("{name} → face: {back:?}");
+        let first = back.iter().position(|r| r.0).expect("tracking comes back");
+        assert_eq!(
+            first + 1,
+            settings.recover_frames,
+            "back on the recover_frames-th face frame: {back:?}"
+        );
+        assert!(back[first..].iter().all(|r| r.0), "{name}: {back:?}");
+    }
+    // a repeated black frame is also frozen after `frozen_frames` repeats
+    let black = track_all(&mut t, &vec![vec![0u8; len]; 5]);
+    assert!(black[settings.frozen_frames].1, "{black:?}");
+}
+
+#[test]
+fn a_frozen_view_loses_tracking_and_recovers_when_it_moves_again() {
+    let m = model();
+    let faces = performance_frames(4, 30);
+    let view = faces[0].len() / m.cameras.len();
+    let settings = TrackSettings::default();
+    let mut t = Tracker::new(m.clone(), settings).unwrap();
+    assert!(track_all(&mut t, &faces[..5]).iter().all(|r| r.0));
+    // the last camera stalls on frame 5's image (multicamsync repeats it) while the first
+    // camera goes on
+    let stalled: Vec<Vec<u8>> = faces[5..15]
+        .iter()
+        .map(|f| [&f[..view], &faces[5][view..]].concat())
+        .collect();
+    let r = track_all(&mut t, &stalled);
+    println!("stalled: {r:?}");
+    let k = settings.frozen_frames;
+    assert!(
+        r[0].0 && r[..k].iter().all(|r| !r.1),
+        "not frozen yet: {r:?}"
+    );
+    assert!(r[k..].iter().all(|r| !r.0 && r.1 && r.2 == 0.0), "{r:?}");
+    let back = track_all(&mut t, &faces[15..25]);
+    println!("live again: {back:?}");
+    assert!(back.iter().all(|r| !r.1));
+    assert_eq!(
+        back.iter().position(|r| r.0),
+        Some(settings.recover_frames - 1)
+    );
+    // frozen_frames 0: a stalled view is never frozen (synthetic input without noise)
+    let mut never = Tracker::new(
+        m.clone(),
+        TrackSettings {
+            frozen_frames: 0,
+            ..settings
+        },
+    )
+    .unwrap();
+    let r = track_all(&mut never, &stalled);
+    assert!(r.iter().all(|r| !r.1), "{r:?}");
+}
+
+#[test]
+fn bad_loss_settings_are_refused() {
+    let m = model();
+    for (s, needle) in [
+        (
+            TrackSettings {
+                appearance_lost: 0.9,
+                appearance_good: 0.5,
+                ..TrackSettings::default()
+            },
+            "appearance",
+        ),
+        (
+            TrackSettings {
+                appearance_good: f32::NAN,
+                ..TrackSettings::default()
+            },
+            "appearance",
+        ),
+        (
+            TrackSettings {
+                frozen_tolerance_dn: -1.0,
+                ..TrackSettings::default()
+            },
+            "frozen",
+        ),
+    ] {
+        let e = Tracker::new(m.clone(), s)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(e.contains(needle), "{e}");
+    }
 }
