@@ -199,11 +199,31 @@ pub struct Tracker {
     check_pos: Vec<f32>,
     check_g: Vec<f32>,
     frozen: FrozenViews,
-    /// Lost since the last reported tracking frame: the next good frames are counted before
-    /// `tracking` comes back.
+    recovery: Recovery,
+}
+
+/// Recovery hysteresis: after a loss, `tracking` comes back only after a run of good frames.
+#[derive(Clone, Copy, Debug, Default)]
+struct Recovery {
+    /// Lost since the last reported tracking frame.
     recovering: bool,
     /// Consecutive good frames so far.
     good_run: usize,
+}
+
+impl Recovery {
+    /// Whether a frame that is `good` (or not) is reported with `tracking = true`: a good
+    /// frame is, unless it follows a loss and is not yet the `needed`-th good frame in a row.
+    fn update(&mut self, good: bool, needed: usize) -> bool {
+        self.good_run = if good { self.good_run + 1 } else { 0 };
+        let tracking = good && (!self.recovering || self.good_run >= needed);
+        if tracking {
+            self.recovering = false;
+        } else if !good {
+            self.recovering = true;
+        }
+        tracking
+    }
 }
 
 /// Frozen-view detection: a strided sample of every view of the previous frame, and how
@@ -425,8 +445,7 @@ impl Tracker {
                 let (w, h) = model.cameras.view_size();
                 FrozenViews::new(w as usize * h as usize, model.views())
             },
-            recovering: false,
-            good_run: 0,
+            recovery: Recovery::default(),
             model,
         })
     }
@@ -454,8 +473,7 @@ impl Tracker {
     /// tracker's first (from neutral at identity, no frozen-view or recovery history).
     pub fn reset(&mut self) {
         self.has_prev = false;
-        self.recovering = false;
-        self.good_run = 0;
+        self.recovery = Recovery::default();
         self.frozen.reset();
     }
 
@@ -685,14 +703,7 @@ impl Tracker {
         self.result.state.set_from_flat(&self.mean);
         let confidence = confidence(&self.settings, spread, appearance, frozen);
         let good = confidence >= self.settings.min_confidence && self.in_range(&self.result.state);
-        // Hysteresis: after a loss, `recover_frames` good frames in a row.
-        self.good_run = if good { self.good_run + 1 } else { 0 };
-        let tracking = good && (!self.recovering || self.good_run >= self.settings.recover_frames);
-        if tracking {
-            self.recovering = false;
-        } else if !good {
-            self.recovering = true;
-        }
+        let tracking = self.recovery.update(good, self.settings.recover_frames);
         self.result.confidence = confidence;
         self.result.tracking = tracking;
         self.result.spread_mm = spread;
@@ -714,5 +725,111 @@ impl Tracker {
         s.weights.iter().all(|w| (-0.5..=1.5).contains(w))
             && angle <= f * sh.rotation_deg.max(0.5) * 3f32.sqrt()
             && s.translation.length() <= f * max_t.max(1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn confidence_is_the_least_of_agreement_appearance_and_freshness() {
+        let s = TrackSettings::default();
+        let (lost, good) = (s.appearance_lost, s.appearance_good);
+        // a perfect face: agreement 1, appearance 1
+        assert_eq!(confidence(&s, 0.0, 0.99, false), 1.0);
+        // frozen: 0 whatever else
+        assert_eq!(confidence(&s, 0.0, 0.99, true), 0.0);
+        // the appearance ramp: 0 at or below `lost`, 1 at or above `good`, linear between
+        assert_eq!(confidence(&s, 0.0, lost, false), 0.0);
+        assert_eq!(confidence(&s, 0.0, -0.3, false), 0.0);
+        assert_eq!(confidence(&s, 0.0, good, false), 1.0);
+        let mid = confidence(&s, 0.0, 0.5 * (lost + good), false);
+        assert!((mid - 0.5).abs() < 1e-6, "{mid}");
+        // the agreement term: exp(−spread / scale) when it is the lower
+        let c = confidence(&s, s.spread_scale_mm, 0.99, false);
+        assert!((c - (-1f32).exp()).abs() < 1e-6, "{c}");
+        // … and the appearance term when that is
+        let c = confidence(&s, 1.0, lost + 0.03, false);
+        assert!((c - 0.03 / (good - lost)).abs() < 1e-5, "{c}");
+        // tracking needs NCC ≥ lost + min_confidence × (good − lost)
+        let edge = lost + s.min_confidence * (good - lost);
+        assert!(confidence(&s, 0.0, edge + 1e-4, false) >= s.min_confidence);
+        assert!(confidence(&s, 0.0, edge - 1e-4, false) < s.min_confidence);
+        // a diverged regression is not a number, not a confident 0 or 1
+        assert!(confidence(&s, f32::NAN, 0.99, false).is_nan());
+        assert!(confidence(&s, 0.0, f32::NAN, false).is_nan());
+        // lost = good: a step at `good`
+        let step = TrackSettings {
+            appearance_lost: 0.7,
+            appearance_good: 0.7,
+            ..s
+        };
+        assert_eq!(confidence(&step, 0.0, 0.7, false), 1.0);
+        assert_eq!(confidence(&step, 0.0, 0.69, false), 0.0);
+    }
+
+    #[test]
+    fn tracking_comes_back_after_a_run_of_good_frames() {
+        let mut r = Recovery::default();
+        // a fresh tracker reports its first good frame at once
+        assert!(r.update(true, 3));
+        assert!(r.update(true, 3));
+        // lost on the first bad frame
+        assert!(!r.update(false, 3));
+        assert!(!r.update(false, 3));
+        // two good frames are not enough, and a bad one starts the count again
+        assert!(!r.update(true, 3));
+        assert!(!r.update(true, 3));
+        assert!(!r.update(false, 3));
+        assert!(!r.update(true, 3));
+        assert!(!r.update(true, 3));
+        // the third good frame in a row is reported, and every good one after it
+        assert!(r.update(true, 3));
+        assert!(r.update(true, 3));
+        // recover_frames 0 or 1: at once
+        for needed in [0, 1] {
+            let mut r = Recovery::default();
+            assert!(!r.update(false, needed));
+            assert!(r.update(true, needed));
+        }
+    }
+
+    #[test]
+    fn a_view_that_repeats_its_pixels_is_counted_per_view() {
+        let (w, h) = (64usize, 48usize);
+        let px = w * h;
+        let mut f = FrozenViews::new(px, 2);
+        let noisy = |seed: u32| -> Vec<u8> {
+            (0..px as u32)
+                .map(|i| {
+                    // a 32-bit integer hash of (pixel, seed)
+                    let mut x = i.wrapping_mul(2_654_435_761) ^ seed.wrapping_mul(0x9E37_79B9);
+                    x ^= x >> 15;
+                    x = x.wrapping_mul(0x2C1B_3C6D);
+                    x ^= x >> 12;
+                    (x >> 24) as u8
+                })
+                .collect()
+        };
+        let stack = |a: &[u8], b: &[u8]| [a, b].concat();
+        let still = noisy(7);
+        // the first frame has nothing to compare with
+        assert_eq!(f.update(&stack(&still, &noisy(0)), px, 0.1), 0);
+        // view 0 repeats, view 1 changes: 1, 2, 3 repeats
+        for k in 1..=3 {
+            assert_eq!(f.update(&stack(&still, &noisy(k)), px, 0.1), k as usize);
+            assert_eq!(f.repeats, vec![k as usize, 0]);
+        }
+        // a change of one DN on every pixel is within a 1 DN tolerance, not within 0.1
+        let plus_one: Vec<u8> = still.iter().map(|v| v.saturating_add(1)).collect();
+        assert_eq!(f.update(&stack(&plus_one, &noisy(9)), px, 1.0), 4);
+        assert_eq!(f.update(&stack(&still, &noisy(10)), px, 0.1), 0);
+        // a reset forgets the previous frame
+        f.update(&stack(&still, &noisy(11)), px, 0.1);
+        f.reset();
+        assert_eq!(f.update(&stack(&still, &noisy(11)), px, 0.1), 0);
+        assert_eq!(f.update(&stack(&still, &noisy(11)), px, 0.1), 1);
+        assert_eq!(f.repeats, vec![1, 1]);
     }
 }

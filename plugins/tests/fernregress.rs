@@ -207,8 +207,8 @@ fn defaults_and_descriptions() {
     init();
     let el = gst::ElementFactory::make("fernregress").build().unwrap();
     assert_eq!(el.property::<Option<String>>("model"), None);
-    assert_eq!(el.property::<u32>("expression-seeds"), 10);
-    assert_eq!(el.property::<u32>("transform-seeds"), 10);
+    assert_eq!(el.property::<u32>("expression-seeds"), 5);
+    assert_eq!(el.property::<u32>("transform-seeds"), 5);
     assert!((el.property::<f32>("min-confidence") - 0.15).abs() < 1e-6);
     assert_eq!(el.property::<u64>("processing-latency"), 5_000_000);
     assert_eq!(el.property::<u32>("queue-size"), 2);
@@ -834,4 +834,64 @@ fn states_carry_the_frames_timecode_meta_else_the_clock_timecode() {
         "{:?}",
         errors(&bus)
     );
+}
+
+/// The neutral face, rendered with a different sensor-noise seed each frame (as a live camera
+/// gives it: never the same pixels twice).
+fn still_face() -> &'static [(Vec<u8>, FaceState)] {
+    static FRAMES: OnceLock<Vec<(Vec<u8>, FaceState)>> = OnceLock::new();
+    FRAMES.get_or_init(|| (0..6).map(|k| render(&[], 100 + k)).collect())
+}
+
+#[test]
+fn frames_without_a_face_lose_tracking_and_a_face_brings_it_back() {
+    let (mut h, bus) = negotiated(&[]);
+    let len = still_face()[0].0.len();
+    let truth = FaceState::neutral(rig().blendshape_count());
+    let mut rng = 0x2545_F491_4F6C_DD1Du64;
+    let mut noise = || -> Vec<u8> {
+        (0..len)
+            .map(|_| {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                (rng >> 56) as u8
+            })
+            .collect()
+    };
+    let mut feed: Vec<(&str, Vec<u8>)> = vec![];
+    feed.extend(still_face()[..3].iter().map(|f| ("face", f.0.clone())));
+    feed.extend((0..5).map(|_| ("black", vec![0u8; len])));
+    feed.extend((0..5).map(|_| ("noise", noise())));
+    feed.extend(still_face().iter().map(|f| ("face again", f.0.clone())));
+    let mut got = vec![];
+    for (i, (what, pixels)) in feed.into_iter().enumerate() {
+        h.push(frame_buffer(&(pixels, truth.clone()), i as u64))
+            .unwrap();
+        let (_, rec) = pull_record(&mut h);
+        println!(
+            "{i} {what}: tracking {} confidence {:.3}",
+            rec.tracking, rec.confidence
+        );
+        got.push((what, rec.tracking, rec.confidence));
+    }
+    assert!(got[..3].iter().all(|g| g.1), "a face is tracked: {got:?}");
+    // black and noise: lost within a few frames (the first, here) and never back
+    let no_face = &got[3..13];
+    let first_lost = no_face.iter().position(|g| !g.1).expect("tracking is lost");
+    assert!(
+        first_lost <= 2,
+        "lost only at no-face frame {first_lost}: {got:?}"
+    );
+    assert!(
+        no_face[first_lost..].iter().all(|g| !g.1 && g.2 < 0.15),
+        "{got:?}"
+    );
+    // the face again: back by itself within a few frames (3 good frames in a row), and it
+    // stays
+    let again = &got[13..];
+    let back = again.iter().position(|g| g.1).expect("tracking comes back");
+    assert!(back <= 3, "back only at face frame {back}: {got:?}");
+    assert!(again[back..].iter().all(|g| g.1), "{got:?}");
+    assert!(errors(&bus).is_empty());
 }

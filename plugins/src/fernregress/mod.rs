@@ -37,6 +37,12 @@
 //! in the helmet than the model was trained for, and `ferncap align` should be run again. The
 //! episode ends when the pose is back below 75 % or tracking is lost.
 //!
+//! Loss of tracking ([`ferncap_core::track`]): a frame without a usable face (a covered or
+//! dark camera, another rig's frames, a view that repeats its pixels because its camera
+//! stalled) is reported with `tracking=false` and a confidence near 0, on the first such frame
+//! (a frozen view after 3 repeats); tracking restarts by itself and `tracking=true` comes back
+//! after 3 good frames in a row. oscsink's `on-loss` says what is streamed meanwhile.
+//!
 //! LATENCY queries answer upstream's latency plus `processing-latency`, the per-frame budget.
 //! The `reset` action signal makes the next frame start again from neutral at identity.
 //!
