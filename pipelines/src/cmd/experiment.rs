@@ -13,8 +13,9 @@ use super::{CliResult, args};
 
 #[derive(Args)]
 pub struct ExperimentArgs {
-    /// mono-vs-stereo (Fig. 5), baselines (Fig. 8), features (multi-view vs stacked) or
-    /// robustness (a model on perturbed renders).
+    /// mono-vs-stereo (Fig. 5), baselines (Fig. 8), features (multi-view vs stacked),
+    /// robustness (a model on perturbed renders) or loss (the loss-of-tracking detector:
+    /// false-positive rate and ROC area over face and no-face frames).
     name: String,
     #[command(flatten)]
     robustness: super::robustness::RobustnessArgs,
