@@ -13,8 +13,9 @@ use super::{CliResult, args};
 
 #[derive(Args)]
 pub struct ExperimentArgs {
-    /// mono-vs-stereo (Fig. 5), baselines (Fig. 8), features (multi-view vs stacked) or
-    /// robustness (a model on perturbed renders).
+    /// mono-vs-stereo (Fig. 5), baselines (Fig. 8), features (multi-view vs stacked),
+    /// robustness (a model on perturbed renders) or loss (the loss-of-tracking detector:
+    /// false-positive rate and ROC area over face and no-face frames).
     name: String,
     #[command(flatten)]
     robustness: super::robustness::RobustnessArgs,
@@ -85,19 +86,39 @@ fn run_loss(a: &ExperimentArgs) -> CliResult {
         100.0 * r.true_positive_rate
     );
     println!(
-        "{:<10} {:>7} {:>11} {:>11} {:>9}",
-        "frames", "count", "confidence", "appearance", "tracking"
+        "{:<10} {:>6} {:>10} {:>40} {:>9} {:>7} {:>9}",
+        "frames",
+        "count",
+        "confidence",
+        "appearance NCC: min  1 %  median  99 %  max",
+        "tracking",
+        "lost at",
+        "recovered"
     );
+    let frame_no = |v: Option<usize>| v.map_or("-".to_string(), |v| v.to_string());
     for c in std::iter::once(&r.positives).chain(&r.negatives) {
+        let q = c.appearance_quantiles;
         println!(
-            "{:<10} {:>7} {:>11.3} {:>11.3} {:>8.1}%",
+            "{:<10} {:>6} {:>10.3} {:>10.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>8.1}% {:>7} {:>9}",
             c.class,
             c.frames,
             c.mean_confidence,
-            c.mean_appearance,
-            100.0 * c.tracking_rate
+            q[0],
+            q[1],
+            q[2],
+            q[3],
+            q[4],
+            100.0 * c.tracking_rate,
+            frame_no(c.lost_at),
+            frame_no(c.recovered_after)
         );
     }
+    println!(
+        "lost at: the first frame of the {}-frame run reported lost (0-based; the first {} are not \
+         scored); recovered: face frames after the run until tracking",
+        ferncap_core::loss::NEGATIVE_FRAMES,
+        ferncap_core::loss::SETTLE_FRAMES
+    );
     println!("wrote {}", dir.join("summary.json").display());
     Ok(())
 }
