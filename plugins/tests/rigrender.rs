@@ -337,7 +337,7 @@ fn varied_design_renders_what_ferncap_train_renders() {
         );
         changed += (r.data(i) != plain.data(i)) as usize;
     }
-    // every pair's exposure, albedo, noise and calibration are drawn anew
+    // every pair's exposure, albedo and noise are drawn anew
     assert_eq!(changed, set.images.len(), "only {changed} pairs vary");
 }
 

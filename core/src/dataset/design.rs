@@ -108,8 +108,8 @@ pub struct Design {
     /// probes in the shared assets when present, else the built-in presets.
     pub light_pool: Vec<String>,
     /// Per-pair appearance variation strength in [0, 1] ([`super::variation`]): every
-    /// training pair rendered with its own skin, camera response, optics, compression,
-    /// occluder and calibration error around the render settings. 0: every pair with the
+    /// training pair rendered with its own skin, camera response, optics, compression and
+    /// occluder around the render settings. 0: every pair with the
     /// same settings (the paper's set).
     #[serde(default)]
     pub variation: f32,
@@ -167,18 +167,10 @@ impl Design {
         Ok(())
     }
 
-    /// Training pair `i`'s render settings and true cameras ([`super::variation`] at this
-    /// design's strength; `None`: the nominal `cams`).
-    pub fn pair_appearance(
-        &self,
-        base: &RenderSettings,
-        cams: &CameraRig,
-        i: usize,
-    ) -> (RenderSettings, Option<CameraRig>) {
-        (
-            super::variation::pair_settings(base, self.variation, self.seed, i),
-            super::variation::pair_cameras(cams, self.variation, self.seed, i),
-        )
+    /// Training pair `i`'s render settings: `base` varied at this design's strength
+    /// ([`super::variation`]).
+    pub fn pair_settings(&self, base: &RenderSettings, i: usize) -> RenderSettings {
+        super::variation::pair_settings(base, self.variation, self.seed, i)
     }
 
     /// The expressions E (neutral first).
@@ -397,7 +389,7 @@ pub fn render_training_set(
         cams,
         &pairs,
         &lightings,
-        |i| design.pair_appearance(settings, cams, i),
+        |i| design.pair_settings(settings, i),
         level,
         |i| design.seed.wrapping_mul(7919).wrapping_add(i as u64 * 31),
         progress,
@@ -433,7 +425,7 @@ pub fn render_validation_set(
         cams,
         &pairs,
         &lightings[..1],
-        |_| (*settings, None),
+        |_| *settings,
         level,
         |i| validation_seed(design.seed, i),
         &|_, _| {},
@@ -455,15 +447,14 @@ pub fn validation_seed(design_seed: u64, i: usize) -> u64 {
 }
 
 /// Renders `(state, lighting index)` pairs in parallel into views at `level`; `seed(i)` is
-/// frame i's sensor-noise seed, `appearance(i)` its render settings and true cameras
-/// (`None`: `cams`).
+/// frame i's sensor-noise seed, `appearance(i)` its render settings.
 #[allow(clippy::too_many_arguments)]
 fn render_views(
     rig: &Rig,
     cams: &CameraRig,
     pairs: &[(FaceState, usize)],
     lightings: &[Lighting],
-    appearance: impl Fn(usize) -> (RenderSettings, Option<CameraRig>) + Sync,
+    appearance: impl Fn(usize) -> RenderSettings + Sync,
     level: u32,
     seed: impl Fn(usize) -> u64 + Sync,
     progress: &(dyn Fn(usize, usize) + Sync),
@@ -485,12 +476,12 @@ fn render_views(
             },
             |(renderer, mesh, frame, scratch), (i, (state, li))| {
                 rig.deform(&state.weights, mesh);
-                let (settings, true_cams) = appearance(i);
+                let settings = appearance(i);
                 renderer.render(
                     rig,
                     mesh,
                     &state.pose(),
-                    true_cams.as_ref().unwrap_or(cams),
+                    cams,
                     &lightings[*li],
                     &settings,
                     seed(i),

@@ -1,11 +1,11 @@
 //! Per-pair appearance variation of a training set: every training pair rendered with its own
-//! skin, camera response, optics, compression, occluder and calibration error, drawn at
-//! random around the design's render settings (domain randomisation).
+//! skin, camera response, optics, compression and occluder, drawn at random around the
+//! design's render settings (domain randomisation).
 //!
 //! The paper trains on one clean renderer and relies on the illumination axis alone to cover
 //! the stage (§5). Real cameras add what that renderer never makes (specular skin, another
-//! response curve, blur, compression, makeup, a hand in front of the face, a calibration a
-//! little off; [`crate::robustness`] measures each). Drawing those per pair teaches the ferns
+//! response curve, blur, compression, makeup, a hand in front of the face;
+//! [`crate::robustness`] measures each). Drawing those per pair teaches the ferns
 //! features that survive them; the truth of each pair is unchanged, so nothing else of
 //! training changes.
 //!
@@ -26,15 +26,15 @@
 //! | read noise | U(1, 3) × the base σ |
 //! | JPEG | with p = 0.3, quality U(40, 95) |
 //! | occluder | with p = 0.15, a hand, microphone or hair at scale U(0.7, 1.2) |
-//! | calibration | each camera turned by up to 0.5° about a random axis, focal × (1 ± 1 %) |
 //!
+//! Calibration error is not drawn. Turning each pair's cameras by up to 0.5° (and focal
+//! lengths by 1 %) was tried: on ict-actor-b, helmet-wide, `basic` at strength 1, it raised the
+//! clean `seed=1` error from 0.368 to 0.570 mm (depth error 0.092 → 0.168 mm), and a lit
+//! design trained with it still scored a 0.5° camera rotation at 2.1 × its clean error.
 //! A probability p is scaled to s·p, a range's distance from "no change" to s × it. Pairs
 //! draw from `seed` and their index alone, so the training renderer and rigrender's
 //! `design` stream (which ferntrain trains from) render the same frames.
 
-use glam::{Mat3, Vec3};
-
-use crate::camera::{CameraRig, Pose};
 use crate::render::{Albedo, MotionBlur, Occluder, OccluderKind, RenderSettings, Specular};
 use crate::rng::Rng;
 
@@ -132,38 +132,6 @@ pub fn pair_settings(base: &RenderSettings, strength: f32, seed: u64, i: usize) 
     out
 }
 
-/// The largest calibration rotation at full strength, degrees.
-pub const CALIBRATION_DEG: f32 = 0.5;
-/// The largest relative focal-length error at full strength.
-pub const CALIBRATION_FOCAL: f32 = 0.01;
-
-/// Pair `i`'s true cameras: `cams` with each camera turned by up to [`CALIBRATION_DEG`] ×
-/// `strength` about a random axis through its centre and its focal lengths scaled by up to
-/// ±[`CALIBRATION_FOCAL`] × `strength` (the pair's truth stays in the nominal rig, as a
-/// calibration error would leave it). `None` at strength 0.
-pub fn pair_cameras(cams: &CameraRig, strength: f32, seed: u64, i: usize) -> Option<CameraRig> {
-    let s = strength.clamp(0.0, MAX_STRENGTH);
-    if s <= 0.0 {
-        return None;
-    }
-    let mut r = rng(seed, i).fork(0xCA1B);
-    let mut out = cams.clone();
-    for c in &mut out.cameras {
-        let axis = Vec3::new(r.normal(), r.normal(), r.normal()).normalize_or(Vec3::Y);
-        let deg = r.symmetric(CALIBRATION_DEG) * s;
-        let focal = 1.0 + r.symmetric(CALIBRATION_FOCAL) * s;
-        // about the camera's own centre: E' = R E
-        let turn = Pose {
-            rotation: Mat3::from_axis_angle(axis, deg.to_radians()),
-            translation: Vec3::ZERO,
-        };
-        c.pose = turn.compose(&c.pose);
-        c.intrinsics.fx *= focal;
-        c.intrinsics.fy *= focal;
-    }
-    Some(out)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -213,22 +181,5 @@ mod tests {
             let st = (v.sensor.exposure / base.sensor.exposure).log2();
             (-0.5..=0.5).contains(&st)
         }));
-    }
-
-    #[test]
-    fn cameras_turn_by_at_most_the_calibration_error() {
-        let cams = CameraRig::load("helmet-wide", Vec3::new(0.0, 0.0, 0.0)).unwrap();
-        assert!(pair_cameras(&cams, 0.0, 1, 0).is_none());
-        for i in 0..50 {
-            let v = pair_cameras(&cams, 1.0, 1, i).unwrap();
-            for (a, b) in v.cameras.iter().zip(&cams.cameras) {
-                assert!((a.center() - b.center()).length() < 1e-3);
-                let axis = |c: &crate::camera::Camera| c.pose.rotation.transpose() * Vec3::Z;
-                let ang = axis(a).angle_between(axis(b)).to_degrees();
-                assert!(ang <= CALIBRATION_DEG + 1e-3, "{ang}");
-                let fs = a.intrinsics.fx / b.intrinsics.fx;
-                assert!((fs - 1.0).abs() <= CALIBRATION_FOCAL + 1e-6, "{fs}");
-            }
-        }
     }
 }

@@ -60,8 +60,8 @@ pub struct DesignArgs {
     #[arg(long, default_value = "")]
     pub render_options: String,
     /// Per-pair appearance variation, 0 to 1: each training pair rendered with its own
-    /// exposure, camera response, skin, blur, noise, JPEG, occluder and calibration error
-    /// around --render-options (0: none, the paper's set).
+    /// exposure, camera response, skin, blur, noise, JPEG and occluder around
+    /// --render-options (0: none, the paper's set).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
     pub variation: f32,
 }

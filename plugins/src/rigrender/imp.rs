@@ -264,11 +264,11 @@ impl Started {
         let stride = usize::try_from(self.info.stride()[0]).unwrap_or(w);
         let pose = state.pose();
         // A design's training pair k: its own appearance, as `render_training_set` draws it.
-        let (settings, true_cams) = match &scene.source {
+        let settings = match &scene.source {
             Source::Design { design, pairs, .. } if (i as usize) < pairs.len() => {
-                design.pair_appearance(&work.settings, &scene.cams, i as usize)
+                design.pair_settings(&work.settings, i as usize)
             }
-            _ => (work.settings, None),
+            _ => work.settings,
         };
         let target: &mut [u8] = if stride == w {
             &mut out[..tight]
@@ -280,7 +280,7 @@ impl Started {
             &scene.rig,
             &work.mesh,
             &pose,
-            true_cams.as_ref().unwrap_or(&scene.cams),
+            &scene.cams,
             lighting,
             &settings,
             noise,
@@ -439,7 +439,7 @@ impl ObjectImpl for RigRender {
                         "design: per-pair appearance variation strength, 0–1 (as ferncap train \
                          --variation): every training pair rendered with its own exposure, \
                          camera response, skin (albedo, specular, subsurface), blur, noise, \
-                         JPEG, occluder and calibration error, drawn from the seed; 0 renders \
+                         JPEG and occluder, drawn from the seed; 0 renders \
                          every pair with render-options alone",
                     )
                     .minimum(0.0)
