@@ -21,16 +21,17 @@ use rayon::prelude::*;
 
 use super::cascade::{appearance, normalize_quat};
 use super::hyperplane;
-use super::points::{SurfaceSampler, balanced_beta};
+use super::points::{StagePoints, SurfaceSampler, balanced_beta};
 use super::select::{
-    Candidate, Rows, best, best_multi, center, covariances, pair_inverses, pair_variances,
+    Candidate, PairInverses, Rows, best, best_multi, center, covariances, pair_inverses,
+    pair_variances,
 };
 use super::{
     Feature, FeatureKind, Model, Selection, ShakeRange, Split, Stage, TrainReport, TrainSettings,
 };
 use crate::camera::CameraRig;
 use crate::dataset::ShapeMetric;
-use crate::dataset::augment::{augment, distinct_expressions};
+use crate::dataset::augment::{Sample, augment, distinct_expressions};
 use crate::dataset::design::TrainingSet;
 use crate::rig::Rig;
 use crate::rng::Rng;
@@ -113,7 +114,7 @@ pub fn candidates(
 }
 
 /// A stage (no ferns yet) holding sampled points: SoA positions, `[j][axis][u]` deltas.
-fn stage_points(pts: &super::points::StagePoints, nb: usize) -> Stage {
+fn stage_points(pts: &StagePoints, nb: usize) -> Stage {
     let u_count = pts.pos0.len();
     Stage {
         points: u_count,
@@ -202,6 +203,12 @@ pub fn train(
 /// [`Error::Cancelled`] as soon as it answers `Break` (within one fern: a few milliseconds at
 /// the paper's settings). The answers change nothing else: a run that is never cancelled
 /// gives the same model as [`train`].
+///
+/// The steps: [`validate_set`]; the augmented samples and their flat states
+/// ([`Samples::new`]); per stage, its points, the appearance rows ([`stage_rows`]), the
+/// candidate pool ([`stage_pool`]), F ferns ([`train_fern`], each fitting its splits with
+/// [`fit_splits`]) and the state update ([`advance_states`]); last, the appearance check and
+/// the model ([`finish_model`]).
 pub fn train_cancellable(
     rig: &Rig,
     cams: &CameraRig,
@@ -210,16 +217,106 @@ pub fn train_cancellable(
     shake: ShakeRange,
     progress: &(dyn Fn(TrainProgress) -> ControlFlow<()> + Sync),
 ) -> Result<Model> {
-    let report_progress = |p: TrainProgress| match progress(p) {
+    let report_progress = |stage: usize, fern: usize| match progress(TrainProgress {
+        stage,
+        stages: settings.stages,
+        fern,
+        ferns: settings.ferns,
+    }) {
         ControlFlow::Continue(()) => Ok(()),
         ControlFlow::Break(()) => Err(Error::Cancelled),
     };
     let start = Instant::now();
+    validate_set(rig, cams, set, settings)?;
+    let nc = cams.len();
+    let nb = rig.blendshape_count();
+    let rng = Rng::new(settings.seed);
+    let mut samples = Samples::new(rig, set, settings);
+    let m = samples.len();
+    let sampler = SurfaceSampler::new(rig, cams);
+    let nbins = 1usize << settings.depth;
+    let omega = settings.shrinkage * m as f32 / nbins as f32;
+    let beta = {
+        let resid = residuals(&samples.target, &samples.cur, samples.dim);
+        balanced_beta(rig, &resid, samples.dim, settings.beta_balance)
+    };
+    let mut report = TrainReport {
+        pairs: set.len(),
+        samples: m,
+        stage_error_mm: vec![samples.error_mm(set)],
+        ..Default::default()
+    };
+
+    let mut stages = Vec::with_capacity(settings.stages);
+    for t in 0..settings.stages {
+        report_progress(t, 0)?;
+        let mut srng = rng.fork(t as u64);
+        let pts = sampler.sample(
+            cams,
+            settings.points,
+            (settings.points as f32 * settings.eye_fraction).round() as usize,
+            settings.min_foreshortening,
+            &mut srng,
+        )?;
+        let mut stage = stage_points(&pts, nb);
+        stage.features.reserve(settings.ferns * settings.depth);
+        stage.bins.reserve(settings.ferns * nbins * samples.dim);
+        let rows = stage_rows(&stage, cams, set, settings, &samples);
+        let pool = stage_pool(t, &pts, &rows, settings, nc)?;
+        report.pool_sizes.push(pool.cands.len());
+
+        // Residuals δŜ_m = Ŝ_m − S_m^{t−1}.
+        let mut resid = residuals(&samples.target, &samples.cur, samples.dim);
+        let fit = FernFit {
+            rows: &rows,
+            pool: &pool,
+            beta: &beta,
+            settings,
+            nc,
+            dim: samples.dim,
+            nbins,
+            omega,
+        };
+        let mut scratch = FernScratch::new(settings.depth, m);
+        for f in 0..settings.ferns {
+            train_fern(&fit, &mut scratch, &mut resid, &mut srng, &mut stage);
+            report_progress(t, f + 1)?;
+        }
+        advance_states(&mut samples.cur, &samples.target, &resid, samples.dim);
+        report.stage_error_mm.push(samples.error_mm(set));
+        stages.push(stage);
+    }
+    report_progress(settings.stages, 0)?;
+    finish_model(
+        rig,
+        cams,
+        set,
+        settings,
+        shake,
+        &rng,
+        &sampler,
+        Trained {
+            beta,
+            metric: samples.metric,
+            stages,
+            report,
+            start,
+        },
+    )
+}
+
+/// Checks the settings, the cameras and the training set against each other: the set's
+/// level, view size, weight and view counts.
+fn validate_set(
+    rig: &Rig,
+    cams: &CameraRig,
+    set: &TrainingSet,
+    settings: &TrainSettings,
+) -> Result<()> {
     settings.validate()?;
     cams.validate()?;
     let nc = cams.len();
     let nb = rig.blendshape_count();
-    let dim = FaceState::dim(nb);
     if nc > 8 {
         return Err(Error::invalid("cameras", "at most 8 cameras are supported"));
     }
@@ -259,286 +356,435 @@ pub fn train_cancellable(
             ));
         }
     }
+    Ok(())
+}
 
-    let rng = Rng::new(settings.seed);
-    let metric = ShapeMetric::new(rig, settings.metric_points, settings.seed ^ 0x3E7);
-    let samples = augment(&set.states, &metric, &settings.augmentation, settings.seed);
-    let m = samples.len();
-    let sampler = SurfaceSampler::new(rig, cams);
-    let depth = settings.depth;
-    let nbins = 1usize << depth;
-    let omega = settings.shrinkage * m as f32 / nbins as f32;
+/// The M augmented training samples (§4.1.3) and their flat states, `[m][dim]`.
+struct Samples {
+    metric: ShapeMetric,
+    samples: Vec<Sample>,
+    dim: usize,
+    /// Current states S_m, updated after every stage.
+    cur: Vec<f32>,
+    /// Target states Ŝ_m.
+    target: Vec<f32>,
+}
 
-    let mut cur = vec![0f32; m * dim];
-    let mut target = vec![0f32; m * dim];
-    for (i, s) in samples.iter().enumerate() {
-        s.init.to_flat(&mut cur[i * dim..(i + 1) * dim]);
-        set.states[s.pair].to_flat(&mut target[i * dim..(i + 1) * dim]);
-    }
-    let beta = {
-        let mut resid = target.clone();
-        for (r, c) in resid.chunks_exact_mut(dim).zip(cur.chunks_exact(dim)) {
-            align_target(r, c);
-            r.iter_mut().zip(c).for_each(|(a, b)| *a -= b);
+impl Samples {
+    fn new(rig: &Rig, set: &TrainingSet, settings: &TrainSettings) -> Self {
+        let dim = FaceState::dim(rig.blendshape_count());
+        let metric = ShapeMetric::new(rig, settings.metric_points, settings.seed ^ 0x3E7);
+        let samples = augment(&set.states, &metric, &settings.augmentation, settings.seed);
+        let m = samples.len();
+        let mut cur = vec![0f32; m * dim];
+        let mut target = vec![0f32; m * dim];
+        for (i, s) in samples.iter().enumerate() {
+            s.init.to_flat(&mut cur[i * dim..(i + 1) * dim]);
+            set.states[s.pair].to_flat(&mut target[i * dim..(i + 1) * dim]);
         }
-        balanced_beta(rig, &resid, dim, settings.beta_balance)
-    };
-    let error_of = |cur: &[f32]| -> f32 {
+        Samples {
+            metric,
+            samples,
+            dim,
+            cur,
+            target,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// Mean sparse-point distance of (at most about 2000 of) the current states to their
+    /// pairs' true states, mm.
+    fn error_mm(&self, set: &TrainingSet) -> f32 {
+        let (m, dim) = (self.len(), self.dim);
         let step = (m / 2000).max(1);
         let picks: Vec<usize> = (0..m).step_by(step).collect();
         picks
             .iter()
             .map(|&i| {
-                metric.state_distance(
-                    &FaceState::from_flat(&cur[i * dim..(i + 1) * dim]),
-                    &set.states[samples[i].pair],
+                self.metric.state_distance(
+                    &FaceState::from_flat(&self.cur[i * dim..(i + 1) * dim]),
+                    &set.states[self.samples[i].pair],
                 )
             })
             .sum::<f32>()
             / picks.len() as f32
-    };
-    let mut report = TrainReport {
-        pairs: set.len(),
-        samples: m,
-        stage_error_mm: vec![error_of(&cur)],
-        ..Default::default()
-    };
-
-    let mut stages = Vec::with_capacity(settings.stages);
-    for t in 0..settings.stages {
-        report_progress(TrainProgress {
-            stage: t,
-            stages: settings.stages,
-            fern: 0,
-            ferns: settings.ferns,
-        })?;
-        let mut srng = rng.fork(t as u64);
-        let pts = sampler.sample(
-            cams,
-            settings.points,
-            (settings.points as f32 * settings.eye_fraction).round() as usize,
-            settings.min_foreshortening,
-            &mut srng,
-        )?;
-        let u_count = pts.pos0.len();
-        let mut stage = stage_points(&pts, nb);
-        stage.features.reserve(settings.ferns * depth);
-        stage.bins.reserve(settings.ferns * nbins * dim);
-
-        // Appearance of every sample at its current state, then transposed to rows over m.
-        let gw = u_count * nc;
-        let mut by_sample = vec![0f32; m * gw];
-        by_sample
-            .par_chunks_mut(gw)
-            .zip(cur.par_chunks(dim))
-            .zip(samples.par_iter())
-            .for_each_init(Vec::new, |pos, ((g, s), sample)| {
-                appearance(
-                    &stage,
-                    &cams.cameras,
-                    settings.sample_level,
-                    settings.intensity,
-                    s,
-                    &set.images[sample.pair],
-                    pos,
-                    g,
-                )
-            });
-        let mut g_rows = vec![0f32; gw * m];
-        g_rows.par_chunks_mut(m).enumerate().for_each(|(r, row)| {
-            for (k, v) in row.iter_mut().enumerate() {
-                *v = by_sample[k * gw + r];
-            }
-        });
-        drop(by_sample);
-        // Selection rows: per point and camera (`u·C + c`), or, for the paper's foreshortening
-        // projection, one row per point, ρ_u = α_u · g_u.
-        let foreshortening = settings.features == FeatureKind::Multiview
-            && settings.selection == Selection::Foreshortening;
-        let rho: Vec<f32> = if foreshortening {
-            let mut rho = vec![0f32; u_count * m];
-            rho.par_chunks_mut(m).enumerate().for_each(|(u, row)| {
-                for c in 0..nc {
-                    let a = stage.foreshortening[u * nc + c];
-                    if a != 0.0 {
-                        for (r, &g) in row
-                            .iter_mut()
-                            .zip(&g_rows[(u * nc + c) * m..(u * nc + c + 1) * m])
-                        {
-                            *r += a * g;
-                        }
-                    }
-                }
-            });
-            rho
-        } else {
-            Vec::new()
-        };
-        let rows = if foreshortening {
-            Rows { data: &rho, m }
-        } else {
-            Rows { data: &g_rows, m }
-        };
-        // Per-camera rows only matter where the camera sees the point.
-        let used: Option<Vec<bool>> = (!foreshortening).then(|| {
-            (0..u_count * nc)
-                .map(|r| stage.visibility[r / nc] & (1 << (r % nc)) != 0)
-                .collect()
-        });
-        let cands = candidates(
-            &pts.pos0,
-            &pts.visibility,
-            settings.features,
-            settings.pair_radius_mm,
-            nc,
-        );
-        if cands.is_empty() {
-            return Err(Error::invalid(
-                "features",
-                format!(
-                    "stage {t} found no point pairs within {} mm",
-                    settings.pair_radius_mm
-                ),
-            ));
-        }
-        report.pool_sizes.push(cands.len());
-        let (var_pair, inverses) = if settings.features == FeatureKind::Multiview && !foreshortening
-        {
-            (Vec::new(), Some(pair_inverses(rows, &cands, nc)))
-        } else {
-            (pair_variances(rows, &cands), None)
-        };
-
-        // Residuals δŜ_m = Ŝ_m − S_m^{t−1}.
-        let mut resid = target.clone();
-        resid
-            .par_chunks_mut(dim)
-            .zip(cur.par_chunks(dim))
-            .for_each(|(r, c)| {
-                align_target(r, c);
-                for (a, b) in r.iter_mut().zip(c) {
-                    *a -= b;
-                }
-            });
-
-        let mut ys: Vec<Vec<f32>> = vec![vec![0f32; m]; depth];
-        let mut cov = Vec::new();
-        let mut bins = vec![0u16; m];
-        let mut values = vec![0f32; m * nc];
-        for f in 0..settings.ferns {
-            // D random projections of the residuals.
-            let dirs: Vec<Vec<f32>> = (0..depth)
-                .map(|_| beta.iter().map(|&b| b * srng.symmetric(1.0)).collect())
-                .collect();
-            ys.par_iter_mut().zip(dirs.par_iter()).for_each(|(y, v)| {
-                for (k, yk) in y.iter_mut().enumerate() {
-                    let r = &resid[k * dim..(k + 1) * dim];
-                    *yk = r.iter().zip(v).map(|(a, b)| a * b).sum();
-                }
-            });
-            let var_y = center(&mut ys);
-            covariances(rows, &ys, used.as_deref(), &mut cov);
-            bins.iter_mut().for_each(|b| *b = 0);
-            let mut chosen: Vec<usize> = Vec::with_capacity(depth);
-            for (d, &vy) in var_y.iter().enumerate() {
-                let ci = match &inverses {
-                    Some(inv) => best_multi(inv, &cov, d, depth, vy, &chosen),
-                    None => best(&cands, &var_pair, &cov, d, depth, vy, &chosen),
-                }
-                .unwrap_or_else(|| srng.below(cands.len()));
-                chosen.push(ci);
-                let c = cands[ci];
-                let cam_list: Vec<usize> = (0..nc).filter(|&k| c.cams & (1 << k) != 0).collect();
-                let k = cam_list.len();
-                // δ′ for every sample, [m][k]
-                values.resize(m * k, 0.0);
-                for (i, &cam) in cam_list.iter().enumerate() {
-                    let gu =
-                        &g_rows[(c.u as usize * nc + cam) * m..(c.u as usize * nc + cam + 1) * m];
-                    let gs =
-                        &g_rows[(c.s as usize * nc + cam) * m..(c.s as usize * nc + cam + 1) * m];
-                    for j in 0..m {
-                        values[j * k + i] = gu[j] - gs[j];
-                    }
-                }
-                // The split: for k > 1 with the correlated rule, the least-squares direction
-                // through one random sample; otherwise Eq. 5, a hyperplane through k random
-                // samples (for k = 1 a random sample's value), retried while degenerate.
-                let mut plane = None;
-                if k > 1 && settings.split == Split::Correlated {
-                    plane = hyperplane::correlated(&values, k, &ys[d], srng.below(m));
-                }
-                for _ in 0..64 {
-                    if plane.is_some() {
-                        break;
-                    }
-                    let picks = srng.distinct(m, k);
-                    let pr: Vec<&[f32]> =
-                        picks.iter().map(|&p| &values[p * k..(p + 1) * k]).collect();
-                    plane = hyperplane::through_points(&pr);
-                }
-                // Degenerate features (e.g. constant): split the first dimension at its mean.
-                let plane = plane.unwrap_or_else(|| {
-                    let mean = (0..m).map(|j| values[j * k]).sum::<f32>() / m as f32;
-                    let mut h = vec![0.0; k + 1];
-                    h[0] = 1.0;
-                    h[k] = -mean;
-                    h
-                });
-                for (j, b) in bins.iter_mut().enumerate() {
-                    if hyperplane::side(&plane, &values[j * k..(j + 1) * k]) {
-                        *b |= 1 << d;
-                    }
-                }
-                stage.features.push(Feature {
-                    u: c.u,
-                    s: c.s,
-                    cams: c.cams,
-                    plane,
-                });
-            }
-            let out = bin_outputs(&resid, dim, &bins, nbins, omega);
-            resid
-                .par_chunks_mut(dim)
-                .zip(bins.par_iter())
-                .for_each(|(r, &b)| {
-                    for (a, o) in r
-                        .iter_mut()
-                        .zip(&out[b as usize * dim..(b as usize + 1) * dim])
-                    {
-                        *a -= o;
-                    }
-                });
-            stage.bins.extend_from_slice(&out);
-            report_progress(TrainProgress {
-                stage: t,
-                stages: settings.stages,
-                fern: f + 1,
-                ferns: settings.ferns,
-            })?;
-        }
-        // Eq. 2: S^t = S^{t−1} + R^t = Ŝ − (remaining residual).
-        cur.par_chunks_mut(dim)
-            .zip(target.par_chunks(dim))
-            .zip(resid.par_chunks(dim))
-            .for_each(|((c, tg), r)| {
-                let mut tg = tg.to_vec();
-                align_target(&mut tg, c);
-                for ((cv, &t), &rv) in c.iter_mut().zip(&tg).zip(r) {
-                    *cv = t - rv;
-                }
-                normalize_quat(c);
-            });
-        report.stage_error_mm.push(error_of(&cur));
-        stages.push(stage);
     }
-    report_progress(TrainProgress {
-        stage: settings.stages,
-        stages: settings.stages,
-        fern: 0,
-        ferns: settings.ferns,
-    })?;
+}
 
+/// δŜ = Ŝ − S for every sample, the target's quaternion sign aligned with the current one.
+fn residuals(target: &[f32], cur: &[f32], dim: usize) -> Vec<f32> {
+    let mut resid = target.to_vec();
+    resid
+        .par_chunks_mut(dim)
+        .zip(cur.par_chunks(dim))
+        .for_each(|(r, c)| {
+            align_target(r, c);
+            for (a, b) in r.iter_mut().zip(c) {
+                *a -= b;
+            }
+        });
+    resid
+}
+
+/// A stage's appearance rows over the M samples.
+struct StageRows {
+    /// g: one row per point and camera (`u·C + c`).
+    g: Vec<f32>,
+    /// The paper's foreshortening projection, one row per point, ρ_u = α_u · g_u; empty
+    /// unless `foreshortening`.
+    rho: Vec<f32>,
+    foreshortening: bool,
+    /// Per-camera rows only matter where the camera sees the point (`None` for ρ rows).
+    used: Option<Vec<bool>>,
+    m: usize,
+}
+
+impl StageRows {
+    /// The rows features are selected on: ρ for the foreshortening selection, else g.
+    fn selection(&self) -> Rows<'_> {
+        let data = if self.foreshortening {
+            &self.rho
+        } else {
+            &self.g
+        };
+        Rows { data, m: self.m }
+    }
+}
+
+/// Samples the appearance of every sample at its current state at the stage's points, and
+/// transposes it to rows over the samples ([`StageRows`]).
+fn stage_rows(
+    stage: &Stage,
+    cams: &CameraRig,
+    set: &TrainingSet,
+    settings: &TrainSettings,
+    samples: &Samples,
+) -> StageRows {
+    let (m, nc, u_count) = (samples.len(), cams.len(), stage.points);
+    let gw = u_count * nc;
+    let mut by_sample = vec![0f32; m * gw];
+    by_sample
+        .par_chunks_mut(gw)
+        .zip(samples.cur.par_chunks(samples.dim))
+        .zip(samples.samples.par_iter())
+        .for_each_init(Vec::new, |pos, ((g, s), sample)| {
+            appearance(
+                stage,
+                &cams.cameras,
+                settings.sample_level,
+                settings.intensity,
+                s,
+                &set.images[sample.pair],
+                pos,
+                g,
+            )
+        });
+    let mut g_rows = vec![0f32; gw * m];
+    g_rows.par_chunks_mut(m).enumerate().for_each(|(r, row)| {
+        for (k, v) in row.iter_mut().enumerate() {
+            *v = by_sample[k * gw + r];
+        }
+    });
+    drop(by_sample);
+    let foreshortening = settings.features == FeatureKind::Multiview
+        && settings.selection == Selection::Foreshortening;
+    let rho: Vec<f32> = if foreshortening {
+        let mut rho = vec![0f32; u_count * m];
+        rho.par_chunks_mut(m).enumerate().for_each(|(u, row)| {
+            for c in 0..nc {
+                let a = stage.foreshortening[u * nc + c];
+                if a != 0.0 {
+                    for (r, &g) in row
+                        .iter_mut()
+                        .zip(&g_rows[(u * nc + c) * m..(u * nc + c + 1) * m])
+                    {
+                        *r += a * g;
+                    }
+                }
+            }
+        });
+        rho
+    } else {
+        Vec::new()
+    };
+    let used: Option<Vec<bool>> = (!foreshortening).then(|| {
+        (0..u_count * nc)
+            .map(|r| stage.visibility[r / nc] & (1 << (r % nc)) != 0)
+            .collect()
+    });
+    StageRows {
+        g: g_rows,
+        rho,
+        foreshortening,
+        used,
+        m,
+    }
+}
+
+/// A stage's candidate features with the statistics selection needs of them.
+struct Pool {
+    cands: Vec<Candidate>,
+    /// Var(ρ_u − ρ_s) per candidate (1-D scoring); empty with `inverses`.
+    var_pair: Vec<f32>,
+    /// Per-pair inverse covariances (the multiple correlation of multi-view features).
+    inverses: Option<PairInverses>,
+}
+
+/// The candidate pool of stage `t` ([`candidates`]) and its statistics; no pair within the
+/// radius is an error.
+fn stage_pool(
+    t: usize,
+    pts: &StagePoints,
+    rows: &StageRows,
+    settings: &TrainSettings,
+    nc: usize,
+) -> Result<Pool> {
+    let cands = candidates(
+        &pts.pos0,
+        &pts.visibility,
+        settings.features,
+        settings.pair_radius_mm,
+        nc,
+    );
+    if cands.is_empty() {
+        return Err(Error::invalid(
+            "features",
+            format!(
+                "stage {t} found no point pairs within {} mm",
+                settings.pair_radius_mm
+            ),
+        ));
+    }
+    let sel = rows.selection();
+    let (var_pair, inverses) =
+        if settings.features == FeatureKind::Multiview && !rows.foreshortening {
+            (Vec::new(), Some(pair_inverses(sel, &cands, nc)))
+        } else {
+            (pair_variances(sel, &cands), None)
+        };
+    Ok(Pool {
+        cands,
+        var_pair,
+        inverses,
+    })
+}
+
+/// What every fern of a stage is fitted on.
+struct FernFit<'a> {
+    rows: &'a StageRows,
+    pool: &'a Pool,
+    beta: &'a [f32],
+    settings: &'a TrainSettings,
+    nc: usize,
+    dim: usize,
+    nbins: usize,
+    omega: f32,
+}
+
+/// Buffers reused from fern to fern.
+struct FernScratch {
+    /// The D residual projections y, centred, `[d][m]`.
+    ys: Vec<Vec<f32>>,
+    cov: Vec<f32>,
+    /// Every sample's bin.
+    bins: Vec<u16>,
+    /// δ′ of the feature being split, `[m][k]`.
+    values: Vec<f32>,
+}
+
+impl FernScratch {
+    fn new(depth: usize, m: usize) -> Self {
+        FernScratch {
+            ys: vec![vec![0f32; m]; depth],
+            cov: Vec::new(),
+            bins: vec![0u16; m],
+            values: Vec::new(),
+        }
+    }
+}
+
+/// Trains one fern on the residuals: D random projections of them, the features and splits
+/// ([`fit_splits`]), the bin outputs (Eq. 6), and the residuals' update (Eq. 4). The fern's
+/// features and bins are appended to `stage`.
+fn train_fern(
+    fit: &FernFit<'_>,
+    scratch: &mut FernScratch,
+    resid: &mut [f32],
+    srng: &mut Rng,
+    stage: &mut Stage,
+) {
+    let (depth, dim) = (fit.settings.depth, fit.dim);
+    // D random projections of the residuals.
+    let dirs: Vec<Vec<f32>> = (0..depth)
+        .map(|_| fit.beta.iter().map(|&b| b * srng.symmetric(1.0)).collect())
+        .collect();
+    let r_all: &[f32] = resid;
+    scratch
+        .ys
+        .par_iter_mut()
+        .zip(dirs.par_iter())
+        .for_each(|(y, v)| {
+            for (k, yk) in y.iter_mut().enumerate() {
+                let r = &r_all[k * dim..(k + 1) * dim];
+                *yk = r.iter().zip(v).map(|(a, b)| a * b).sum();
+            }
+        });
+    let var_y = center(&mut scratch.ys);
+    covariances(
+        fit.rows.selection(),
+        &scratch.ys,
+        fit.rows.used.as_deref(),
+        &mut scratch.cov,
+    );
+    scratch.bins.iter_mut().for_each(|b| *b = 0);
+    fit_splits(fit, scratch, &var_y, srng, &mut stage.features);
+    let out = bin_outputs(resid, dim, &scratch.bins, fit.nbins, fit.omega);
+    resid
+        .par_chunks_mut(dim)
+        .zip(scratch.bins.par_iter())
+        .for_each(|(r, &b)| {
+            for (a, o) in r
+                .iter_mut()
+                .zip(&out[b as usize * dim..(b as usize + 1) * dim])
+            {
+                *a -= o;
+            }
+        });
+    stage.bins.extend_from_slice(&out);
+}
+
+/// Picks a fern's D features by correlation with the projections and a split hyperplane for
+/// each, and sets every sample's bin bits in `scratch.bins`.
+fn fit_splits(
+    fit: &FernFit<'_>,
+    scratch: &mut FernScratch,
+    var_y: &[f32],
+    srng: &mut Rng,
+    features: &mut Vec<Feature>,
+) {
+    let (depth, nc, m) = (fit.settings.depth, fit.nc, fit.rows.m);
+    let (pool, g_rows) = (fit.pool, &fit.rows.g);
+    let mut chosen: Vec<usize> = Vec::with_capacity(depth);
+    for (d, &vy) in var_y.iter().enumerate() {
+        let ci = match &pool.inverses {
+            Some(inv) => best_multi(inv, &scratch.cov, d, depth, vy, &chosen),
+            None => best(
+                &pool.cands,
+                &pool.var_pair,
+                &scratch.cov,
+                d,
+                depth,
+                vy,
+                &chosen,
+            ),
+        }
+        .unwrap_or_else(|| srng.below(pool.cands.len()));
+        chosen.push(ci);
+        let c = pool.cands[ci];
+        let cam_list: Vec<usize> = (0..nc).filter(|&k| c.cams & (1 << k) != 0).collect();
+        let k = cam_list.len();
+        // δ′ for every sample, [m][k]
+        let values = &mut scratch.values;
+        values.resize(m * k, 0.0);
+        for (i, &cam) in cam_list.iter().enumerate() {
+            let gu = &g_rows[(c.u as usize * nc + cam) * m..(c.u as usize * nc + cam + 1) * m];
+            let gs = &g_rows[(c.s as usize * nc + cam) * m..(c.s as usize * nc + cam + 1) * m];
+            for j in 0..m {
+                values[j * k + i] = gu[j] - gs[j];
+            }
+        }
+        let plane = split_plane(values, k, &scratch.ys[d], fit.settings.split, srng);
+        for (j, b) in scratch.bins.iter_mut().enumerate() {
+            if hyperplane::side(&plane, &values[j * k..(j + 1) * k]) {
+                *b |= 1 << d;
+            }
+        }
+        features.push(Feature {
+            u: c.u,
+            s: c.s,
+            cams: c.cams,
+            plane,
+        });
+    }
+}
+
+/// The split of a k-dimensional feature whose values are `values` (`[m][k]`): for k > 1
+/// with the correlated rule, the least-squares direction of the projection `y` through one
+/// random sample; otherwise Eq. 5, a hyperplane through k random samples (for k = 1 a random
+/// sample's value), retried while degenerate; a degenerate feature (e.g. constant) splits its
+/// first dimension at its mean.
+fn split_plane(values: &[f32], k: usize, y: &[f32], split: Split, srng: &mut Rng) -> Vec<f32> {
+    let m = values.len() / k;
+    let mut plane = None;
+    if k > 1 && split == Split::Correlated {
+        plane = hyperplane::correlated(values, k, y, srng.below(m));
+    }
+    for _ in 0..64 {
+        if plane.is_some() {
+            break;
+        }
+        let picks = srng.distinct(m, k);
+        let pr: Vec<&[f32]> = picks.iter().map(|&p| &values[p * k..(p + 1) * k]).collect();
+        plane = hyperplane::through_points(&pr);
+    }
+    plane.unwrap_or_else(|| {
+        let mean = (0..m).map(|j| values[j * k]).sum::<f32>() / m as f32;
+        let mut h = vec![0.0; k + 1];
+        h[0] = 1.0;
+        h[k] = -mean;
+        h
+    })
+}
+
+/// Eq. 2: S^t = S^{t−1} + R^t = Ŝ − (remaining residual), quaternions renormalised.
+fn advance_states(cur: &mut [f32], target: &[f32], resid: &[f32], dim: usize) {
+    cur.par_chunks_mut(dim)
+        .zip(target.par_chunks(dim))
+        .zip(resid.par_chunks(dim))
+        .for_each(|((c, tg), r)| {
+            let mut tg = tg.to_vec();
+            align_target(&mut tg, c);
+            for ((cv, &t), &rv) in c.iter_mut().zip(&tg).zip(r) {
+                *cv = t - rv;
+            }
+            normalize_quat(c);
+        });
+}
+
+/// What the cascade's training produced, for [`finish_model`].
+struct Trained {
+    beta: Vec<f32>,
+    metric: ShapeMetric,
+    stages: Vec<Stage>,
+    report: TrainReport,
+    start: Instant,
+}
+
+/// The model: the trained stages with the set's distinct expressions and transforms, and the
+/// appearance check (points of its own, templates per training expression).
+#[allow(clippy::too_many_arguments)]
+fn finish_model(
+    rig: &Rig,
+    cams: &CameraRig,
+    set: &TrainingSet,
+    settings: &TrainSettings,
+    shake: ShakeRange,
+    rng: &Rng,
+    sampler: &SurfaceSampler<'_>,
+    trained: Trained,
+) -> Result<Model> {
+    let Trained {
+        beta,
+        metric,
+        stages,
+        mut report,
+        start,
+    } = trained;
+    let nb = rig.blendshape_count();
+    let dim = FaceState::dim(nb);
     let expressions = distinct_expressions(&set.states);
     let mut transforms: Vec<([f32; 4], [f32; 3])> = Vec::new();
     for s in &set.states {
@@ -547,7 +793,6 @@ pub fn train_cancellable(
             transforms.push(tr);
         }
     }
-    // The appearance check: points of their own, templates per training expression.
     let mut crng = rng.fork(0xC4EC);
     let check_pts = sampler.sample(
         cams,
