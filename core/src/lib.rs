@@ -6,6 +6,33 @@
 // `!(x > 0.0)` is used on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+/// `FromStr` and `Display` of a fieldless enum by its names: `named_enum!(Type, "what",
+/// "name" => Variant, …)`; parsing anything else is an [`Error::invalid`] of `what` that
+/// lists the names.
+macro_rules! named_enum {
+    ($t:ty, $what:literal, $($name:literal => $v:ident),+) => {
+        impl std::str::FromStr for $t {
+            type Err = crate::Error;
+            fn from_str(s: &str) -> crate::Result<Self> {
+                match s {
+                    $($name => Ok(Self::$v),)+
+                    _ => Err(crate::Error::invalid(
+                        $what,
+                        format!("{s:?}: expected one of {}", [$($name),+].join(", ")),
+                    )),
+                }
+            }
+        }
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(match self {
+                    $(Self::$v => $name,)+
+                })
+            }
+        }
+    };
+}
+
 pub mod align;
 pub mod assets;
 pub mod camera;

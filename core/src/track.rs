@@ -40,6 +40,8 @@ pub enum Fusion {
     Median,
 }
 
+named_enum!(Fusion, "fusion", "mean" => Mean, "median" => Median);
+
 /// Expression seeds le and transform seeds lT per frame. The paper's are 10 each; ferncap
 /// runs every regression twice ([`TrackSettings::passes`] = 2), so 5 + 5 costs the same
 /// cascade evaluations and reads closer to the truth (the fused mean of unconverged
@@ -81,20 +83,26 @@ pub struct TrackSettings {
 
 impl Default for TrackSettings {
     fn default() -> Self {
-        TrackSettings {
-            le: DEFAULT_SEEDS,
-            lt: DEFAULT_SEEDS,
-            spread_scale_mm: 3.0,
-            min_confidence: 0.15,
-            range_factor: 3.0,
-            undistorted_input: false,
-            clamp_weights: true,
-            fusion: Fusion::Mean,
-            passes: DEFAULT_PASSES,
-            refine: 0,
-            noise_floor: true,
-        }
+        Self::DEFAULT
     }
+}
+
+impl TrackSettings {
+    /// The defaults, the one place they are written: fernregress's properties and
+    /// `ferncap eval`'s options read them.
+    pub const DEFAULT: TrackSettings = TrackSettings {
+        le: DEFAULT_SEEDS,
+        lt: DEFAULT_SEEDS,
+        spread_scale_mm: 3.0,
+        min_confidence: 0.15,
+        range_factor: 3.0,
+        undistorted_input: false,
+        clamp_weights: true,
+        fusion: Fusion::Mean,
+        passes: DEFAULT_PASSES,
+        refine: 0,
+        noise_floor: true,
+    };
 }
 
 /// One frame's result.

@@ -45,19 +45,22 @@ pub struct Augmentation {
 
 impl Default for Augmentation {
     fn default() -> Self {
-        Augmentation {
-            me: 20,
-            mr: 2,
-            mt: 2,
-            sr_deg: 1.0,
-            st_mm: 1.5,
-            noise_shapes: 8,
-            noise_max: 0.3,
-        }
+        Self::DEFAULT
     }
 }
 
 impl Augmentation {
+    /// The defaults (the paper's me, mr, mt, sr and st, ferncap's weight noise), the one
+    /// place they are written.
+    pub const DEFAULT: Augmentation = Augmentation {
+        me: 20,
+        mr: 2,
+        mt: 2,
+        sr_deg: 1.0,
+        st_mm: 1.5,
+        noise_shapes: 8,
+        noise_max: 0.3,
+    };
     /// The most expression seeds per pair (me).
     pub const MAX_ME: usize = 1000;
     /// The most rotation or translation steps per direction (mr, mt).

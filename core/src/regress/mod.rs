@@ -54,6 +54,15 @@ pub enum FeatureKind {
     Stacked,
 }
 
+impl std::fmt::Display for FeatureKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            FeatureKind::Multiview => "multiview",
+            FeatureKind::Stacked => "stacked",
+        })
+    }
+}
+
 impl std::str::FromStr for FeatureKind {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
@@ -106,24 +115,8 @@ pub enum Split {
     Correlated,
 }
 
-macro_rules! from_str_enum {
-    ($t:ty, $what:literal, $($name:literal => $v:expr),+) => {
-        impl std::str::FromStr for $t {
-            type Err = Error;
-            fn from_str(s: &str) -> Result<Self> {
-                match s {
-                    $($name => Ok($v),)+
-                    _ => Err(Error::invalid(
-                        $what,
-                        format!("{s:?}: expected one of {}", [$($name),+].join(", ")),
-                    )),
-                }
-            }
-        }
-    };
-}
-from_str_enum!(Selection, "selection", "multiple" => Selection::Multiple, "foreshortening" => Selection::Foreshortening);
-from_str_enum!(Split, "split", "correlated" => Split::Correlated, "random" => Split::Random);
+named_enum!(Selection, "selection", "multiple" => Multiple, "foreshortening" => Foreshortening);
+named_enum!(Split, "split", "correlated" => Correlated, "random" => Random);
 
 /// Training settings. Defaults are the paper's: T = 7, F = 200, D = 5, U = 1200, me = 20,
 /// mr = mt = 2, sr = 1°, st = 1.5 mm, 10 mm pair radius; the sampling level, the selection
@@ -177,26 +170,32 @@ pub struct TrainSettings {
 
 impl Default for TrainSettings {
     fn default() -> Self {
-        TrainSettings {
-            stages: 7,
-            ferns: 200,
-            depth: 5,
-            points: 1200,
-            pair_radius_mm: 10.0,
-            augmentation: Augmentation::default(),
-            sample_level: 3,
-            features: FeatureKind::Multiview,
-            shrinkage: 1.0,
-            min_foreshortening: 0.1,
-            metric_points: 128,
-            selection: Selection::Multiple,
-            split: Split::Correlated,
-            beta_balance: 1.0,
-            eye_fraction: 0.1,
-            intensity: crate::imgproc::Intensity::Linear,
-            seed: 1,
-        }
+        Self::DEFAULT
     }
+}
+
+impl TrainSettings {
+    /// The defaults, the one place they are written: `ferncap train`'s options and
+    /// ferntrain's properties read them.
+    pub const DEFAULT: TrainSettings = TrainSettings {
+        stages: 7,
+        ferns: 200,
+        depth: 5,
+        points: 1200,
+        pair_radius_mm: 10.0,
+        augmentation: Augmentation::DEFAULT,
+        sample_level: 3,
+        features: FeatureKind::Multiview,
+        shrinkage: 1.0,
+        min_foreshortening: 0.1,
+        metric_points: 128,
+        selection: Selection::Multiple,
+        split: Split::Correlated,
+        beta_balance: 1.0,
+        eye_fraction: 0.1,
+        intensity: crate::imgproc::Intensity::Linear,
+        seed: 1,
+    };
 }
 
 impl TrainSettings {
@@ -300,6 +299,23 @@ pub struct ShakeRange {
     pub rotation_deg: f32,
     pub lateral_mm: f32,
     pub depth_mm: f32,
+}
+
+impl ShakeRange {
+    /// The default ranges (± 3°, ± 4 mm lateral, ± 8 mm depth), the one place they are
+    /// written: [`crate::dataset::design::Design::new`], `ferncap train`'s options and
+    /// rigrender's and ferntrain's properties read them.
+    pub const DEFAULT: ShakeRange = ShakeRange {
+        rotation_deg: 3.0,
+        lateral_mm: 4.0,
+        depth_mm: 8.0,
+    };
+}
+
+impl Default for ShakeRange {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
 }
 
 /// Figures from training, kept in the model for reports.

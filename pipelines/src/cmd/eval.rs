@@ -13,7 +13,7 @@ use ferncap_core::filter::{FilterMethod, FilterSettings, OneEuro};
 use ferncap_core::regress::{Model, model_file};
 use ferncap_core::render::{Lighting, RenderSettings};
 use ferncap_core::rig::Rig;
-use ferncap_core::track::TrackSettings;
+use ferncap_core::track::{Fusion, TrackSettings};
 
 use super::train::bar;
 use super::{CliResult, args};
@@ -56,25 +56,25 @@ pub struct EvalArgs {
     #[arg(long)]
     render_cameras: Option<String>,
     /// le: expression seeds per frame (0 to 1000).
-    #[arg(long, default_value_t = ferncap_core::track::DEFAULT_SEEDS, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.le, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     le: usize,
     /// lT: transform seeds per frame (0 to 1000).
-    #[arg(long, default_value_t = ferncap_core::track::DEFAULT_SEEDS, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.lt, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     lt: usize,
     #[command(flatten)]
     filter: FilterArgs,
     /// Fusion of the regressions: mean (the paper's) or median.
-    #[arg(long, default_value = "mean")]
-    fusion: String,
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.fusion)]
+    fusion: Fusion,
     /// Track every blendshape, ignoring the model's observability (unobserved blendshapes
     /// are otherwise held at 0).
     #[arg(long)]
     all_blendshapes: bool,
     /// Refinement regressions from the fused state (0: the paper's single pass).
-    #[arg(long, default_value_t = TrackSettings::default().refine)]
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.refine)]
     refine: usize,
     /// Cascade passes of every regression (1: the paper's).
-    #[arg(long, default_value_t = TrackSettings::default().passes)]
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.passes)]
     passes: usize,
     /// Stream raw weights, without shrinking each by the model's noise floor.
     #[arg(long)]
@@ -95,6 +95,34 @@ pub struct EvalArgs {
     /// Print only the summary lines, not the per-blendshape table.
     #[arg(long)]
     brief: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        eval: EvalArgs,
+    }
+
+    /// With no options, eval tracks with core's defaults (written once, in
+    /// [`TrackSettings::DEFAULT`] and [`FilterSettings`]).
+    #[test]
+    fn defaults_are_cores() {
+        let cli = Cli::try_parse_from(["eval", "--model", "m.ferns"]).unwrap();
+        assert_eq!(cli.eval.track_settings(), TrackSettings::default());
+        assert_eq!(
+            cli.eval.filter.settings().unwrap(),
+            FilterSettings::default()
+        );
+        let cli = Cli::try_parse_from(["eval", "--model", "m", "--fusion", "median"]).unwrap();
+        assert_eq!(cli.eval.track_settings().fusion, Fusion::Median);
+        assert!(Cli::try_parse_from(["eval", "--model", "m", "--fusion", "mode"]).is_err());
+    }
 }
 
 /// `--frames`: a frame count, or footage.
@@ -217,6 +245,21 @@ pub fn performance(
     }
 }
 
+impl EvalArgs {
+    /// The tracking settings of the options.
+    fn track_settings(&self) -> TrackSettings {
+        TrackSettings {
+            le: self.le,
+            lt: self.lt,
+            fusion: self.fusion,
+            refine: self.refine,
+            passes: self.passes,
+            noise_floor: !self.no_noise_floor,
+            ..TrackSettings::default()
+        }
+    }
+}
+
 pub fn run(a: EvalArgs) -> CliResult {
     let mut model = model_file::load(&a.model)?;
     if a.all_blendshapes {
@@ -244,19 +287,7 @@ pub fn run(a: EvalArgs) -> CliResult {
         model.cameras = cams;
     }
     let model = Arc::new(model);
-    let track = TrackSettings {
-        le: a.le,
-        lt: a.lt,
-        fusion: match a.fusion.as_str() {
-            "mean" => ferncap_core::track::Fusion::Mean,
-            "median" => ferncap_core::track::Fusion::Median,
-            f => return Err(format!("--fusion {f:?}: expected mean or median").into()),
-        },
-        refine: a.refine,
-        passes: a.passes,
-        noise_floor: !a.no_noise_floor,
-        ..TrackSettings::default()
-    };
+    let track = a.track_settings();
     let mut filter = a.filter.settings()?;
     let names = rig.blendshape_names();
     let r = match (&a.frames, &a.truth) {

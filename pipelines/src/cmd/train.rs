@@ -10,7 +10,7 @@ use ferncap_core::dataset::design::{
 };
 use ferncap_core::regress::model_file;
 use ferncap_core::regress::train::train_cancellable;
-use ferncap_core::regress::{FeatureKind, Selection, Split, TrainSettings};
+use ferncap_core::regress::{FeatureKind, Selection, ShakeRange, Split, TrainSettings};
 use ferncap_core::render::RenderSettings;
 use ferncap_core::rig::Rig;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -39,13 +39,13 @@ pub struct DesignArgs {
     #[arg(long, default_value = ferncap_core::dataset::design::DEFAULT_STEPS)]
     pub steps: String,
     /// Rotation shake range, ± degrees (0 to 45).
-    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true, value_parser = args::number(0.0, 45.0))]
+    #[arg(long, default_value_t = ShakeRange::DEFAULT.rotation_deg, allow_negative_numbers = true, value_parser = args::number(0.0, 45.0))]
     pub rotation_deg: f32,
     /// Lateral translation shake range, ± mm (0 to 100).
-    #[arg(long, default_value_t = 4.0, allow_negative_numbers = true, value_parser = args::number(0.0, 100.0))]
+    #[arg(long, default_value_t = ShakeRange::DEFAULT.lateral_mm, allow_negative_numbers = true, value_parser = args::number(0.0, 100.0))]
     pub lateral_mm: f32,
     /// Depth translation range along the rig's viewing axis, ± mm (0 to 100).
-    #[arg(long, default_value_t = 8.0, allow_negative_numbers = true, value_parser = args::number(0.0, 100.0))]
+    #[arg(long, default_value_t = ShakeRange::DEFAULT.depth_mm, allow_negative_numbers = true, value_parser = args::number(0.0, 100.0))]
     pub depth_mm: f32,
     /// Light of basic/extended sets: a preset or an .exr/.hdr probe.
     #[arg(long, default_value = "studio")]
@@ -111,50 +111,50 @@ impl DesignArgs {
 #[derive(Args, Clone, Debug)]
 pub struct RegressorArgs {
     /// T: cascade stages (1 to 64).
-    #[arg(long, default_value_t = 7, allow_negative_numbers = true, value_parser = args::count(1usize, 64))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.stages, allow_negative_numbers = true, value_parser = args::count(1usize, 64))]
     pub stages: usize,
     /// F: ferns per stage (1 to 10000).
-    #[arg(long, default_value_t = 200, allow_negative_numbers = true, value_parser = args::count(1usize, 10_000))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.ferns, allow_negative_numbers = true, value_parser = args::count(1usize, 10_000))]
     pub ferns: usize,
     /// D: fern depth (1 to 12).
-    #[arg(long, default_value_t = 5, allow_negative_numbers = true, value_parser = args::count(1usize, 12))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.depth, allow_negative_numbers = true, value_parser = args::count(1usize, 12))]
     pub depth: usize,
     /// U: sample points per stage (2 to 65535).
-    #[arg(long, default_value_t = 1200, allow_negative_numbers = true, value_parser = args::count(2usize, 65_535))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.points, allow_negative_numbers = true, value_parser = args::count(2usize, 65_535))]
     pub points: usize,
     /// Pyramid level at which intensities are sampled (0 = full resolution; 0 to 6).
-    #[arg(long, default_value_t = 3, allow_negative_numbers = true, value_parser = args::count(0u32, 6))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.sample_level, allow_negative_numbers = true, value_parser = args::count(0u32, 6))]
     pub level: u32,
     /// Features: multiview (the paper's) or stacked (the 1-D baseline).
-    #[arg(long, default_value = "multiview")]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.features)]
     pub features: FeatureKind,
     /// me: closest expressions per training pair (0 to 1000).
-    #[arg(long, default_value_t = 20, allow_negative_numbers = true, value_parser = args::count(0usize, Augmentation::MAX_ME))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.augmentation.me, allow_negative_numbers = true, value_parser = args::count(0usize, Augmentation::MAX_ME))]
     pub me: usize,
     /// mr: rotation steps per direction (0 to 100).
-    #[arg(long, default_value_t = 2, allow_negative_numbers = true, value_parser = args::count(0usize, Augmentation::MAX_STEPS))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.augmentation.mr, allow_negative_numbers = true, value_parser = args::count(0usize, Augmentation::MAX_STEPS))]
     pub mr: usize,
     /// mt: translation steps per direction (0 to 100).
-    #[arg(long, default_value_t = 2, allow_negative_numbers = true, value_parser = args::count(0usize, Augmentation::MAX_STEPS))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.augmentation.mt, allow_negative_numbers = true, value_parser = args::count(0usize, Augmentation::MAX_STEPS))]
     pub mt: usize,
     /// sr: rotation step, degrees (0 to 45).
-    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true, value_parser = args::number(0.0, Augmentation::MAX_SR_DEG))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.augmentation.sr_deg, allow_negative_numbers = true, value_parser = args::number(0.0, Augmentation::MAX_SR_DEG))]
     pub sr_deg: f32,
     /// st: translation step, mm (0 to 100).
-    #[arg(long, default_value_t = 1.5, allow_negative_numbers = true, value_parser = args::number(0.0, Augmentation::MAX_ST_MM))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.augmentation.st_mm, allow_negative_numbers = true, value_parser = args::number(0.0, Augmentation::MAX_ST_MM))]
     pub st_mm: f32,
     /// Feature pairs lie within this distance on the neutral, mm (0.1 to 1000).
-    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true, value_parser = args::number(0.1, 1000.0))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.pair_radius_mm, allow_negative_numbers = true, value_parser = args::number(0.1, 1000.0))]
     pub pair_radius_mm: f32,
     /// Multi-view candidate scoring: multiple (the multiple correlation of the residual
     /// projection with all views' differences; ferncap's default) or foreshortening (Eq. 7 on
     /// the α-weighted sum, the paper as printed).
-    #[arg(long, default_value = "multiple")]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.selection)]
     pub selection: Selection,
     /// Multi-view split hyperplanes: correlated (along the direction that won the selection,
     /// through one random sample; ferncap's default) or random (through |C′| random samples,
     /// Eq. 5 as printed).
-    #[arg(long, default_value = "correlated")]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.split)]
     pub split: Split,
     /// β balance γ in [0, 1]: 0 weighs the residual's variables by the mesh motion they cause
     /// (the paper's β), 1 by their own spread in training (every blend weight counts alike).
@@ -219,7 +219,7 @@ pub struct TrainArgs {
     #[command(flatten)]
     regressor: RegressorArgs,
     /// Seed of the training set and of the regressor's randomness.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.seed)]
     seed: u64,
     /// Output model file.
     #[arg(long, default_value = "actor.ferns")]
@@ -727,5 +727,18 @@ mod tests {
                 assert!(Cli::try_parse_from(["t", opt, bad]).is_err(), "{opt} {bad}");
             }
         }
+    }
+
+    /// With no options, `ferncap train` trains with core's defaults ([`TrainSettings`],
+    /// [`Design::new`]), which are written nowhere else.
+    #[test]
+    fn defaults_are_cores() {
+        let cli = Cli::try_parse_from(["train"]).unwrap();
+        let a = &cli.train;
+        assert_eq!(a.seed, TrainSettings::default().seed);
+        assert_eq!(a.regressor.settings(a.seed), TrainSettings::default());
+        let mut want = Design::new(DesignKind::Basic);
+        want.seed = a.seed;
+        assert_eq!(a.design.design(a.seed).unwrap(), want);
     }
 }

@@ -45,13 +45,15 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
 });
 
 /// le = lT = 5 with two passes per regression (the paper's: 10, one pass).
-const DEFAULT_SEEDS: u32 = ferncap_core::track::DEFAULT_SEEDS as u32;
+// The tracking defaults are core's ([`TrackSettings::DEFAULT`]), written nowhere else
+// (tests/defaults.rs checks them).
+const DEFAULT_SEEDS: u32 = TrackSettings::DEFAULT.le as u32;
 const MAX_SEEDS: u32 = 1000;
-const DEFAULT_MIN_CONFIDENCE: f32 = 0.15;
+const DEFAULT_MIN_CONFIDENCE: f32 = TrackSettings::DEFAULT.min_confidence;
 /// 5 ms: the tracker's own time is about 2 ms per frame on a workstation.
 const DEFAULT_PROCESSING_LATENCY: u64 = 5_000_000;
 const DEFAULT_LEAKY: Leaky = Leaky::Auto;
-const DEFAULT_NOISE_FLOOR: bool = true;
+const DEFAULT_NOISE_FLOOR: bool = TrackSettings::DEFAULT.noise_floor;
 const DEFAULT_QUEUE_SIZE: u32 = 2;
 const MAX_QUEUE_SIZE: u32 = 64;
 /// 0/1: the clock timecode runs at the stream's frame rate.

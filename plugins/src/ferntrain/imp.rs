@@ -31,24 +31,27 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     )
 });
 
-const DEFAULT_STAGES: u32 = 7;
-const DEFAULT_FERNS: u32 = 200;
-const DEFAULT_DEPTH: u32 = 5;
-const DEFAULT_POINTS: u32 = 1200;
-const DEFAULT_LEVEL: u32 = 3;
-const DEFAULT_FEATURES: Features = Features::Multiview;
-const DEFAULT_SELECTION: FeatureSelection = FeatureSelection::Multiple;
-const DEFAULT_SPLIT: FeatureSplit = FeatureSplit::Correlated;
-const DEFAULT_ME: u32 = 20;
-const DEFAULT_MR: u32 = 2;
-const DEFAULT_MT: u32 = 2;
-const DEFAULT_SR: f64 = 1.0;
-const DEFAULT_ST: f64 = 1.5;
-const DEFAULT_PAIR_RADIUS: f64 = 10.0;
-const DEFAULT_SEED: u64 = 1;
-const DEFAULT_ROTATION_DEG: f64 = 3.0;
-const DEFAULT_LATERAL_MM: f64 = 4.0;
-const DEFAULT_DEPTH_MM: f64 = 8.0;
+// The property defaults are core's ([`TrainSettings::DEFAULT`], [`ShakeRange::DEFAULT`]),
+// written nowhere else (tests/defaults.rs checks every one).
+const CORE: TrainSettings = TrainSettings::DEFAULT;
+const DEFAULT_STAGES: u32 = CORE.stages as u32;
+const DEFAULT_FERNS: u32 = CORE.ferns as u32;
+const DEFAULT_DEPTH: u32 = CORE.depth as u32;
+const DEFAULT_POINTS: u32 = CORE.points as u32;
+const DEFAULT_LEVEL: u32 = CORE.sample_level;
+const DEFAULT_FEATURES: Features = Features::of(CORE.features);
+const DEFAULT_SELECTION: FeatureSelection = FeatureSelection::of(CORE.selection);
+const DEFAULT_SPLIT: FeatureSplit = FeatureSplit::of(CORE.split);
+const DEFAULT_ME: u32 = CORE.augmentation.me as u32;
+const DEFAULT_MR: u32 = CORE.augmentation.mr as u32;
+const DEFAULT_MT: u32 = CORE.augmentation.mt as u32;
+const DEFAULT_SR: f64 = CORE.augmentation.sr_deg as f64;
+const DEFAULT_ST: f64 = CORE.augmentation.st_mm as f64;
+const DEFAULT_PAIR_RADIUS: f64 = CORE.pair_radius_mm as f64;
+const DEFAULT_SEED: u64 = CORE.seed;
+const DEFAULT_ROTATION_DEG: f64 = ShakeRange::DEFAULT.rotation_deg as f64;
+const DEFAULT_LATERAL_MM: f64 = ShakeRange::DEFAULT.lateral_mm as f64;
+const DEFAULT_DEPTH_MM: f64 = ShakeRange::DEFAULT.depth_mm as f64;
 const DEFAULT_ALLOW_PARTIAL: bool = false;
 /// Progress messages are at least this far apart (the first and the last always go out).
 const PROGRESS_INTERVAL: Duration = Duration::from_millis(100);
@@ -1167,5 +1170,19 @@ impl BaseSinkImpl for FernTrain {
             Ok(()) => Ok(gst::FlowSuccess::Ok),
             Err(r) => Err(self.refuse(r)),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The element's default settings train exactly as core's defaults do.
+    #[test]
+    fn default_settings_are_cores() {
+        assert_eq!(
+            Settings::default().train_settings(),
+            TrainSettings::default()
+        );
     }
 }

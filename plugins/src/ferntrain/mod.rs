@@ -59,6 +59,16 @@ pub enum Features {
     Stacked = 1,
 }
 
+impl Features {
+    /// The element's value of core's.
+    pub(crate) const fn of(v: FeatureKind) -> Self {
+        match v {
+            FeatureKind::Multiview => Features::Multiview,
+            FeatureKind::Stacked => Features::Stacked,
+        }
+    }
+}
+
 impl From<Features> for FeatureKind {
     fn from(f: Features) -> Self {
         match f {
@@ -86,6 +96,16 @@ pub enum FeatureSelection {
     Foreshortening = 1,
 }
 
+impl FeatureSelection {
+    /// The element's value of core's.
+    pub(crate) const fn of(v: Selection) -> Self {
+        match v {
+            Selection::Multiple => FeatureSelection::Multiple,
+            Selection::Foreshortening => FeatureSelection::Foreshortening,
+        }
+    }
+}
+
 impl From<FeatureSelection> for Selection {
     fn from(s: FeatureSelection) -> Self {
         match s {
@@ -111,6 +131,16 @@ pub enum FeatureSplit {
         nick = "random"
     )]
     Random = 1,
+}
+
+impl FeatureSplit {
+    /// The element's value of core's.
+    pub(crate) const fn of(v: Split) -> Self {
+        match v {
+            Split::Correlated => FeatureSplit::Correlated,
+            Split::Random => FeatureSplit::Random,
+        }
+    }
 }
 
 impl From<FeatureSplit> for Split {

@@ -35,9 +35,10 @@ const DEFAULT_ILLUMINATIONS: u32 = 0;
 /// −1: the design's own (100 for extended, 0 otherwise).
 const DEFAULT_COMBINATIONS: i32 = -1;
 const DEFAULT_SEED: u64 = 1;
-const DEFAULT_ROTATION_DEG: f64 = 3.0;
-const DEFAULT_LATERAL_MM: f64 = 4.0;
-const DEFAULT_DEPTH_MM: f64 = 8.0;
+// Core's shake ranges, written nowhere else (tests/defaults.rs checks them).
+const DEFAULT_ROTATION_DEG: f64 = ShakeRange::DEFAULT.rotation_deg as f64;
+const DEFAULT_LATERAL_MM: f64 = ShakeRange::DEFAULT.lateral_mm as f64;
+const DEFAULT_DEPTH_MM: f64 = ShakeRange::DEFAULT.depth_mm as f64;
 /// 0: the whole performance.
 const DEFAULT_FRAMES: u32 = 0;
 const DEFAULT_IS_LIVE: bool = false;
