@@ -5,38 +5,34 @@
 //!
 //! * the upstream streaming thread runs `sink_chain` and the serialized sink events; it alone
 //!   takes the `stream` lock (the tracker, the negotiated video info) for a whole frame;
-//! * the source pad task (`src_loop`) pops items from `queue` and pushes them downstream;
+//! * the source pad task ([`Handoff::src_loop`]) pops items from the hand-over queue and
+//!   pushes them downstream;
 //! * the application thread sets properties, reads the statistics (atomics) and emits
 //!   `reset` (an atomic flag read by the next frame, so the signal never waits for tracking).
 //!
-//! The queue holds states (buffers) and serialized events in stream order. Only buffers count
-//! towards `queue-size` and only buffers are ever dropped, so caps, segments and EOS are never
-//! lost. A flush (FLUSH_START from any thread, deactivation of the pads) sets `flushing`,
-//! empties the queue and wakes every waiter; FLUSH_STOP and the activation of the source pad
-//! clear it and (re)start the task. A downstream flow error is kept in `flow` and returned to
-//! upstream by the next chain call, as a queue does.
+//! The queue, its flushing and the task are in [`super::handoff`].
 
-use std::collections::VecDeque;
 use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, LazyLock, Mutex};
+use std::sync::{Arc, LazyLock, Mutex};
 use std::time::{Duration, Instant};
 
 use ferncap_core::align::range_fraction;
 use ferncap_core::regress::{Model, model_file};
 use ferncap_core::state::{FaceState, StateRecord};
-use ferncap_core::track::{TrackSettings, Tracker};
+use ferncap_core::track::{TrackResult, TrackSettings, Tracker};
 use gst::glib;
 use gst::prelude::*;
 use gst::subclass::prelude::*;
 use gst_video::prelude::*;
 
 use super::Leaky;
+use super::handoff::Handoff;
 use crate::common::{self, lock};
 use crate::timecode::{self as tc, Stamper, TakeTimecodes};
 
-static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
+pub(super) static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
         "fernregress",
         gst::DebugColorFlags::empty(),
@@ -59,8 +55,6 @@ const MAX_QUEUE_SIZE: u32 = 64;
 /// 0/1: the clock timecode runs at the stream's frame rate.
 const DEFAULT_TIMECODE_RATE: gst::Fraction = gst::Fraction::from_integer(0);
 const DEFAULT_TIMECODE_START: &str = "00:00:00:00";
-/// At most one drop warning in the debug log per this interval.
-const DROP_WARNING_INTERVAL: Duration = Duration::from_secs(1);
 /// Element message posted when the tracked pose has sat at the edge of the trained range
 /// (`range_fraction` ≥ `RANGE_EDGE`) for `RANGE_EDGE_TIME`: the head is probably not where
 /// the regressor was trained to expect it, and `ferncap align` should be run again. Posted
@@ -165,63 +159,12 @@ impl EdgeClock {
     }
 }
 
-/// What travels from the chain function to the source pad task, in stream order.
-enum Item {
-    Buffer(gst::Buffer),
-    Event(gst::Event),
-}
-
-struct Queue {
-    items: VecDeque<Item>,
-    /// Buffers among `items`.
-    buffers: usize,
-    flushing: bool,
-    /// The last downstream flow result, returned to upstream by the chain function.
-    flow: Result<gst::FlowSuccess, gst::FlowError>,
-    /// Drops not yet reported in the debug log, and when the log last reported drops.
-    unreported_drops: u64,
-    last_drop_log: Option<Instant>,
-    /// A drop warning was posted on the bus since the element started.
-    drop_warning_posted: bool,
-}
-
-impl Default for Queue {
-    fn default() -> Self {
-        Queue {
-            items: VecDeque::new(),
-            buffers: 0,
-            flushing: true,
-            flow: Ok(gst::FlowSuccess::Ok),
-            unreported_drops: 0,
-            last_drop_log: None,
-            drop_warning_posted: false,
-        }
-    }
-}
-
-impl Queue {
-    fn clear(&mut self) {
-        self.items.clear();
-        self.buffers = 0;
-    }
-}
-
-/// What to report about drops once the queue lock is released.
-struct DropReport {
-    /// Drops since the last report.
-    since: u64,
-    total: u64,
-    post_warning: bool,
-}
-
 pub struct FernRegress {
     sinkpad: gst::Pad,
     srcpad: gst::Pad,
     settings: Mutex<Settings>,
     stream: Mutex<Option<Stream>>,
-    queue: Mutex<Queue>,
-    /// Signalled whenever `queue` changes.
-    cond: Condvar,
+    handoff: Handoff,
     reset_pending: AtomicBool,
     /// Upstream is live (from the last latency query): with `consumers_latest_only`, decides
     /// `leaky=auto`.
@@ -297,8 +240,7 @@ impl ObjectSubclass for FernRegress {
             srcpad,
             settings: Mutex::new(Settings::default()),
             stream: Mutex::new(None),
-            queue: Mutex::new(Queue::default()),
-            cond: Condvar::new(),
+            handoff: Handoff::default(),
             reset_pending: AtomicBool::new(false),
             live: AtomicBool::new(false),
             consumers_latest_only: AtomicBool::new(false),
@@ -816,12 +758,7 @@ impl FernRegress {
         self.reset_pending.store(false, Ordering::Relaxed);
         self.live.store(false, Ordering::Relaxed);
         self.consumers_latest_only.store(false, Ordering::Relaxed);
-        {
-            let mut q = lock(&self.queue);
-            q.unreported_drops = 0;
-            q.last_drop_log = None;
-            q.drop_warning_posted = false;
-        }
+        self.handoff.reset_drop_reports();
         *lock(&self.stream) = Some(Stream {
             path,
             tracker,
@@ -891,10 +828,7 @@ impl FernRegress {
         }
         if !active {
             // Wakes a chain function waiting for room (leaky=block).
-            let mut q = lock(&self.queue);
-            q.flushing = true;
-            q.clear();
-            self.cond.notify_all();
+            self.handoff.set_flushing(true);
         }
         Ok(())
     }
@@ -904,13 +838,7 @@ impl FernRegress {
         _pad: &gst::Pad,
         buffer: gst::Buffer,
     ) -> Result<gst::FlowSuccess, gst::FlowError> {
-        {
-            let q = lock(&self.queue);
-            if q.flushing {
-                return Err(gst::FlowError::Flushing);
-            }
-            q.flow?;
-        }
+        self.handoff.status()?;
         if buffer.flags().contains(gst::BufferFlags::GAP) && buffer.size() == 0 {
             // No frame: tell downstream there is no state for this time.
             if let Some(pts) = buffer.pts() {
@@ -925,27 +853,82 @@ impl FernRegress {
         self.enqueue_buffer(out)
     }
 
-    /// Tracks one stacked frame into a state buffer.
+    /// Tracks one stacked frame into a state buffer: the tracker brought up to the settings
+    /// ([`Self::update_tracker`]), the frame's pixels ([`map_frame`], [`pack_pixels`]), the
+    /// regressions ([`Self::run_tracker`]), the state's record ([`Self::state_record`]) and
+    /// its buffer ([`state_buffer`]). Errors are posted once the stream lock is released.
     fn track(&self, buffer: &gst::Buffer) -> Result<gst::Buffer, gst::FlowError> {
         let wanted = lock(&self.settings).track_settings();
         let reset = self.reset_pending.swap(false, Ordering::AcqRel);
         let mut guard = lock(&self.stream);
-        let Some(st) = guard.as_mut() else {
+        let fail = |guard, (msg, flow): FrameError| {
             drop(guard);
-            gst::element_imp_error!(self, gst::CoreError::Failed, ("Not started"));
-            return Err(gst::FlowError::Error);
+            self.post_error_message(msg);
+            Err(flow)
+        };
+        let Some(st) = guard.as_mut() else {
+            let msg = gst::error_msg!(gst::CoreError::Failed, ("Not started"));
+            return fail(guard, (msg, gst::FlowError::Error));
         };
         let Some(info) = st.info.as_ref() else {
-            drop(guard);
-            gst::element_imp_error!(
-                self,
+            let msg = gst::error_msg!(
                 gst::CoreError::Negotiation,
                 ("Received a frame before its caps")
             );
-            return Err(gst::FlowError::NotNegotiated);
+            return fail(guard, (msg, gst::FlowError::NotNegotiated));
         };
-        if st.tracker.settings() != wanted {
-            match Tracker::new(st.model.clone(), wanted) {
+        if let Err(e) = self.update_tracker(&mut st.tracker, &st.model, st.frame, wanted, reset) {
+            return fail(guard, e);
+        }
+        let frame = match map_frame(info, buffer) {
+            Ok(f) => f,
+            Err(e) => return fail(guard, e),
+        };
+        let (vw, vh) = st.model.cameras.view_size();
+        let (row, rows) = (vw as usize, vh as usize * st.model.views());
+        let tracked =
+            pack_pixels(&frame, row, rows, &mut st.scratch, &st.path).and_then(|pixels| {
+                self.run_tracker(
+                    &mut st.tracker,
+                    st.model.blendshapes.len(),
+                    st.frame,
+                    pixels,
+                )
+            });
+        drop(frame);
+        let (res, elapsed) = match tracked {
+            Ok(t) => t,
+            Err(e) => return fail(guard, e),
+        };
+        let frame_no = st.frame;
+        st.frame += 1;
+        let (record, take_miss) = self.state_record(st, buffer, &res, frame_no);
+        let edge = Self::range_edge(st, &res.state, res.tracking, buffer.pts(), frame_no);
+        drop(guard);
+        if let Some(msg) = take_miss {
+            gst::element_imp_warning!(self, gst::StreamError::Format, ("{}", msg));
+        }
+        if let Some(msg) = edge {
+            gst::info!(CAT, imp = self, "{msg}");
+            let obj = self.obj();
+            let _ = obj.post_message(gst::message::Element::builder(msg).src(&*obj).build());
+        }
+        self.count_frame(&res, elapsed, frame_no);
+        Ok(state_buffer(buffer, &record, frame_no))
+    }
+
+    /// Makes the tracker follow changed settings (a new tracker, starting from neutral) and
+    /// a pending reset.
+    fn update_tracker(
+        &self,
+        tracker: &mut Tracker,
+        model: &Arc<Model>,
+        frame_no: u64,
+        wanted: TrackSettings,
+        reset: bool,
+    ) -> Result<(), FrameError> {
+        if tracker.settings() != wanted {
+            match Tracker::new(model.clone(), wanted) {
                 Ok(t) => {
                     gst::info!(
                         CAT,
@@ -953,116 +936,41 @@ impl FernRegress {
                         "tracking settings changed: {} regressions per frame, from neutral",
                         t.regressions()
                     );
-                    st.tracker = t;
+                    *tracker = t;
                 }
                 Err(e) => {
-                    drop(guard);
-                    gst::element_imp_error!(
-                        self,
+                    let msg = gst::error_msg!(
                         gst::ResourceError::Settings,
                         ("Invalid tracking settings: {}", e)
                     );
-                    return Err(gst::FlowError::Error);
+                    return Err((msg, gst::FlowError::Error));
                 }
             }
         }
         if reset {
-            gst::debug!(CAT, imp = self, "frame {}: starting from neutral", st.frame);
-            st.tracker.reset();
+            gst::debug!(CAT, imp = self, "frame {frame_no}: starting from neutral");
+            tracker.reset();
         }
+        Ok(())
+    }
 
-        let (vw, vh) = st.model.cameras.view_size();
-        let (row, rows) = (vw as usize, vh as usize * st.model.views());
-        if buffer.size() < info.size() && buffer.meta::<gst_video::VideoMeta>().is_none() {
-            let (size, want, w, h) = (buffer.size(), info.size(), info.width(), info.height());
-            drop(guard);
-            gst::element_imp_error!(
-                self,
-                gst::StreamError::Format,
-                (
-                    "Buffer of {} bytes is too small for a {}×{} GRAY8 frame ({} bytes)",
-                    size,
-                    w,
-                    h,
-                    want
-                ),
-                [
-                    "buffer with PTS {}: upstream does not deliver the frames its caps \
-                     describe (a parser or blocksize is wrong?)",
-                    buffer.pts().display()
-                ]
-            );
-            return Err(gst::FlowError::Error);
-        }
-        let frame = match gst_video::VideoFrameRef::from_buffer_ref_readable(buffer, info) {
-            Ok(f) => f,
-            Err(e) => {
-                let size = buffer.size();
-                drop(guard);
-                gst::element_imp_error!(
-                    self,
-                    gst::StreamError::Format,
-                    ("Cannot map the frame: {}", e),
-                    [
-                        "buffer of {} bytes with PTS {}",
-                        size,
-                        buffer.pts().display()
-                    ]
-                );
-                return Err(gst::FlowError::Error);
-            }
-        };
-        let stride = usize::try_from(frame.plane_stride()[0]).unwrap_or(0);
-        let plane = frame.plane_data(0).unwrap_or(&[]);
-        let pixels: &[u8] = if stride == row {
-            plane.get(..row * rows).unwrap_or(&[])
-        } else if stride > row && plane.len() >= stride * rows.saturating_sub(1) + row {
-            // Padded rows (a video meta with a wider stride): repack once into the scratch.
-            st.scratch.clear();
-            for r in 0..rows {
-                st.scratch
-                    .extend_from_slice(&plane[r * stride..r * stride + row]);
-            }
-            &st.scratch
-        } else {
-            &[]
-        };
-        if pixels.len() < row * rows {
-            let (len, path) = (plane.len(), st.path.display().to_string());
-            drop(frame);
-            drop(guard);
-            gst::element_imp_error!(
-                self,
-                gst::StreamError::Format,
-                ("Frame too small for model {}", path),
-                [
-                    "plane of {} bytes with stride {}; the model needs {} rows of {} pixels",
-                    len,
-                    stride,
-                    rows,
-                    row
-                ]
-            );
-            return Err(gst::FlowError::Error);
-        }
-
+    /// Runs the regressions on the packed pixels; a diverged result (not finite) is reported
+    /// as neutral with tracking lost, and the tracker starts again from neutral.
+    fn run_tracker(
+        &self,
+        tracker: &mut Tracker,
+        blendshapes: usize,
+        frame_no: u64,
+        pixels: &[u8],
+    ) -> Result<(TrackResult, Duration), FrameError> {
         let t0 = Instant::now();
         // The element owns its copy: the tracker overwrites its result on the next frame.
-        let result = st.tracker.track_frame(pixels).cloned();
+        let result = tracker.track_frame(pixels).cloned();
         let elapsed = t0.elapsed();
-        drop(frame);
-        let mut res = match result {
-            Ok(r) => r,
-            Err(e) => {
-                drop(guard);
-                gst::element_imp_error!(
-                    self,
-                    gst::StreamError::Format,
-                    ("Cannot track the frame: {}", e)
-                );
-                return Err(gst::FlowError::Error);
-            }
-        };
+        let mut res = result.map_err(|e| {
+            let msg = gst::error_msg!(gst::StreamError::Format, ("Cannot track the frame: {}", e));
+            (msg, gst::FlowError::Error)
+        })?;
         let finite = res.confidence.is_finite()
             && res.state.weights.iter().all(|v| v.is_finite())
             && res.state.rotation.is_finite()
@@ -1072,15 +980,25 @@ impl FernRegress {
                 CAT,
                 imp = self,
                 "frame {}: the regressions diverged; reporting neutral, tracking lost",
-                st.frame
+                frame_no
             );
-            st.tracker.reset();
-            res.state = FaceState::neutral(st.model.blendshapes.len());
+            tracker.reset();
+            res.state = FaceState::neutral(blendshapes);
             res.confidence = 0.0;
             res.tracking = false;
         }
-        let frame_no = st.frame;
-        st.frame += 1;
+        Ok((res, elapsed))
+    }
+
+    /// The state's record, labelled with its timecode (the buffer's meta, else the clock or
+    /// the timecode take), and the warning to post when the take has no state near the frame.
+    fn state_record(
+        &self,
+        st: &mut Stream,
+        buffer: &gst::Buffer,
+        res: &TrackResult,
+        frame_no: u64,
+    ) -> (StateRecord, Option<String>) {
         let mut take_miss = None;
         let timecode = match tc::from_meta(buffer) {
             Some(Ok(t)) => Some(t),
@@ -1119,17 +1037,11 @@ impl FernRegress {
             res.tracking,
         );
         record.timecode = timecode;
-        let edge = Self::range_edge(st, &res.state, res.tracking, buffer.pts(), frame_no);
-        drop(guard);
-        if let Some(msg) = take_miss {
-            gst::element_imp_warning!(self, gst::StreamError::Format, ("{}", msg));
-        }
-        if let Some(msg) = edge {
-            gst::info!(CAT, imp = self, "{msg}");
-            let obj = self.obj();
-            let _ = obj.post_message(gst::message::Element::builder(msg).src(&*obj).build());
-        }
+        (record, take_miss)
+    }
 
+    /// Counts a tracked frame in the statistics and the debug log.
+    fn count_frame(&self, res: &TrackResult, elapsed: Duration, frame_no: u64) {
         self.frames.fetch_add(1, Ordering::Relaxed);
         self.track_ns.fetch_add(
             u64::try_from(elapsed.as_nanos()).unwrap_or(u64::MAX),
@@ -1151,20 +1063,6 @@ impl FernRegress {
             elapsed.as_secs_f64() * 1e3,
             res.confidence
         );
-
-        let mut out = gst::Buffer::from_mut_slice(record.to_line().into_bytes());
-        {
-            let o = out.make_mut();
-            o.set_pts(buffer.pts());
-            o.set_duration(buffer.duration());
-            o.set_offset(frame_no);
-            o.set_offset_end(frame_no + 1);
-            if buffer.flags().contains(gst::BufferFlags::DISCONT) {
-                o.set_flags(gst::BufferFlags::DISCONT);
-            }
-            common::copy_truth(buffer, o);
-        }
-        Ok(out)
     }
 
     /// Follows how long the pose has sat at the edge of the trained range; the
@@ -1221,49 +1119,13 @@ impl FernRegress {
 
     /// Hands a state to the source pad task, dropping the oldest waiting state or waiting for
     /// room when the queue is full.
+    /// Queues a state for the source pad task ([`Handoff::push_buffer`]), reporting drops.
     fn enqueue_buffer(&self, buffer: gst::Buffer) -> Result<gst::FlowSuccess, gst::FlowError> {
         let leaks = self.leaks();
         let size = lock(&self.settings).queue_size.max(1) as usize;
-        let mut report = None;
-        let mut q = lock(&self.queue);
-        loop {
-            if q.flushing {
-                return Err(gst::FlowError::Flushing);
-            }
-            q.flow?;
-            if q.buffers < size {
-                break;
-            }
-            if leaks {
-                let Some(i) = q.items.iter().position(|i| matches!(i, Item::Buffer(_))) else {
-                    break;
-                };
-                q.items.remove(i);
-                q.buffers -= 1;
-                let total = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
-                q.unreported_drops += 1;
-                let due = q
-                    .last_drop_log
-                    .is_none_or(|t| t.elapsed() >= DROP_WARNING_INTERVAL);
-                if due {
-                    report = Some(DropReport {
-                        since: q.unreported_drops,
-                        total,
-                        post_warning: !q.drop_warning_posted,
-                    });
-                    q.unreported_drops = 0;
-                    q.last_drop_log = Some(Instant::now());
-                    q.drop_warning_posted = true;
-                }
-            } else {
-                q = self.cond.wait(q).unwrap_or_else(|e| e.into_inner());
-            }
-        }
-        q.items.push_back(Item::Buffer(buffer));
-        q.buffers += 1;
-        self.cond.notify_all();
-        drop(q);
-
+        let report = self
+            .handoff
+            .push_buffer(buffer, size, leaks, &self.dropped)?;
         if let Some(r) = report {
             gst::warning!(
                 CAT,
@@ -1290,35 +1152,14 @@ impl FernRegress {
 
     /// Queues a serialized event behind the states before it.
     fn enqueue_event(&self, event: gst::Event) -> bool {
-        let mut q = lock(&self.queue);
-        if q.flushing {
-            gst::debug!(CAT, imp = self, "flushing: dropping {:?}", event.type_());
-            return false;
-        }
-        if let Err(e) = q.flow {
-            gst::debug!(
-                CAT,
-                imp = self,
-                "downstream returned {e:?}: dropping {:?}",
-                event.type_()
-            );
-            return false;
-        }
-        q.items.push_back(Item::Event(event));
-        self.cond.notify_all();
-        true
+        self.handoff.push_event(event, self.obj().upcast_ref())
     }
 
     fn sink_event(&self, pad: &gst::Pad, event: gst::Event) -> bool {
         gst::log!(CAT, obj = pad, "event {:?}", event.type_());
         match event.view() {
             gst::EventView::FlushStart(_) => {
-                {
-                    let mut q = lock(&self.queue);
-                    q.flushing = true;
-                    q.clear();
-                    self.cond.notify_all();
-                }
+                self.handoff.set_flushing(true);
                 let ret = self.srcpad.push_event(event);
                 if let Err(e) = self.srcpad.pause_task() {
                     gst::warning!(CAT, imp = self, "cannot pause the task: {e}");
@@ -1327,12 +1168,7 @@ impl FernRegress {
             }
             gst::EventView::FlushStop(_) => {
                 let ret = self.srcpad.push_event(event);
-                {
-                    let mut q = lock(&self.queue);
-                    q.flushing = false;
-                    q.flow = Ok(gst::FlowSuccess::Ok);
-                    q.clear();
-                }
+                self.handoff.set_flushing(false);
                 // A new position: the previous solution says nothing about the next frame.
                 self.reset_pending.store(true, Ordering::Release);
                 if self.srcpad.is_active() && !self.start_task() {
@@ -1512,12 +1348,7 @@ impl FernRegress {
             ));
         }
         if active {
-            {
-                let mut q = lock(&self.queue);
-                q.flushing = false;
-                q.flow = Ok(gst::FlowSuccess::Ok);
-                q.clear();
-            }
+            self.handoff.set_flushing(false);
             if !self.start_task() {
                 return Err(gst::loggable_error!(
                     CAT,
@@ -1525,12 +1356,7 @@ impl FernRegress {
                 ));
             }
         } else {
-            {
-                let mut q = lock(&self.queue);
-                q.flushing = true;
-                q.clear();
-                self.cond.notify_all();
-            }
+            self.handoff.set_flushing(true);
             pad.stop_task()
                 .map_err(|e| gst::loggable_error!(CAT, "cannot stop the source pad task: {e}"))?;
         }
@@ -1541,7 +1367,7 @@ impl FernRegress {
         let element = self.obj().downgrade();
         let pad = self.srcpad.downgrade();
         let res = self.srcpad.start_task(move || match element.upgrade() {
-            Some(el) => el.imp().src_loop(),
+            Some(el) => el.imp().handoff.src_loop(&el.imp().srcpad, el.upcast_ref()),
             None => {
                 if let Some(p) = pad.upgrade() {
                     let _ = p.pause_task();
@@ -1553,67 +1379,6 @@ impl FernRegress {
             Err(e) => {
                 gst::error!(CAT, imp = self, "cannot start the source pad task: {e}");
                 false
-            }
-        }
-    }
-
-    /// One iteration of the source pad task: waits for an item and pushes it.
-    fn src_loop(&self) {
-        let item = {
-            let mut q = lock(&self.queue);
-            loop {
-                if q.flushing {
-                    drop(q);
-                    let _ = self.srcpad.pause_task();
-                    return;
-                }
-                if let Some(item) = q.items.pop_front() {
-                    if matches!(item, Item::Buffer(_)) {
-                        q.buffers -= 1;
-                    }
-                    self.cond.notify_all();
-                    break item;
-                }
-                q = self.cond.wait(q).unwrap_or_else(|e| e.into_inner());
-            }
-        };
-        let res = match item {
-            Item::Buffer(b) => self.srcpad.push(b),
-            Item::Event(e) => {
-                let t = e.type_();
-                if !self.srcpad.push_event(e) {
-                    gst::debug!(CAT, imp = self, "downstream refused {t:?}");
-                }
-                Ok(gst::FlowSuccess::Ok)
-            }
-        };
-        let Err(err) = res else {
-            return;
-        };
-        {
-            let mut q = lock(&self.queue);
-            if !q.flushing {
-                q.flow = Err(err);
-            }
-            q.clear();
-            self.cond.notify_all();
-        }
-        let _ = self.srcpad.pause_task();
-        match err {
-            gst::FlowError::Flushing => {
-                gst::debug!(CAT, imp = self, "pausing the task: flushing");
-            }
-            gst::FlowError::Eos => {
-                gst::debug!(CAT, imp = self, "pausing the task: downstream is EOS");
-            }
-            _ => {
-                gst::element_imp_error!(
-                    self,
-                    gst::StreamError::Failed,
-                    ("Internal data stream error."),
-                    ["streaming stopped, reason {:?}", err]
-                );
-                self.srcpad.push_event(gst::event::Eos::new());
             }
         }
     }
@@ -1659,4 +1424,104 @@ impl FernRegress {
             _ => gst::Pad::query_default(pad, Some(&*self.obj()), query),
         }
     }
+}
+
+/// The state buffer of `record`: one JSON line, with the frame's timing, offsets,
+/// discontinuity and truth meta.
+fn state_buffer(frame: &gst::Buffer, record: &StateRecord, frame_no: u64) -> gst::Buffer {
+    let mut out = gst::Buffer::from_mut_slice(record.to_line().into_bytes());
+    {
+        let o = out.make_mut();
+        o.set_pts(frame.pts());
+        o.set_duration(frame.duration());
+        o.set_offset(frame_no);
+        o.set_offset_end(frame_no + 1);
+        if frame.flags().contains(gst::BufferFlags::DISCONT) {
+            o.set_flags(gst::BufferFlags::DISCONT);
+        }
+        common::copy_truth(frame, o);
+    }
+    out
+}
+
+/// Error of a frame: the message to post and the flow result to return.
+type FrameError = (gst::ErrorMessage, gst::FlowError);
+
+/// Maps a stacked frame for reading; a buffer smaller than its caps say (without a video
+/// meta) or one that cannot be mapped is an error.
+fn map_frame<'a>(
+    info: &gst_video::VideoInfo,
+    buffer: &'a gst::Buffer,
+) -> Result<gst_video::VideoFrameRef<&'a gst::BufferRef>, FrameError> {
+    if buffer.size() < info.size() && buffer.meta::<gst_video::VideoMeta>().is_none() {
+        let (size, want, w, h) = (buffer.size(), info.size(), info.width(), info.height());
+        let msg = gst::error_msg!(
+            gst::StreamError::Format,
+            (
+                "Buffer of {} bytes is too small for a {}×{} GRAY8 frame ({} bytes)",
+                size,
+                w,
+                h,
+                want
+            ),
+            [
+                "buffer with PTS {}: upstream does not deliver the frames its caps \
+                 describe (a parser or blocksize is wrong?)",
+                buffer.pts().display()
+            ]
+        );
+        return Err((msg, gst::FlowError::Error));
+    }
+    gst_video::VideoFrameRef::from_buffer_ref_readable(buffer, info).map_err(|e| {
+        let msg = gst::error_msg!(
+            gst::StreamError::Format,
+            ("Cannot map the frame: {}", e),
+            [
+                "buffer of {} bytes with PTS {}",
+                buffer.size(),
+                buffer.pts().display()
+            ]
+        );
+        (msg, gst::FlowError::Error)
+    })
+}
+
+/// The frame's `rows` rows of `row` pixels, tightly packed: the plane itself, or rows padded
+/// by a wider stride (a video meta) repacked once into `scratch`. A plane too small for the
+/// model (at `path`) is an error.
+fn pack_pixels<'a>(
+    frame: &'a gst_video::VideoFrameRef<&gst::BufferRef>,
+    row: usize,
+    rows: usize,
+    scratch: &'a mut Vec<u8>,
+    path: &Path,
+) -> Result<&'a [u8], FrameError> {
+    let stride = usize::try_from(frame.plane_stride()[0]).unwrap_or(0);
+    let plane = frame.plane_data(0).unwrap_or(&[]);
+    let pixels: &[u8] = if stride == row {
+        plane.get(..row * rows).unwrap_or(&[])
+    } else if stride > row && plane.len() >= stride * rows.saturating_sub(1) + row {
+        scratch.clear();
+        for r in 0..rows {
+            scratch.extend_from_slice(&plane[r * stride..r * stride + row]);
+        }
+        scratch
+    } else {
+        &[]
+    };
+    if pixels.len() < row * rows {
+        let msg = gst::error_msg!(
+            gst::StreamError::Format,
+            ("Frame too small for model {}", path.display()),
+            [
+                "plane of {} bytes with stride {}; the model needs {} rows of {} pixels",
+                plane.len(),
+                stride,
+                rows,
+                row
+            ]
+        );
+        return Err((msg, gst::FlowError::Error));
+    }
+    Ok(pixels)
 }

@@ -51,6 +51,7 @@
 use gst::glib;
 use gst::prelude::*;
 
+mod handoff;
 mod imp;
 
 /// What fernregress does when its output queue is full (downstream is slower than upstream).
