@@ -123,6 +123,19 @@ enum BufTime {
     Outside,
 }
 
+/// The output frame of one instant and what the views said about it.
+struct Composed {
+    notices: Vec<Notice>,
+    /// View 0's ground truth (of its fresh frame, else of its last one).
+    truth: Option<StateRecord>,
+    /// The first fresh frame's camera timecode.
+    timecode: Option<gst_video::ValidVideoTimeCode>,
+    /// View 0's buffer duration, when it had one.
+    observed: Option<gst::ClockTime>,
+    /// A view whose frame came before its caps.
+    fatal: Option<String>,
+}
+
 /// Messages to post once the state lock is released.
 enum Notice {
     Stalled {
@@ -429,6 +442,306 @@ impl MultiCamSync {
                 ),
             }
         }
+    }
+    /// Phase 1 of [`AggregatorImpl::aggregate`]: what each view has for instant `t`
+    /// ([`Head`]), stale buffers dropped on the way. When every view jumps ahead (a common
+    /// gap, not on a timeout), skips to the next instant on the grid (step `d`) that has data.
+    /// Returns the heads and the instant they are for; EOS when every view is; NEED_DATA
+    /// while a view has nothing yet (not on a timeout).
+    fn select_heads(
+        &self,
+        pads: &[(u32, gst_base::AggregatorPad)],
+        state: &mut State,
+        mut t: gst::ClockTime,
+        d: gst::ClockTime,
+        timeout: bool,
+    ) -> Result<(Vec<Head>, gst::ClockTime), gst::FlowError> {
+        let half = i128::from(d.nseconds() / 2);
+        let mut heads = Vec::with_capacity(pads.len());
+        loop {
+            heads.clear();
+            for (num, pad) in pads {
+                let view = state.views.entry(*num).or_default();
+                let head = loop {
+                    let Some(buf) = pad.peek_buffer() else {
+                        break if pad.is_eos() { Head::Eos } else { Head::Empty };
+                    };
+                    match buffer_running_time(pad, &buf) {
+                        BufTime::Untimed => break Head::Untimed,
+                        BufTime::Outside => {
+                            gst::debug!(CAT, obj = pad, "Dropping buffer outside the segment");
+                            pad.drop_buffer();
+                            view.dropped += 1;
+                        }
+                        BufTime::At(rt) => {
+                            let diff = i128::from(rt.nseconds()) - i128::from(t.nseconds());
+                            if diff < -half {
+                                gst::debug!(
+                                    CAT,
+                                    obj = pad,
+                                    "Dropping frame at {rt}: too late for instant {t}"
+                                );
+                                pad.drop_buffer();
+                                view.dropped += 1;
+                            } else if diff < half {
+                                break Head::Match(rt);
+                            } else {
+                                break Head::Future(rt);
+                            }
+                        }
+                    }
+                };
+                heads.push(head);
+            }
+            if heads.iter().all(|h| matches!(h, Head::Eos)) {
+                return Err(gst::FlowError::Eos);
+            }
+            if !timeout && heads.iter().any(|h| matches!(h, Head::Empty)) {
+                // Wait for the missing views (non-live), or for the deadline (live).
+                return Err(gst_base::AGGREGATOR_FLOW_NEED_DATA);
+            }
+            let any_match = heads
+                .iter()
+                .any(|h| matches!(h, Head::Match(_) | Head::Untimed));
+            let earliest_future = heads
+                .iter()
+                .filter_map(|h| match h {
+                    Head::Future(rt) => Some(*rt),
+                    _ => None,
+                })
+                .min();
+            match earliest_future {
+                Some(f) if !timeout && !any_match => {
+                    // Every view jumps ahead (a common gap): skip to the next instant on
+                    // the grid that has data rather than emit a run of repeated frames.
+                    let step = d.nseconds().max(1);
+                    let k = (f.nseconds() - t.nseconds() + step / 2) / step;
+                    t += gst::ClockTime::from_nseconds(k.max(1) * step);
+                    gst::debug!(CAT, imp = self, "Skipping ahead to instant {t}");
+                }
+                _ => break,
+            }
+        }
+        Ok((heads, t))
+    }
+
+    /// Phase 2 of [`AggregatorImpl::aggregate`]: the stacked output frame for instant `t`,
+    /// one band per view ([`Self::compose_view`]), with what the views said about it.
+    fn compose(
+        &self,
+        pads: &[(u32, gst_base::AggregatorPad)],
+        heads: &[Head],
+        state: &mut State,
+        layout: &Layout,
+        t: gst::ClockTime,
+        timeout: gst::ClockTime,
+    ) -> Result<(gst::Buffer, Composed), gst::FlowError> {
+        let out_info = &layout.out_info;
+        let (w, h) = (layout.width, layout.height);
+        let ostride = out_info.stride()[0] as usize;
+        let ooffset = out_info.offset()[0];
+        let band_len = h * ostride;
+        let mut outbuf = gst::Buffer::with_size(out_info.size()).map_err(|_| {
+            gst::error!(CAT, imp = self, "Cannot allocate {} bytes", out_info.size());
+            gst::FlowError::Error
+        })?;
+        let mut out = Composed {
+            notices: Vec::new(),
+            truth: None,
+            timecode: None,
+            observed: None,
+            fatal: None,
+        };
+        {
+            let Some(outref) = outbuf.get_mut() else {
+                return Err(gst::FlowError::Error);
+            };
+            let mut map = outref.map_writable().map_err(|_| gst::FlowError::Error)?;
+            let data = map.as_mut_slice();
+            for (k, ((num, pad), head)) in pads.iter().zip(heads).enumerate() {
+                let start = ooffset + k * band_len;
+                let Some(band) = data.get_mut(start..start + band_len) else {
+                    return Err(gst::FlowError::Error);
+                };
+                let view = state.views.entry(*num).or_default();
+                if let Err(pad) = Self::compose_view(
+                    view,
+                    pad,
+                    head,
+                    k,
+                    (w, h, ostride),
+                    band,
+                    t,
+                    timeout,
+                    &mut out,
+                ) {
+                    out.fatal = Some(pad);
+                    break;
+                }
+            }
+        }
+        Ok((outbuf, out))
+    }
+
+    /// One view's band of the output frame: its fresh frame for the instant, or its last one
+    /// repeated (noting stalls, ends, unusable and untimed frames in `out`). `Err`: the pad
+    /// whose frame came before its caps.
+    #[allow(clippy::too_many_arguments)]
+    fn compose_view(
+        view: &mut ViewState,
+        pad: &gst_base::AggregatorPad,
+        head: &Head,
+        k: usize,
+        (w, h, ostride): (usize, usize, usize),
+        band: &mut [u8],
+        t: gst::ClockTime,
+        timeout: gst::ClockTime,
+        out: &mut Composed,
+    ) -> Result<(), String> {
+        let mut fresh = false;
+        if let Head::Match(_) | Head::Untimed = head {
+            let rt = match head {
+                Head::Match(rt) => Some(*rt),
+                _ => None,
+            };
+            if rt.is_none() && !view.warned_untimed {
+                view.warned_untimed = true;
+                out.notices.push(Notice::Untimed {
+                    pad: pad.name().to_string(),
+                });
+            }
+            if let Some(buf) = pad.pop_buffer() {
+                let Some(info) = view.info.as_ref() else {
+                    return Err(pad.name().to_string());
+                };
+                match copy_fresh(&buf, info, (w, h), band, ostride, &mut view.last) {
+                    Ok(()) => {
+                        fresh = true;
+                        view.last_rt = rt.or(view.last_rt);
+                        view.last_truth = common::truth(&buf).and_then(Result::ok);
+                        if out.timecode.is_none() {
+                            out.timecode =
+                                buf.meta::<gst_video::VideoTimeCodeMeta>().map(|m| m.tc());
+                        }
+                        if k == 0 && buf.duration().is_some() {
+                            out.observed = buf.duration();
+                        }
+                        if view.stalled {
+                            view.stalled = false;
+                            out.notices.push(Notice::Recovered {
+                                pad: pad.name().to_string(),
+                                repeated: view.repeated,
+                            });
+                        }
+                    }
+                    Err(reason) => {
+                        gst::warning!(CAT, obj = pad, "Unusable frame: {reason}");
+                        if !view.warned_bad_buffer {
+                            view.warned_bad_buffer = true;
+                            out.notices.push(Notice::BadBuffer {
+                                pad: pad.name().to_string(),
+                                reason,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        if !fresh {
+            copy_repeat(view.last.as_ref(), (w, h), band, ostride);
+            view.repeated += 1;
+            match head {
+                Head::Empty if !view.stalled => {
+                    view.stalled = true;
+                    out.notices.push(Notice::Stalled {
+                        pad: pad.name().to_string(),
+                        view: k,
+                        silent_for: view.last_rt.map(|l| t.saturating_sub(l)),
+                        timeout,
+                    });
+                }
+                Head::Eos if !view.eos_reported => {
+                    view.eos_reported = true;
+                    out.notices.push(Notice::Ended {
+                        pad: pad.name().to_string(),
+                    });
+                }
+                Head::Future(rt) => {
+                    gst::debug!(CAT, obj = pad, "No frame for instant {t} (next at {rt})");
+                }
+                _ => {}
+            }
+        }
+        if k == 0 {
+            out.truth = view.last_truth.clone();
+        }
+        Ok(())
+    }
+
+    /// Phase 3 of [`AggregatorImpl::aggregate`]: advances to the next instant, labels the
+    /// frame (timestamps, view 0's truth, the cameras' timecode), posts the notices and
+    /// pushes it.
+    fn finish(
+        &self,
+        mut state: std::sync::MutexGuard<'_, State>,
+        mut outbuf: gst::Buffer,
+        composed: Composed,
+        t: gst::ClockTime,
+        d: gst::ClockTime,
+        timeout: bool,
+    ) -> Result<gst::FlowSuccess, gst::FlowError> {
+        let Composed {
+            notices,
+            truth,
+            timecode,
+            observed,
+            ..
+        } = composed;
+        if observed.is_some() {
+            state.observed_duration = observed;
+        }
+        state.next_rt = Some(t + d);
+        state.frames_out += 1;
+        // The cameras' timecode: the first fresh frame's, else the last one counted on (a
+        // stalled camera's repeated frame is the next frame of the timeline).
+        let timecode = timecode.or_else(|| {
+            state.last_timecode.clone().map(|mut tc| {
+                tc.increment_frame();
+                tc
+            })
+        });
+        state.last_timecode.clone_from(&timecode);
+        drop(state);
+
+        let segment = self.obj().src_pad().segment();
+        let time_segment = segment.downcast_ref::<gst::ClockTime>();
+        let pts = time_segment
+            .and_then(|s| s.position_from_running_time(t))
+            .unwrap_or(t);
+        if let Some(outref) = outbuf.get_mut() {
+            outref.set_pts(pts);
+            outref.set_duration(d);
+            if let Some(rec) = &truth
+                && let Err(e) = common::set_truth(outref, rec)
+            {
+                gst::warning!(CAT, imp = self, "Cannot attach the truth meta: {e}");
+            }
+            if let Some(tc) = &timecode {
+                gst_video::VideoTimeCodeMeta::add(outref, tc);
+            }
+        }
+        self.post(notices);
+        gst::trace!(
+            CAT,
+            imp = self,
+            "Output frame at {pts} (instant {t}, timeout {timeout})"
+        );
+        self.obj().selected_samples(pts, None, d, None);
+        let res = self.obj().finish_buffer(outbuf);
+        if time_segment.is_some() {
+            self.obj().set_position(pts + d);
+        }
+        res
     }
 }
 
@@ -779,8 +1092,7 @@ impl AggregatorImpl for MultiCamSync {
             .frame_duration
             .or(state.observed_duration)
             .unwrap_or(FALLBACK_FRAME_DURATION);
-        let half = i128::from(d.nseconds() / 2);
-        let mut t = match state.next_rt {
+        let t = match state.next_rt {
             Some(t) => t,
             None => match Self::first_instant(&pads) {
                 Some(t) => t,
@@ -789,180 +1101,10 @@ impl AggregatorImpl for MultiCamSync {
             },
         };
 
-        // What each view has for instant t; stale buffers are dropped on the way.
-        let mut heads = Vec::with_capacity(pads.len());
-        loop {
-            heads.clear();
-            for (num, pad) in &pads {
-                let view = state.views.entry(*num).or_default();
-                let head = loop {
-                    let Some(buf) = pad.peek_buffer() else {
-                        break if pad.is_eos() { Head::Eos } else { Head::Empty };
-                    };
-                    match buffer_running_time(pad, &buf) {
-                        BufTime::Untimed => break Head::Untimed,
-                        BufTime::Outside => {
-                            gst::debug!(CAT, obj = pad, "Dropping buffer outside the segment");
-                            pad.drop_buffer();
-                            view.dropped += 1;
-                        }
-                        BufTime::At(rt) => {
-                            let diff = i128::from(rt.nseconds()) - i128::from(t.nseconds());
-                            if diff < -half {
-                                gst::debug!(
-                                    CAT,
-                                    obj = pad,
-                                    "Dropping frame at {rt}: too late for instant {t}"
-                                );
-                                pad.drop_buffer();
-                                view.dropped += 1;
-                            } else if diff < half {
-                                break Head::Match(rt);
-                            } else {
-                                break Head::Future(rt);
-                            }
-                        }
-                    }
-                };
-                heads.push(head);
-            }
-            if heads.iter().all(|h| matches!(h, Head::Eos)) {
-                return Err(gst::FlowError::Eos);
-            }
-            if !timeout && heads.iter().any(|h| matches!(h, Head::Empty)) {
-                // Wait for the missing views (non-live), or for the deadline (live).
-                return Err(gst_base::AGGREGATOR_FLOW_NEED_DATA);
-            }
-            let any_match = heads
-                .iter()
-                .any(|h| matches!(h, Head::Match(_) | Head::Untimed));
-            let earliest_future = heads
-                .iter()
-                .filter_map(|h| match h {
-                    Head::Future(rt) => Some(*rt),
-                    _ => None,
-                })
-                .min();
-            match earliest_future {
-                Some(f) if !timeout && !any_match => {
-                    // Every view jumps ahead (a common gap): skip to the next instant on
-                    // the grid that has data rather than emit a run of repeated frames.
-                    let step = d.nseconds().max(1);
-                    let k = (f.nseconds() - t.nseconds() + step / 2) / step;
-                    t += gst::ClockTime::from_nseconds(k.max(1) * step);
-                    gst::debug!(CAT, imp = self, "Skipping ahead to instant {t}");
-                }
-                _ => break,
-            }
-        }
-
-        let out_info = &layout.out_info;
-        let (w, h) = (layout.width, layout.height);
-        let ostride = out_info.stride()[0] as usize;
-        let ooffset = out_info.offset()[0];
-        let band_len = h * ostride;
-        let mut outbuf = gst::Buffer::with_size(out_info.size()).map_err(|_| {
-            gst::error!(CAT, imp = self, "Cannot allocate {} bytes", out_info.size());
-            gst::FlowError::Error
-        })?;
-        let mut notices = Vec::new();
-        let mut truth = None;
-        let mut timecode: Option<gst_video::ValidVideoTimeCode> = None;
-        let mut fatal = None;
-        let mut observed = None;
-        {
-            let Some(outref) = outbuf.get_mut() else {
-                return Err(gst::FlowError::Error);
-            };
-            let mut map = outref.map_writable().map_err(|_| gst::FlowError::Error)?;
-            let data = map.as_mut_slice();
-            for (k, ((num, pad), head)) in pads.iter().zip(&heads).enumerate() {
-                let start = ooffset + k * band_len;
-                let Some(band) = data.get_mut(start..start + band_len) else {
-                    return Err(gst::FlowError::Error);
-                };
-                let view = state.views.entry(*num).or_default();
-                let mut fresh = false;
-                if let Head::Match(_) | Head::Untimed = head {
-                    let rt = match head {
-                        Head::Match(rt) => Some(*rt),
-                        _ => None,
-                    };
-                    if rt.is_none() && !view.warned_untimed {
-                        view.warned_untimed = true;
-                        notices.push(Notice::Untimed {
-                            pad: pad.name().to_string(),
-                        });
-                    }
-                    if let Some(buf) = pad.pop_buffer() {
-                        let Some(info) = view.info.as_ref() else {
-                            fatal = Some(pad.name().to_string());
-                            break;
-                        };
-                        match copy_fresh(&buf, info, (w, h), band, ostride, &mut view.last) {
-                            Ok(()) => {
-                                fresh = true;
-                                view.last_rt = rt.or(view.last_rt);
-                                view.last_truth = common::truth(&buf).and_then(Result::ok);
-                                if timecode.is_none() {
-                                    timecode =
-                                        buf.meta::<gst_video::VideoTimeCodeMeta>().map(|m| m.tc());
-                                }
-                                if k == 0 && buf.duration().is_some() {
-                                    observed = buf.duration();
-                                }
-                                if view.stalled {
-                                    view.stalled = false;
-                                    notices.push(Notice::Recovered {
-                                        pad: pad.name().to_string(),
-                                        repeated: view.repeated,
-                                    });
-                                }
-                            }
-                            Err(reason) => {
-                                gst::warning!(CAT, obj = pad, "Unusable frame: {reason}");
-                                if !view.warned_bad_buffer {
-                                    view.warned_bad_buffer = true;
-                                    notices.push(Notice::BadBuffer {
-                                        pad: pad.name().to_string(),
-                                        reason,
-                                    });
-                                }
-                            }
-                        }
-                    }
-                }
-                if !fresh {
-                    copy_repeat(view.last.as_ref(), (w, h), band, ostride);
-                    view.repeated += 1;
-                    match head {
-                        Head::Empty if !view.stalled => {
-                            view.stalled = true;
-                            notices.push(Notice::Stalled {
-                                pad: pad.name().to_string(),
-                                view: k,
-                                silent_for: view.last_rt.map(|l| t.saturating_sub(l)),
-                                timeout: settings.timeout,
-                            });
-                        }
-                        Head::Eos if !view.eos_reported => {
-                            view.eos_reported = true;
-                            notices.push(Notice::Ended {
-                                pad: pad.name().to_string(),
-                            });
-                        }
-                        Head::Future(rt) => {
-                            gst::debug!(CAT, obj = pad, "No frame for instant {t} (next at {rt})");
-                        }
-                        _ => {}
-                    }
-                }
-                if k == 0 {
-                    truth = view.last_truth.clone();
-                }
-            }
-        }
-        if let Some(pad) = fatal {
+        let (heads, t) = self.select_heads(&pads, &mut state, t, d, timeout)?;
+        let (outbuf, composed) =
+            self.compose(&pads, &heads, &mut state, &layout, t, settings.timeout)?;
+        if let Some(pad) = composed.fatal {
             drop(state);
             gst::element_imp_error!(
                 self,
@@ -971,50 +1113,6 @@ impl AggregatorImpl for MultiCamSync {
             );
             return Err(gst::FlowError::NotNegotiated);
         }
-        if observed.is_some() {
-            state.observed_duration = observed;
-        }
-        state.next_rt = Some(t + d);
-        state.frames_out += 1;
-        // The cameras' timecode: the first fresh frame's, else the last one counted on (a
-        // stalled camera's repeated frame is the next frame of the timeline).
-        let timecode = timecode.or_else(|| {
-            state.last_timecode.clone().map(|mut tc| {
-                tc.increment_frame();
-                tc
-            })
-        });
-        state.last_timecode.clone_from(&timecode);
-        drop(state);
-
-        let segment = self.obj().src_pad().segment();
-        let time_segment = segment.downcast_ref::<gst::ClockTime>();
-        let pts = time_segment
-            .and_then(|s| s.position_from_running_time(t))
-            .unwrap_or(t);
-        if let Some(outref) = outbuf.get_mut() {
-            outref.set_pts(pts);
-            outref.set_duration(d);
-            if let Some(rec) = &truth
-                && let Err(e) = common::set_truth(outref, rec)
-            {
-                gst::warning!(CAT, imp = self, "Cannot attach the truth meta: {e}");
-            }
-            if let Some(tc) = &timecode {
-                gst_video::VideoTimeCodeMeta::add(outref, tc);
-            }
-        }
-        self.post(notices);
-        gst::trace!(
-            CAT,
-            imp = self,
-            "Output frame at {pts} (instant {t}, timeout {timeout})"
-        );
-        self.obj().selected_samples(pts, None, d, None);
-        let res = self.obj().finish_buffer(outbuf);
-        if time_segment.is_some() {
-            self.obj().set_position(pts + d);
-        }
-        res
+        self.finish(state, outbuf, composed, t, d, timeout)
     }
 }
