@@ -727,32 +727,45 @@ fn single_light(lights: &Option<String>, fallback: &str) -> Result<Lighting, gst
     Lighting::load(spec).map_err(|e| core_error("lights", e))
 }
 
+/// The stacked GRAY8 output of `cams` at `fps`: its caps and video info.
+fn output_caps(
+    cams: &CameraRig,
+    fps: gst::Fraction,
+) -> Result<(gst::Caps, gst_video::VideoInfo), gst::ErrorMessage> {
+    let (w, h) = cams.view_size();
+    let views = cams.len();
+    let too_big = || {
+        settings_error(format!(
+            "cameras: {views} views of {w}×{h} make a frame too large to stack"
+        ))
+    };
+    let width = i32::try_from(w).map_err(|_| too_big())?;
+    let height = u32::try_from(views)
+        .ok()
+        .and_then(|v| v.checked_mul(h))
+        .and_then(|v| i32::try_from(v).ok())
+        .ok_or_else(too_big)?;
+    let views_i = i32::try_from(views).map_err(|_| too_big())?;
+    let caps = gst::Caps::builder("video/x-raw")
+        .field("format", "GRAY8")
+        .field("width", width)
+        .field("height", height)
+        .field("framerate", fps)
+        .field("pixel-aspect-ratio", gst::Fraction::new(1, 1))
+        .field(VIEWS_FIELD, views_i)
+        .build();
+    let info = gst_video::VideoInfo::from_caps(&caps)
+        .map_err(|e| settings_error(format!("cannot describe the output caps {caps}: {e}")))?;
+    Ok((caps, info))
+}
+
 impl RigRender {
-    /// Loads everything `settings` names and builds what is rendered.
+    /// Loads everything `settings` names and builds what is rendered: the chosen source
+    /// ([`Self::chosen_source`]), the rig and cameras, what is rendered
+    /// ([`Self::design_source`], [`Self::performance_source`] or [`Self::weights_source`]),
+    /// the output caps ([`output_caps`]) and the rig event.
     fn prepare(&self, s: &Settings) -> Result<Started, gst::ErrorMessage> {
-        let modes: Vec<String> = [
-            ("design", &s.design),
-            ("performance", &s.performance),
-            ("weights", &s.weights),
-        ]
-        .iter()
-        .filter_map(|(k, v)| v.as_ref().map(|v| format!("{k}={v}")))
-        .collect();
-        if modes.is_empty() {
-            return Err(settings_error(
-                "rigrender needs one of design, performance or weights: design=basic renders \
-                 a training set, performance=seed=1 a test performance, weights=jawOpen=0.5 a \
-                 fixed pose"
-                    .into(),
-            ));
-        }
-        if modes.len() > 1 {
-            return Err(settings_error(format!(
-                "rigrender renders one thing at a time, but {} are all set: set only one of \
-                 design, performance and weights",
-                modes.join(" and ")
-            )));
-        }
+        let source_desc = Self::chosen_source(s)?;
 
         let render_settings: RenderSettings = s
             .render_options
@@ -774,181 +787,18 @@ impl RigRender {
         let mut fps = s.framerate;
 
         let source = if let Some(kind_name) = &s.design {
-            let kind: DesignKind = kind_name
-                .trim()
-                .parse()
-                .map_err(|e| core_error("design", e))?;
-            let mut d = Design::new(kind);
-            d.viewpoints = s.viewpoints as usize;
-            if s.illuminations > 0 {
-                d.illuminations = s.illuminations as usize;
-            }
-            if s.combinations >= 0 {
-                d.combinations = s.combinations as usize;
-            }
-            if let Some(steps) = &s.steps {
-                d.steps = ferncap_core::dataset::design::parse_steps(steps)
-                    .map_err(|e| settings_error(e.to_string()))?;
-            }
-            d.rotation_deg = shake.rotation_deg;
-            d.lateral_mm = shake.lateral_mm;
-            d.depth_mm = shake.depth_mm;
-            d.seed = s.seed;
-            d.variation = s.variation as f32;
-            d.validate().map_err(|e| core_error("variation", e))?;
-            let lights = light_list(&s.lights);
-            if kind == DesignKind::Lit {
-                d.light_pool = lights;
-            } else if lights.len() > 1 {
-                return Err(settings_error(format!(
-                    "lights: {} environments are given, but design={} renders under one \
-                     (only design=lit draws from a pool)",
-                    lights.len(),
-                    kind_name.trim()
-                )));
-            } else if let Some(l) = lights.into_iter().next() {
-                d.light = l;
-            }
-            let pairs = d.pairs(&rig, &cams).map_err(|e| core_error("design", e))?;
-            let lightings = d.lightings().map_err(|e| core_error("lights", e))?;
-            gst::info!(
-                CAT,
-                imp = self,
-                "design {:?}: {} pairs under {} illuminations",
-                kind,
-                pairs.len(),
-                lightings.len()
-            );
-            let validation = if s.validation {
-                ferncap_core::regress::observe::validation_states(
-                    names.len(),
-                    &d,
-                    cams.depth_axis(),
-                )
-            } else {
-                Vec::new()
-            };
-            Source::Design {
-                pairs,
-                lightings,
-                seed: d.seed,
-                design: Box::new(d),
-                validation,
-            }
+            self.design_source(s, kind_name, &rig, &cams, shake)?
         } else if let Some(spec) = &s.performance {
-            let mut perf = match PerformanceSpec::parse(spec) {
-                Some(mut p) => {
-                    if s.frames > 0 {
-                        p.frames = s.frames as usize;
-                    }
-                    let mut d = Design::new(DesignKind::Basic);
-                    d.rotation_deg = shake.rotation_deg;
-                    d.lateral_mm = shake.lateral_mm;
-                    d.depth_mm = shake.depth_mm;
-                    Performance::generate(&p, &names, &d, cams.depth_axis())
-                }
-                None => {
-                    let path = std::path::Path::new(spec);
-                    if !path.exists() {
-                        return Err(settings_error(format!(
-                            "performance {spec:?} is neither a performance JSON file nor \
-                             seed=N or depth=N (N a whole number)"
-                        )));
-                    }
-                    let p = Performance::load(path).map_err(|e| {
-                        core_error(
-                            &format!(
-                                "performance {spec:?} (a performance JSON file, seed=N or \
-                                 depth=N)"
-                            ),
-                            e,
-                        )
-                    })?;
-                    p.for_rig(&names)
-                        .map_err(|e| core_error(&format!("performance {spec:?}"), e))?
-                }
-            };
-            if s.frames > 0 {
-                perf.frames.truncate(s.frames as usize);
-            }
-            if perf.is_empty() {
-                return Err(settings_error(format!(
-                    "performance {spec:?} has no frames"
-                )));
-            }
-            let lighting = single_light(&s.lights, &perf.light)?;
-            if !s.framerate_set {
-                fps = fps_fraction(perf.fps).ok_or_else(|| {
-                    settings_error(format!(
-                        "performance {spec:?}: fps {} is not a usable frame rate",
-                        perf.fps
-                    ))
-                })?;
-            } else {
-                gst::info!(
-                    CAT,
-                    imp = self,
-                    "performance at {} fps plays at the framerate set, {}",
-                    perf.fps,
-                    s.framerate
-                );
-            }
-            gst::info!(
-                CAT,
-                imp = self,
-                "performance {}: {} frames at {}",
-                perf.name,
-                perf.len(),
-                fps
-            );
-            Source::Performance { perf, lighting }
+            self.performance_source(s, spec, &names, &cams, shake, &mut fps)?
         } else {
-            let spec = s.weights.as_deref().unwrap_or("");
-            let weights = if spec.trim() == "neutral" {
-                vec![0.0; names.len()]
-            } else {
-                rig.parse_weights(spec)
-                    .map_err(|e| core_error("weights", e))?
-            };
-            let state = FaceState {
-                weights,
-                ..FaceState::neutral(names.len())
-            };
-            rig.deform(&state.weights, &mut mesh);
-            Source::Weights {
-                state,
-                lighting: single_light(&s.lights, DEFAULT_LIGHT)?,
-                seed: s.seed,
-            }
+            Self::weights_source(s, &rig, &mut mesh)?
         };
 
         let (w, h) = cams.view_size();
         let views = cams.len();
-        let too_big = || {
-            settings_error(format!(
-                "cameras: {views} views of {w}×{h} make a frame too large to stack"
-            ))
-        };
-        let width = i32::try_from(w).map_err(|_| too_big())?;
-        let height = u32::try_from(views)
-            .ok()
-            .and_then(|v| v.checked_mul(h))
-            .and_then(|v| i32::try_from(v).ok())
-            .ok_or_else(too_big)?;
-        let views_i = i32::try_from(views).map_err(|_| too_big())?;
-        let caps = gst::Caps::builder("video/x-raw")
-            .field("format", "GRAY8")
-            .field("width", width)
-            .field("height", height)
-            .field("framerate", fps)
-            .field("pixel-aspect-ratio", gst::Fraction::new(1, 1))
-            .field(VIEWS_FIELD, views_i)
-            .build();
-        let info = gst_video::VideoInfo::from_caps(&caps)
-            .map_err(|e| settings_error(format!("cannot describe the output caps {caps}: {e}")))?;
+        let (caps, info) = output_caps(&cams, fps)?;
 
         let frames = source.len();
-        let source_desc = modes.join("");
         let event = RigInfo {
             rig: s.rig.clone(),
             // Compact JSON: the event shows in logs and in gst-launch -v.
@@ -1003,6 +853,211 @@ impl RigRender {
             next: 0,
             live_start: None,
             skipped: 0,
+        })
+    }
+
+    /// The one source the properties choose, as `key=value` (for the rig event): exactly one
+    /// of design, performance and weights must be set.
+    fn chosen_source(s: &Settings) -> Result<String, gst::ErrorMessage> {
+        let modes: Vec<String> = [
+            ("design", &s.design),
+            ("performance", &s.performance),
+            ("weights", &s.weights),
+        ]
+        .iter()
+        .filter_map(|(k, v)| v.as_ref().map(|v| format!("{k}={v}")))
+        .collect();
+        if modes.is_empty() {
+            return Err(settings_error(
+                "rigrender needs one of design, performance or weights: design=basic renders \
+                 a training set, performance=seed=1 a test performance, weights=jawOpen=0.5 a \
+                 fixed pose"
+                    .into(),
+            ));
+        }
+        if modes.len() > 1 {
+            return Err(settings_error(format!(
+                "rigrender renders one thing at a time, but {} are all set: set only one of \
+                 design, performance and weights",
+                modes.join(" and ")
+            )));
+        }
+        Ok(modes.join(""))
+    }
+
+    /// `design=KIND`: the training pairs and lightings of the design the properties describe,
+    /// and (unless `validation=false`) the held-out validation states.
+    fn design_source(
+        &self,
+        s: &Settings,
+        kind_name: &str,
+        rig: &Rig,
+        cams: &CameraRig,
+        shake: ShakeRange,
+    ) -> Result<Source, gst::ErrorMessage> {
+        let names = rig.blendshape_names();
+        let kind: DesignKind = kind_name
+            .trim()
+            .parse()
+            .map_err(|e| core_error("design", e))?;
+        let mut d = Design::new(kind);
+        d.viewpoints = s.viewpoints as usize;
+        if s.illuminations > 0 {
+            d.illuminations = s.illuminations as usize;
+        }
+        if s.combinations >= 0 {
+            d.combinations = s.combinations as usize;
+        }
+        if let Some(steps) = &s.steps {
+            d.steps = ferncap_core::dataset::design::parse_steps(steps)
+                .map_err(|e| settings_error(e.to_string()))?;
+        }
+        d.rotation_deg = shake.rotation_deg;
+        d.lateral_mm = shake.lateral_mm;
+        d.depth_mm = shake.depth_mm;
+        d.seed = s.seed;
+        d.variation = s.variation as f32;
+        d.validate().map_err(|e| core_error("variation", e))?;
+        let lights = light_list(&s.lights);
+        if kind == DesignKind::Lit {
+            d.light_pool = lights;
+        } else if lights.len() > 1 {
+            return Err(settings_error(format!(
+                "lights: {} environments are given, but design={} renders under one \
+                 (only design=lit draws from a pool)",
+                lights.len(),
+                kind_name.trim()
+            )));
+        } else if let Some(l) = lights.into_iter().next() {
+            d.light = l;
+        }
+        let pairs = d.pairs(&rig, &cams).map_err(|e| core_error("design", e))?;
+        let lightings = d.lightings().map_err(|e| core_error("lights", e))?;
+        gst::info!(
+            CAT,
+            imp = self,
+            "design {:?}: {} pairs under {} illuminations",
+            kind,
+            pairs.len(),
+            lightings.len()
+        );
+        let validation = if s.validation {
+            ferncap_core::regress::observe::validation_states(names.len(), &d, cams.depth_axis())
+        } else {
+            Vec::new()
+        };
+        Ok(Source::Design {
+            pairs,
+            lightings,
+            seed: d.seed,
+            design: Box::new(d),
+            validation,
+        })
+    }
+
+    /// `performance=SPEC`: a generated (`seed=N`, `depth=N`) or loaded performance, at its
+    /// own frame rate unless `framerate` was set (`fps` is updated).
+    fn performance_source(
+        &self,
+        s: &Settings,
+        spec: &str,
+        names: &[String],
+        cams: &CameraRig,
+        shake: ShakeRange,
+        fps: &mut gst::Fraction,
+    ) -> Result<Source, gst::ErrorMessage> {
+        let mut perf = match PerformanceSpec::parse(spec) {
+            Some(mut p) => {
+                if s.frames > 0 {
+                    p.frames = s.frames as usize;
+                }
+                let mut d = Design::new(DesignKind::Basic);
+                d.rotation_deg = shake.rotation_deg;
+                d.lateral_mm = shake.lateral_mm;
+                d.depth_mm = shake.depth_mm;
+                Performance::generate(&p, names, &d, cams.depth_axis())
+            }
+            None => {
+                let path = std::path::Path::new(spec);
+                if !path.exists() {
+                    return Err(settings_error(format!(
+                        "performance {spec:?} is neither a performance JSON file nor \
+                         seed=N or depth=N (N a whole number)"
+                    )));
+                }
+                let p = Performance::load(path).map_err(|e| {
+                    core_error(
+                        &format!(
+                            "performance {spec:?} (a performance JSON file, seed=N or \
+                             depth=N)"
+                        ),
+                        e,
+                    )
+                })?;
+                p.for_rig(names)
+                    .map_err(|e| core_error(&format!("performance {spec:?}"), e))?
+            }
+        };
+        if s.frames > 0 {
+            perf.frames.truncate(s.frames as usize);
+        }
+        if perf.is_empty() {
+            return Err(settings_error(format!(
+                "performance {spec:?} has no frames"
+            )));
+        }
+        let lighting = single_light(&s.lights, &perf.light)?;
+        if !s.framerate_set {
+            *fps = fps_fraction(perf.fps).ok_or_else(|| {
+                settings_error(format!(
+                    "performance {spec:?}: fps {} is not a usable frame rate",
+                    perf.fps
+                ))
+            })?;
+        } else {
+            gst::info!(
+                CAT,
+                imp = self,
+                "performance at {} fps plays at the framerate set, {}",
+                perf.fps,
+                s.framerate
+            );
+        }
+        gst::info!(
+            CAT,
+            imp = self,
+            "performance {}: {} frames at {}",
+            perf.name,
+            perf.len(),
+            fps
+        );
+        Ok(Source::Performance { perf, lighting })
+    }
+
+    /// `weights=…`: one fixed pose (`neutral`, or blendshape weights), deformed once into
+    /// `mesh`.
+    fn weights_source(
+        s: &Settings,
+        rig: &Rig,
+        mesh: &mut DeformedMesh,
+    ) -> Result<Source, gst::ErrorMessage> {
+        let names = rig.blendshape_names();
+        let spec = s.weights.as_deref().unwrap_or("");
+        let weights = if spec.trim() == "neutral" {
+            vec![0.0; names.len()]
+        } else {
+            rig.parse_weights(spec)
+                .map_err(|e| core_error("weights", e))?
+        };
+        let state = FaceState {
+            weights,
+            ..FaceState::neutral(names.len())
+        };
+        rig.deform(&state.weights, mesh);
+        Ok(Source::Weights {
+            state,
+            lighting: single_light(&s.lights, DEFAULT_LIGHT)?,
+            seed: s.seed,
         })
     }
 
