@@ -89,12 +89,59 @@ impl FaceState {
     /// [`Self::from_flat`] into an existing state, reusing its weight buffer (no allocation
     /// when the blendshape count is unchanged).
     pub fn set_from_flat(&mut self, v: &[f32]) {
-        let b = v.len() - 7;
+        let f = Flat(v);
         self.weights.clear();
-        self.weights.extend_from_slice(&v[..b]);
-        self.rotation = Quat::from_xyzw(v[b], v[b + 1], v[b + 2], v[b + 3]).normalize();
-        self.translation = Vec3::new(v[b + 4], v[b + 5], v[b + 6]);
+        self.weights.extend_from_slice(f.weights());
+        self.rotation = f.rotation();
+        self.translation = f.translation();
     }
+}
+
+/// A flat state vector `[a.., qx, qy, qz, qw, tx, ty, tz]` ([`FaceState::to_flat`]) read in
+/// place: its parts without copying. The slice must hold at least the 7 pose values.
+#[derive(Clone, Copy, Debug)]
+pub struct Flat<'a>(pub &'a [f32]);
+
+impl<'a> Flat<'a> {
+    /// Index of the quaternion's first value (= the blendshape count).
+    #[inline]
+    pub fn pose_start(len: usize) -> usize {
+        len - 7
+    }
+
+    /// The blend weights a.
+    #[inline]
+    pub fn weights(self) -> &'a [f32] {
+        &self.0[..Self::pose_start(self.0.len())]
+    }
+
+    /// The quaternion's four values as stored (x, y, z, w; not normalised).
+    #[inline]
+    pub fn quat(self) -> &'a [f32] {
+        let b = Self::pose_start(self.0.len());
+        &self.0[b..b + 4]
+    }
+
+    /// The rotation, normalised.
+    #[inline]
+    pub fn rotation(self) -> Quat {
+        let q = self.quat();
+        Quat::from_xyzw(q[0], q[1], q[2], q[3]).normalize()
+    }
+
+    /// The translation, mm.
+    #[inline]
+    pub fn translation(self) -> Vec3 {
+        let b = Self::pose_start(self.0.len()) + 4;
+        Vec3::new(self.0[b], self.0[b + 1], self.0[b + 2])
+    }
+}
+
+/// The quaternion's four values of a flat state vector, to write in place.
+#[inline]
+pub fn flat_quat_mut(v: &mut [f32]) -> &mut [f32] {
+    let b = Flat::pose_start(v.len());
+    &mut v[b..b + 4]
 }
 
 /// One line of a take / one buffer of the state stream.

@@ -27,7 +27,7 @@ use crate::imgproc::Views;
 use crate::regress::Model;
 use crate::regress::cascade::normalize_quat;
 use crate::regress::runtime::{FastModel, Work};
-use crate::state::FaceState;
+use crate::state::{FaceState, Flat};
 use crate::{Error, Result};
 
 /// How the regressions' results are fused into one state.
@@ -216,12 +216,12 @@ impl SeedTables {
 
 /// Rig-space positions of the first `k` metric points under a flat state.
 fn st_rig_points(points: &[Vec3], deltas: &[Vec3], s: &[f32], k: usize, out: &mut [Vec3]) {
-    let b = s.len() - 7;
-    let q = Quat::from_xyzw(s[b], s[b + 1], s[b + 2], s[b + 3]).normalize();
-    let t = Vec3::new(s[b + 4], s[b + 5], s[b + 6]);
+    let f = Flat(s);
+    let b = f.weights().len();
+    let (q, t) = (f.rotation(), f.translation());
     for (vi, o) in out.iter_mut().enumerate().take(k) {
         let mut p = points[vi];
-        for (j, &w) in s[..b].iter().enumerate() {
+        for (j, &w) in f.weights().iter().enumerate() {
             p += w * deltas[vi * b + j];
         }
         *o = q * p + t;

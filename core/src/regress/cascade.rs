@@ -10,6 +10,7 @@ use glam::{Mat3, Quat, Vec2, Vec3};
 use super::{Model, Stage};
 use crate::camera::Camera;
 use crate::imgproc::{Intensity, Views, sample, to_level};
+use crate::state::{Flat, flat_quat_mut};
 
 /// A stage's ferns, flattened.
 #[derive(Clone, Debug)]
@@ -100,10 +101,9 @@ pub fn appearance(
     pos: &mut Vec<f32>,
     g: &mut [f32],
 ) {
-    let b = state.len() - 7;
-    deform_points(stage, &state[..b], pos);
-    let q = Quat::from_xyzw(state[b], state[b + 1], state[b + 2], state[b + 3]).normalize();
-    let t = Vec3::new(state[b + 4], state[b + 5], state[b + 6]);
+    let f = Flat(state);
+    deform_points(stage, f.weights(), pos);
+    let (q, t) = (f.rotation(), f.translation());
     let u_count = stage.points;
     let nc = cams.len();
     let (w, h) = (views.width, views.height);
@@ -177,11 +177,11 @@ pub fn apply_stage(
 
 /// Renormalises the quaternion part of a flat state.
 pub fn normalize_quat(state: &mut [f32]) {
-    let b = state.len() - 7;
-    let q = Quat::from_xyzw(state[b], state[b + 1], state[b + 2], state[b + 3]);
+    let v = Flat(state).quat();
+    let q = Quat::from_xyzw(v[0], v[1], v[2], v[3]);
     let n = q.length();
     let q = if n > 1e-6 { q / n } else { Quat::IDENTITY };
-    state[b..b + 4].copy_from_slice(&q.to_array());
+    flat_quat_mut(state).copy_from_slice(&q.to_array());
 }
 
 /// Scratch space for [`run`].

@@ -35,7 +35,7 @@ use crate::dataset::augment::{Sample, augment, distinct_expressions};
 use crate::dataset::design::TrainingSet;
 use crate::rig::Rig;
 use crate::rng::Rng;
-use crate::state::FaceState;
+use crate::state::{FaceState, Flat, flat_quat_mut};
 use crate::{Error, Result};
 
 /// Where training is, for progress reports.
@@ -171,11 +171,12 @@ pub fn bin_outputs(
 
 /// Aligns the target quaternion's sign with the current one (both flat states).
 fn align_target(target: &mut [f32], current: &[f32]) {
-    let b = target.len() - 7;
-    let dot: f32 = (0..4).map(|i| target[b + i] * current[b + i]).sum();
+    let c = Flat(current).quat();
+    let t = flat_quat_mut(target);
+    let dot: f32 = (0..4).map(|i| t[i] * c[i]).sum();
     if dot < 0.0 {
-        for i in 0..4 {
-            target[b + i] = -target[b + i];
+        for v in t {
+            *v = -*v;
         }
     }
 }
