@@ -67,6 +67,16 @@ pub enum DesignKind {
     Extended,
 }
 
+impl std::fmt::Display for DesignKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            DesignKind::Basic => "basic",
+            DesignKind::Lit => "lit",
+            DesignKind::Extended => "extended",
+        })
+    }
+}
+
 impl std::str::FromStr for DesignKind {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {

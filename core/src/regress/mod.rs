@@ -376,3 +376,32 @@ impl Model {
         self.cameras.len()
     }
 }
+
+#[cfg(test)]
+mod names_tests {
+    use super::*;
+    use crate::dataset::design::DesignKind;
+    use crate::imgproc::Intensity;
+    use crate::track::Fusion;
+
+    /// Every option enum prints the name it parses from (the CLI's and the elements' nicks).
+    #[test]
+    fn enum_names_round_trip() {
+        fn check<T>(all: &[T])
+        where
+            T: std::fmt::Display + std::str::FromStr + PartialEq + std::fmt::Debug,
+            <T as std::str::FromStr>::Err: std::fmt::Debug,
+        {
+            for v in all {
+                assert_eq!(&v.to_string().parse::<T>().unwrap(), v);
+            }
+            assert!("no-such-name".parse::<T>().is_err());
+        }
+        check(&[Selection::Multiple, Selection::Foreshortening]);
+        check(&[Split::Correlated, Split::Random]);
+        check(&[FeatureKind::Multiview, FeatureKind::Stacked]);
+        check(&[Fusion::Mean, Fusion::Median]);
+        check(&[DesignKind::Basic, DesignKind::Lit, DesignKind::Extended]);
+        check(&[Intensity::Linear, Intensity::Log, Intensity::Normalized]);
+    }
+}

@@ -318,11 +318,6 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
     let d = &job.design;
     let s = &job.settings;
     let src = gst::ElementFactory::make("rigrender").build()?;
-    let kind = match d.kind {
-        DesignKind::Basic => "basic",
-        DesignKind::Lit => "lit",
-        DesignKind::Extended => "extended",
-    };
     let steps: Vec<String> = d.steps.iter().map(|(n, k)| format!("{n}:{k}")).collect();
     let lights = if d.kind == DesignKind::Lit && !d.light_pool.is_empty() {
         d.light_pool.join(",")
@@ -332,7 +327,7 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
     for (k, v) in [
         ("rig", job.rig.to_string()),
         ("cameras", job.cameras.to_string()),
-        ("design", kind.to_string()),
+        ("design", d.kind.to_string()),
         ("viewpoints", d.viewpoints.to_string()),
         ("seed", d.seed.to_string()),
         ("rotation-deg", d.rotation_deg.to_string()),
@@ -374,27 +369,9 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
         ("depth", s.depth.to_string()),
         ("points", s.points.to_string()),
         ("level", s.sample_level.to_string()),
-        (
-            "features",
-            match s.features {
-                FeatureKind::Multiview => "multiview".to_string(),
-                FeatureKind::Stacked => "stacked".to_string(),
-            },
-        ),
-        (
-            "selection",
-            match s.selection {
-                Selection::Multiple => "multiple".to_string(),
-                Selection::Foreshortening => "foreshortening".to_string(),
-            },
-        ),
-        (
-            "split",
-            match s.split {
-                Split::Correlated => "correlated".to_string(),
-                Split::Random => "random".to_string(),
-            },
-        ),
+        ("features", s.features.to_string()),
+        ("selection", s.selection.to_string()),
+        ("split", s.split.to_string()),
         ("me", a.me.to_string()),
         ("mr", a.mr.to_string()),
         ("mt", a.mt.to_string()),
