@@ -54,6 +54,8 @@ pub mod rng;
 pub mod robustness;
 pub mod state;
 pub mod take;
+#[doc(hidden)]
+pub mod test_support;
 pub mod timecode;
 pub mod track;
 

@@ -9,11 +9,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use ferncap_core::camera::{CameraRig, Intrinsics};
-use ferncap_core::dataset::design::{Design, DesignKind, TrainingSet, render_training_set};
-use ferncap_core::regress::train::{train, train_cancellable};
+use ferncap_core::dataset::design::{Design, TrainingSet};
+use ferncap_core::regress::train::train_cancellable;
 use ferncap_core::regress::{Model, TrainSettings, model_file};
-use ferncap_core::render::RenderSettings;
 use ferncap_core::rig::Rig;
+use ferncap_core::test_support::{basic_design, train_small};
 use ferncap_core::{Error, limits};
 
 fn dir() -> PathBuf {
@@ -37,24 +37,14 @@ fn fixture() -> &'static Fixture {
     F.get_or_init(|| {
         let rig = Rig::default_actor();
         let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
-        let mut design = Design::new(DesignKind::Basic);
-        design.viewpoints = 2;
+        let design = basic_design(2);
         let settings = TrainSettings {
             stages: 2,
             ferns: 20,
             points: 100,
             ..TrainSettings::default()
         };
-        let set = render_training_set(
-            &rig,
-            &cams,
-            &design,
-            &RenderSettings::default(),
-            settings.sample_level,
-            &|_, _| {},
-        )
-        .unwrap();
-        let model = train(&rig, &cams, &set, &settings, design.shake(), &|_| {}).unwrap();
+        let (set, model) = train_small(&rig, &cams, &design, &settings).unwrap();
         Fixture {
             rig,
             cams,

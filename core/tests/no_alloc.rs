@@ -8,13 +8,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use ferncap_core::camera::CameraRig;
-use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
 use ferncap_core::dataset::performance::{Performance, PerformanceSpec};
 use ferncap_core::filter::{FilterSettings, TemporalFilter};
 use ferncap_core::regress::TrainSettings;
-use ferncap_core::regress::train::train;
 use ferncap_core::render::{Lighting, RenderSettings, Renderer};
 use ferncap_core::rig::{DeformedMesh, Rig};
+use ferncap_core::test_support::{basic_design, train_small};
 use ferncap_core::track::{TrackSettings, Tracker};
 
 struct Counting;
@@ -49,25 +48,14 @@ static GLOBAL: Counting = Counting;
 fn tracking_allocates_nothing_per_frame() {
     let rig = Rig::default_actor();
     let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
-    let mut design = Design::new(DesignKind::Basic);
-    design.viewpoints = 12;
+    let design = basic_design(12);
     let settings = TrainSettings {
         stages: 3,
         ferns: 30,
         points: 400,
         ..TrainSettings::default()
     };
-    let set = render_training_set(
-        &rig,
-        &cams,
-        &design,
-        &RenderSettings::default(),
-        settings.sample_level,
-        &|_, _| {},
-    )
-    .unwrap();
-    let shake = design.shake();
-    let model = Arc::new(train(&rig, &cams, &set, &settings, shake, &|_| {}).unwrap());
+    let model = Arc::new(train_small(&rig, &cams, &design, &settings).unwrap().1);
 
     // A short test performance, rendered up front.
     let mut spec = PerformanceSpec::parse("seed=3").unwrap();

@@ -4,18 +4,18 @@
 use std::sync::{Arc, OnceLock};
 
 use ferncap_core::camera::CameraRig;
-use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
+use ferncap_core::dataset::design::Design;
 use ferncap_core::dataset::performance::{Performance, PerformanceSpec};
 use ferncap_core::eval::evaluate;
 use ferncap_core::filter::FilterSettings;
 use ferncap_core::imgproc::Views;
 use ferncap_core::regress::cascade::{Compiled, Scratch, run};
 use ferncap_core::regress::runtime::FastModel;
-use ferncap_core::regress::train::train;
 use ferncap_core::regress::{Model, TrainSettings, model_file};
 use ferncap_core::render::{Lighting, RenderSettings};
 use ferncap_core::rig::Rig;
 use ferncap_core::state::FaceState;
+use ferncap_core::test_support::{basic_design, train_small};
 use ferncap_core::track::TrackSettings;
 
 fn rig() -> &'static Rig {
@@ -24,9 +24,7 @@ fn rig() -> &'static Rig {
 }
 
 fn small_design() -> Design {
-    let mut d = Design::new(DesignKind::Basic);
-    d.viewpoints = 24;
-    d
+    basic_design(24)
 }
 
 fn small_settings() -> TrainSettings {
@@ -47,17 +45,7 @@ fn model() -> Arc<Model> {
             let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
             let d = small_design();
             let s = small_settings();
-            let set = render_training_set(
-                rig,
-                &cams,
-                &d,
-                &RenderSettings::default(),
-                s.sample_level,
-                &|_, _| {},
-            )
-            .unwrap();
-            let shake = d.shake();
-            Arc::new(train(rig, &cams, &set, &s, shake, &|_| {}).unwrap())
+            Arc::new(train_small(rig, &cams, &d, &s).unwrap().1)
         })
         .clone()
 }

@@ -6,12 +6,11 @@ use std::sync::{Arc, Mutex, Once, OnceLock};
 use std::time::{Duration, Instant};
 
 use ferncap_core::camera::CameraRig;
-use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
-use ferncap_core::regress::train::train;
 use ferncap_core::regress::{Model, TrainSettings, model_file};
 use ferncap_core::render::{Lighting, RenderSettings, Renderer};
 use ferncap_core::rig::Rig;
 use ferncap_core::state::{FaceState, StateRecord};
+use ferncap_core::test_support::{basic_design, train_small};
 use ferncap_core::track::{TrackSettings, Tracker};
 use gst::prelude::*;
 use gst_check::Harness;
@@ -43,25 +42,13 @@ fn fixture() -> &'static Fixture {
     FIXTURE.get_or_init(|| {
         let rig = rig();
         let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
-        let mut design = Design::new(DesignKind::Basic);
-        design.viewpoints = 8;
         let settings = TrainSettings {
             stages: 2,
             ferns: 10,
             points: 200,
             ..TrainSettings::default()
         };
-        let set = render_training_set(
-            rig,
-            &cams,
-            &design,
-            &RenderSettings::default(),
-            settings.sample_level,
-            &|_, _| {},
-        )
-        .unwrap();
-        let shake = design.shake();
-        let model = train(rig, &cams, &set, &settings, shake, &|_| {}).unwrap();
+        let (_, model) = train_small(rig, &cams, &basic_design(8), &settings).unwrap();
         // Cargo's scratch folder for integration tests: overwritten by every run.
         let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("fernregress-test-model.ferns");
         model_file::save(&model, &path).unwrap();

@@ -15,12 +15,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use ferncap_core::camera::{CameraRig, parse_opencv};
-use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
-use ferncap_core::regress::train::train;
 use ferncap_core::regress::{TrainSettings, model_file};
-use ferncap_core::render::{Environment, RenderSettings};
+use ferncap_core::render::Environment;
 use ferncap_core::rig::{Rig, gltf_import};
 use ferncap_core::state::{StateRecord, read_take};
+use ferncap_core::test_support::{basic_design, train_small};
 use ferncap_tests::mutate::{Mutator, TEXT_TOKENS};
 use serde_json::json;
 
@@ -212,8 +211,6 @@ fn fix_header(mut b: Vec<u8>) -> Vec<u8> {
 fn model_files() {
     let rig = Rig::default_actor();
     let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
-    let mut design = Design::new(DesignKind::Basic);
-    design.viewpoints = 0;
     let settings = TrainSettings {
         stages: 2,
         ferns: 3,
@@ -222,16 +219,7 @@ fn model_files() {
         metric_points: 12,
         ..TrainSettings::default()
     };
-    let set = render_training_set(
-        &rig,
-        &cams,
-        &design,
-        &RenderSettings::default(),
-        settings.sample_level,
-        &|_, _| {},
-    )
-    .unwrap();
-    let model = train(&rig, &cams, &set, &settings, design.shake(), &|_| {}).unwrap();
+    let (_, model) = train_small(&rig, &cams, &basic_design(0), &settings).unwrap();
     let bytes = model_file::to_bytes(&model).unwrap();
     assert!(model_file::from_bytes(&bytes, "seed").is_ok());
     // Mutants of a small model; the header is rebuilt around most of them.
