@@ -14,7 +14,7 @@
 //!   head's vertical axis (90° = the actor's left profile), at the tracked expression, in the
 //!   top-right corner of the first view: its landmark contours and wireframe, or with
 //!   [`Draw::Shaded`] the rig rendered by [`crate::render::ViewRenderer`] (a full deformation
-//!   and render, about 11 ms more on two cores).
+//!   and render; the README's faceoverlay figures).
 //! * The HUD (top-left of the first view): frame, timecode, confidence, tracking state, fps,
 //!   in a built-in 5×7 pixel font.
 //!

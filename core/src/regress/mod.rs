@@ -9,10 +9,8 @@
 //!
 //! Two parts depart from the paper as printed, by default, because they measured better:
 //! how multi-view candidates are scored ([`Selection`]) and how their split hyperplanes are
-//! drawn ([`Split`]). Both printed rules remain settings. On ict-generic, helmet-wide,
-//! `basic`, training seeds 1–8, the `seed=1` and `seed=2` performances, the mean vertex
-//! error was 0.784 mm as printed, 0.775 mm for the stacked 1-D baseline, and 0.742 mm with
-//! the defaults (see the README for the measured table).
+//! drawn ([`Split`]). Both printed rules remain settings; the README's table of multi-view
+//! features, as printed, and the stacked 1-D baseline has the measurements.
 //!
 //! The state vector is `[a.., qx, qy, qz, qw, tx, ty, tz]` (see [`crate::state::FaceState`]).
 //! Quaternion components are regressed like any other variable and renormalised after every
@@ -136,11 +134,9 @@ pub struct TrainSettings {
     pub pair_radius_mm: f32,
     pub augmentation: Augmentation,
     /// Pyramid level at which intensities are sampled (0 = full resolution; each level halves
-    /// it). Features are more stable on the smoothed, smaller images: on ict-generic,
-    /// helmet-wide, basic (training seeds 1 and 2, `seed=1`), the mean error over the rest
-    /// pose's measured 0.24 (level 2), 0.18 (3) and 0.17 (4); with the paper's selection and
-    /// split, 0.36 (level 0), 0.32 (1), 0.24 (2), 0.19 (3) and 0.19 (4). The default is 3,
-    /// which keeps twice level 4's detail for rigs that see the face smaller.
+    /// it). Features are more stable on the smoothed, smaller images (the README's "Sampling
+    /// level" measurements). The default is 3, which keeps twice level 4's detail for rigs
+    /// that see the face smaller.
     pub sample_level: u32,
     pub features: FeatureKind,
     /// ω = shrinkage · M / 2^D (Eq. 6 uses 1).

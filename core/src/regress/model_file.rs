@@ -33,7 +33,7 @@ pub const MAGIC: &[u8; 8] = b"FERNCAPM";
 /// The format version this build writes and reads. Version 2 added the selection and split
 /// rules to the stored training settings; version 3 the β balance, the weight noise, the eye
 /// points and the per-blendshape observability; version 4 each blendshape's noise floor. Older
-/// files are refused with a request to retrain (training the built-in actor takes about 15 s).
+/// files are refused with a request to retrain.
 pub const FORMAT_VERSION: u32 = 4;
 const HEADER: usize = 28;
 /// The largest model file read, bytes (a paper-sized model is about 16 MB).

@@ -46,7 +46,7 @@ pub(super) static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
 const DEFAULT_SEEDS: u32 = TrackSettings::DEFAULT.le as u32;
 const MAX_SEEDS: u32 = 1000;
 const DEFAULT_MIN_CONFIDENCE: f32 = TrackSettings::DEFAULT.min_confidence;
-/// 5 ms: the tracker's own time is about 2 ms per frame on a workstation.
+/// 5 ms: above the tracker's own time per frame (the README's tracking figures).
 const DEFAULT_PROCESSING_LATENCY: u64 = 5_000_000;
 const DEFAULT_LEAKY: Leaky = Leaky::Auto;
 const DEFAULT_NOISE_FLOOR: bool = TrackSettings::DEFAULT.noise_floor;
