@@ -931,7 +931,7 @@ impl RigRender {
         } else if let Some(l) = lights.into_iter().next() {
             d.light = l;
         }
-        let pairs = d.pairs(&rig, &cams).map_err(|e| core_error("design", e))?;
+        let pairs = d.pairs(rig, cams).map_err(|e| core_error("design", e))?;
         let lightings = d.lightings().map_err(|e| core_error("lights", e))?;
         gst::info!(
             CAT,
