@@ -50,7 +50,7 @@ use crate::imgproc::Views;
 use crate::regress::Model;
 use crate::regress::cascade::normalize_quat;
 use crate::regress::runtime::{FastModel, Work};
-use crate::state::FaceState;
+use crate::state::{FaceState, Flat};
 use crate::{Error, Result};
 
 /// How the regressions' results are fused into one state.
@@ -62,6 +62,8 @@ pub enum Fusion {
     /// regression that did not converge from a distant seed cannot pull the result.
     Median,
 }
+
+named_enum!(Fusion, "fusion", "mean" => Mean, "median" => Median);
 
 /// Expression seeds le and transform seeds lT per frame. The paper's are 10 each; ferncap
 /// runs every regression twice ([`TrackSettings::passes`] = 2), so 5 + 5 costs the same
@@ -131,25 +133,31 @@ pub struct TrackSettings {
 
 impl Default for TrackSettings {
     fn default() -> Self {
-        TrackSettings {
-            le: DEFAULT_SEEDS,
-            lt: DEFAULT_SEEDS,
-            spread_scale_mm: 3.0,
-            min_confidence: 0.15,
-            appearance_lost: APPEARANCE_LOST,
-            appearance_good: APPEARANCE_GOOD,
-            frozen_frames: 3,
-            frozen_tolerance_dn: 0.1,
-            recover_frames: 3,
-            range_factor: 3.0,
-            undistorted_input: false,
-            clamp_weights: true,
-            fusion: Fusion::Mean,
-            passes: DEFAULT_PASSES,
-            refine: 0,
-            noise_floor: true,
-        }
+        Self::DEFAULT
     }
+}
+
+impl TrackSettings {
+    /// The defaults, the one place they are written: fernregress's properties and
+    /// `ferncap eval`'s options read them.
+    pub const DEFAULT: TrackSettings = TrackSettings {
+        le: DEFAULT_SEEDS,
+        lt: DEFAULT_SEEDS,
+        spread_scale_mm: 3.0,
+        min_confidence: 0.15,
+        appearance_lost: APPEARANCE_LOST,
+        appearance_good: APPEARANCE_GOOD,
+        frozen_frames: 3,
+        frozen_tolerance_dn: 0.1,
+        recover_frames: 3,
+        range_factor: 3.0,
+        undistorted_input: false,
+        clamp_weights: true,
+        fusion: Fusion::Mean,
+        passes: DEFAULT_PASSES,
+        refine: 0,
+        noise_floor: true,
+    };
 }
 
 /// One frame's result.
@@ -368,12 +376,12 @@ pub fn confidence(settings: &TrackSettings, spread_mm: f32, appearance: f32, fro
 
 /// Rig-space positions of the first `k` metric points under a flat state.
 fn st_rig_points(points: &[Vec3], deltas: &[Vec3], s: &[f32], k: usize, out: &mut [Vec3]) {
-    let b = s.len() - 7;
-    let q = Quat::from_xyzw(s[b], s[b + 1], s[b + 2], s[b + 3]).normalize();
-    let t = Vec3::new(s[b + 4], s[b + 5], s[b + 6]);
+    let f = Flat(s);
+    let b = f.weights().len();
+    let (q, t) = (f.rotation(), f.translation());
     for (vi, o) in out.iter_mut().enumerate().take(k) {
         let mut p = points[vi];
-        for (j, &w) in s[..b].iter().enumerate() {
+        for (j, &w) in f.weights().iter().enumerate() {
             p += w * deltas[vi * b + j];
         }
         *o = q * p + t;

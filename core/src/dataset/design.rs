@@ -67,6 +67,16 @@ pub enum DesignKind {
     Extended,
 }
 
+impl std::fmt::Display for DesignKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            DesignKind::Basic => "basic",
+            DesignKind::Lit => "lit",
+            DesignKind::Extended => "extended",
+        })
+    }
+}
+
 impl std::str::FromStr for DesignKind {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
@@ -135,9 +145,9 @@ impl Design {
             viewpoints: 72,
             combinations: if kind == DesignKind::Extended { 100 } else { 0 },
             steps: parse_steps(DEFAULT_STEPS).unwrap_or_default(),
-            rotation_deg: 3.0,
-            lateral_mm: 4.0,
-            depth_mm: 8.0,
+            rotation_deg: crate::regress::ShakeRange::DEFAULT.rotation_deg,
+            lateral_mm: crate::regress::ShakeRange::DEFAULT.lateral_mm,
+            depth_mm: crate::regress::ShakeRange::DEFAULT.depth_mm,
             light: "studio".into(),
             light_pool: Vec::new(),
             variation: 0.0,

@@ -9,10 +9,8 @@
 //!
 //! Two parts depart from the paper as printed, by default, because they measured better:
 //! how multi-view candidates are scored ([`Selection`]) and how their split hyperplanes are
-//! drawn ([`Split`]). Both printed rules remain settings. On ict-generic, helmet-wide,
-//! `basic`, training seeds 1–8, the `seed=1` and `seed=2` performances, the mean vertex
-//! error was 0.784 mm as printed, 0.775 mm for the stacked 1-D baseline, and 0.742 mm with
-//! the defaults (see the README for the measured table).
+//! drawn ([`Split`]). Both printed rules remain settings; the README's table of multi-view
+//! features, as printed, and the stacked 1-D baseline has the measurements.
 //!
 //! The state vector is `[a.., qx, qy, qz, qw, tx, ty, tz]` (see [`crate::state::FaceState`]).
 //! Quaternion components are regressed like any other variable and renormalised after every
@@ -52,6 +50,15 @@ pub enum FeatureKind {
     /// pool stacked over all cameras (the same point pairs as `Multiview`, once per camera
     /// that sees them); ordinary 1-D ferns.
     Stacked,
+}
+
+impl std::fmt::Display for FeatureKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            FeatureKind::Multiview => "multiview",
+            FeatureKind::Stacked => "stacked",
+        })
+    }
 }
 
 impl std::str::FromStr for FeatureKind {
@@ -106,24 +113,8 @@ pub enum Split {
     Correlated,
 }
 
-macro_rules! from_str_enum {
-    ($t:ty, $what:literal, $($name:literal => $v:expr),+) => {
-        impl std::str::FromStr for $t {
-            type Err = Error;
-            fn from_str(s: &str) -> Result<Self> {
-                match s {
-                    $($name => Ok($v),)+
-                    _ => Err(Error::invalid(
-                        $what,
-                        format!("{s:?}: expected one of {}", [$($name),+].join(", ")),
-                    )),
-                }
-            }
-        }
-    };
-}
-from_str_enum!(Selection, "selection", "multiple" => Selection::Multiple, "foreshortening" => Selection::Foreshortening);
-from_str_enum!(Split, "split", "correlated" => Split::Correlated, "random" => Split::Random);
+named_enum!(Selection, "selection", "multiple" => Multiple, "foreshortening" => Foreshortening);
+named_enum!(Split, "split", "correlated" => Correlated, "random" => Random);
 
 /// Training settings. Defaults are the paper's: T = 7, F = 200, D = 5, U = 1200, me = 20,
 /// mr = mt = 2, sr = 1°, st = 1.5 mm, 10 mm pair radius; the sampling level, the selection
@@ -143,11 +134,9 @@ pub struct TrainSettings {
     pub pair_radius_mm: f32,
     pub augmentation: Augmentation,
     /// Pyramid level at which intensities are sampled (0 = full resolution; each level halves
-    /// it). Features are more stable on the smoothed, smaller images: on ict-generic,
-    /// helmet-wide, basic (training seeds 1 and 2, `seed=1`), the mean error over the rest
-    /// pose's measured 0.24 (level 2), 0.18 (3) and 0.17 (4); with the paper's selection and
-    /// split, 0.36 (level 0), 0.32 (1), 0.24 (2), 0.19 (3) and 0.19 (4). The default is 3,
-    /// which keeps twice level 4's detail for rigs that see the face smaller.
+    /// it). Features are more stable on the smoothed, smaller images (the README's "Sampling
+    /// level" measurements). The default is 3, which keeps twice level 4's detail for rigs
+    /// that see the face smaller.
     pub sample_level: u32,
     pub features: FeatureKind,
     /// ω = shrinkage · M / 2^D (Eq. 6 uses 1).
@@ -177,26 +166,32 @@ pub struct TrainSettings {
 
 impl Default for TrainSettings {
     fn default() -> Self {
-        TrainSettings {
-            stages: 7,
-            ferns: 200,
-            depth: 5,
-            points: 1200,
-            pair_radius_mm: 10.0,
-            augmentation: Augmentation::default(),
-            sample_level: 3,
-            features: FeatureKind::Multiview,
-            shrinkage: 1.0,
-            min_foreshortening: 0.1,
-            metric_points: 128,
-            selection: Selection::Multiple,
-            split: Split::Correlated,
-            beta_balance: 1.0,
-            eye_fraction: 0.1,
-            intensity: crate::imgproc::Intensity::Linear,
-            seed: 1,
-        }
+        Self::DEFAULT
     }
+}
+
+impl TrainSettings {
+    /// The defaults, the one place they are written: `ferncap train`'s options and
+    /// ferntrain's properties read them.
+    pub const DEFAULT: TrainSettings = TrainSettings {
+        stages: 7,
+        ferns: 200,
+        depth: 5,
+        points: 1200,
+        pair_radius_mm: 10.0,
+        augmentation: Augmentation::DEFAULT,
+        sample_level: 3,
+        features: FeatureKind::Multiview,
+        shrinkage: 1.0,
+        min_foreshortening: 0.1,
+        metric_points: 128,
+        selection: Selection::Multiple,
+        split: Split::Correlated,
+        beta_balance: 1.0,
+        eye_fraction: 0.1,
+        intensity: crate::imgproc::Intensity::Linear,
+        seed: 1,
+    };
 }
 
 impl TrainSettings {
@@ -302,6 +297,23 @@ pub struct ShakeRange {
     pub depth_mm: f32,
 }
 
+impl ShakeRange {
+    /// The default ranges (± 3°, ± 4 mm lateral, ± 8 mm depth), the one place they are
+    /// written: [`crate::dataset::design::Design::new`], `ferncap train`'s options and
+    /// rigrender's and ferntrain's properties read them.
+    pub const DEFAULT: ShakeRange = ShakeRange {
+        rotation_deg: 3.0,
+        lateral_mm: 4.0,
+        depth_mm: 8.0,
+    };
+}
+
+impl Default for ShakeRange {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
 /// Figures from training, kept in the model for reports.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrainReport {
@@ -358,5 +370,34 @@ impl Model {
     }
     pub fn views(&self) -> usize {
         self.cameras.len()
+    }
+}
+
+#[cfg(test)]
+mod names_tests {
+    use super::*;
+    use crate::dataset::design::DesignKind;
+    use crate::imgproc::Intensity;
+    use crate::track::Fusion;
+
+    /// Every option enum prints the name it parses from (the CLI's and the elements' nicks).
+    #[test]
+    fn enum_names_round_trip() {
+        fn check<T>(all: &[T])
+        where
+            T: std::fmt::Display + std::str::FromStr + PartialEq + std::fmt::Debug,
+            <T as std::str::FromStr>::Err: std::fmt::Debug,
+        {
+            for v in all {
+                assert_eq!(&v.to_string().parse::<T>().unwrap(), v);
+            }
+            assert!("no-such-name".parse::<T>().is_err());
+        }
+        check(&[Selection::Multiple, Selection::Foreshortening]);
+        check(&[Split::Correlated, Split::Random]);
+        check(&[FeatureKind::Multiview, FeatureKind::Stacked]);
+        check(&[Fusion::Mean, Fusion::Median]);
+        check(&[DesignKind::Basic, DesignKind::Lit, DesignKind::Extended]);
+        check(&[Intensity::Linear, Intensity::Log, Intensity::Normalized]);
     }
 }
