@@ -95,6 +95,8 @@ pub fn small_model() -> PathBuf {
             let mut c = Command::new(ferncap_bin());
             c.args([
                 "train",
+                "--design",
+                "basic",
                 "--rig",
                 "default",
                 "--cameras",

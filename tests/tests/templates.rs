@@ -146,6 +146,8 @@ fn mono_model() -> PathBuf {
         let o = run_for(
             ferncap(&[
                 "train",
+                "--design",
+                "basic",
                 "--cameras",
                 "mono-front",
                 "--viewpoints",
@@ -421,6 +423,8 @@ fn an_interrupt_in_any_phase_of_training_keeps_the_old_model_or_writes_a_whole_n
         std::fs::write(&target, &old).unwrap();
         let mut child = ferncap(&[
             "train",
+            "--design",
+            "basic",
             "--viewpoints",
             "24",
             "--stages",

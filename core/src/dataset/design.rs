@@ -31,6 +31,18 @@ use crate::state::FaceState;
 /// value; measured in the README). `none` or an empty list: the paper's extremes only.
 pub const DEFAULT_STEPS: &str = "*:2";
 
+/// The design `ferncap train` uses by default: the production design, robust to the stage's
+/// light (README, the robustness suite).
+pub const DEFAULT_KIND: DesignKind = DesignKind::Lit;
+
+/// The lit design's illuminations by default (the production design; measured in the README's
+/// robustness suite: with appearance variation, 30 of its 40 perturbations stay within 1.5 × the
+/// clean error, against 19 for `basic`; ict-actor-b stereo trains in about 4 minutes on the
+/// 2-core development machine).
+pub const LIT_ILLUMINATIONS: usize = 6;
+/// The lit design's per-pair appearance variation by default ([`super::variation`]).
+pub const LIT_VARIATION: f32 = 0.5;
+
 /// Parses stepped weights, `name:steps,…` (`jawOpen:4` adds jawOpen at 0.25, 0.5 and 0.75;
 /// `*` steps every blendshape; `none` or empty: no steps).
 pub fn parse_steps(spec: &str) -> Result<Vec<(String, usize)>> {
@@ -137,11 +149,16 @@ impl Design {
         }
     }
 
-    /// The defaults of a kind: basic NV = 72; lit NI = 20; extended NC = 100.
+    /// The defaults of a kind: basic NV = 72; lit NI = [`LIT_ILLUMINATIONS`] with appearance
+    /// variation [`LIT_VARIATION`] (the production design); extended NC = 100.
     pub fn new(kind: DesignKind) -> Self {
         Design {
             kind,
-            illuminations: if kind == DesignKind::Lit { 20 } else { 1 },
+            illuminations: if kind == DesignKind::Lit {
+                LIT_ILLUMINATIONS
+            } else {
+                1
+            },
             viewpoints: 72,
             combinations: if kind == DesignKind::Extended { 100 } else { 0 },
             steps: parse_steps(DEFAULT_STEPS).unwrap_or_default(),
@@ -150,7 +167,11 @@ impl Design {
             depth_mm: crate::regress::ShakeRange::DEFAULT.depth_mm,
             light: "studio".into(),
             light_pool: Vec::new(),
-            variation: 0.0,
+            variation: if kind == DesignKind::Lit {
+                LIT_VARIATION
+            } else {
+                0.0
+            },
             seed: 1,
         }
     }

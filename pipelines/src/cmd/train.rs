@@ -23,9 +23,9 @@ use ferncap_core::dataset::augment::Augmentation;
 pub struct DesignArgs {
     /// Training-set design: basic (NI = 1), lit (NI illuminations) or extended (basic plus
     /// sampled blendshape combinations).
-    #[arg(long, default_value = "basic")]
+    #[arg(long, default_value_t = ferncap_core::dataset::design::DEFAULT_KIND)]
     pub design: DesignKind,
-    /// NI: illuminations of the lit design (default 20; 1 to 10000).
+    /// NI: illuminations of the lit design (default 6; 1 to 10000).
     #[arg(long, allow_negative_numbers = true, value_parser = args::count(1usize, 10_000))]
     pub illuminations: Option<usize>,
     /// NV: sampled rig transforms (default 72; 0 to 1000000).
@@ -61,9 +61,10 @@ pub struct DesignArgs {
     pub render_options: String,
     /// Per-pair appearance variation, 0 to 1: each training pair rendered with its own
     /// exposure, camera response, skin, blur, noise, JPEG and occluder around
-    /// --render-options (0: none, the paper's set).
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
-    pub variation: f32,
+    /// --render-options (0: none, the paper's set; default: the design's own, lit 0.5,
+    /// basic and extended 0).
+    #[arg(long, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
+    pub variation: Option<f32>,
 }
 
 impl DesignArgs {
@@ -101,7 +102,9 @@ impl DesignArgs {
             .map(String::from)
             .collect();
         d.seed = seed;
-        d.variation = self.variation;
+        if let Some(v) = self.variation {
+            d.variation = v;
+        }
         d.validate()?;
         Ok(d)
     }
@@ -714,7 +717,8 @@ mod tests {
         let a = &cli.train;
         assert_eq!(a.seed, TrainSettings::default().seed);
         assert_eq!(a.regressor.settings(a.seed), TrainSettings::default());
-        let mut want = Design::new(DesignKind::Basic);
+        let mut want = Design::new(ferncap_core::dataset::design::DEFAULT_KIND);
+        assert_eq!(want.kind, DesignKind::Lit, "the production design");
         want.seed = a.seed;
         assert_eq!(a.design.design(a.seed).unwrap(), want);
     }

@@ -49,8 +49,8 @@ const DEFAULT_LIGHT: &str = "studio";
 const DEFAULT_VALIDATION: bool = true;
 /// The sensor-noise seeds `ferncap eval` renders performances with.
 const PERFORMANCE_NOISE_SEED: u64 = 0x5EED_0000;
-/// The design's per-pair appearance variation (0: none, as `Design::new`).
-const DEFAULT_VARIATION: f64 = 0.0;
+/// −1: the design's own per-pair appearance variation (lit 0.5, others 0).
+const DEFAULT_VARIATION: f64 = -1.0;
 
 #[derive(Debug, Clone)]
 struct Settings {
@@ -396,7 +396,7 @@ impl ObjectImpl for RigRender {
                     .nick("Illuminations")
                     .blurb(
                         "design=lit: NI, the number of illuminations every expression is \
-                         rendered under (0: the design's default, 20; basic and extended have \
+                         rendered under (0: the design's default, 6; basic and extended have \
                          one)",
                     )
                     .maximum(10_000)
@@ -441,9 +441,10 @@ impl ObjectImpl for RigRender {
                          --variation): every training pair rendered with its own exposure, \
                          camera response, skin (albedo, specular, subsurface), blur, noise, \
                          JPEG and occluder, drawn from the seed; 0 renders \
-                         every pair with render-options alone",
+                         every pair with render-options alone; -1: the design's own (lit 0.5, \
+                         basic and extended 0)",
                     )
-                    .minimum(0.0)
+                    .minimum(-1.0)
                     .maximum(1.0)
                     .default_value(DEFAULT_VARIATION)
                     .mutable_ready()
@@ -916,7 +917,9 @@ impl RigRender {
         d.lateral_mm = shake.lateral_mm;
         d.depth_mm = shake.depth_mm;
         d.seed = s.seed;
-        d.variation = s.variation as f32;
+        if s.variation >= 0.0 {
+            d.variation = s.variation as f32;
+        }
         d.validate().map_err(|e| core_error("variation", e))?;
         let lights = light_list(&s.lights);
         if kind == DesignKind::Lit {
