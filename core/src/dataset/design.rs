@@ -37,8 +37,8 @@ pub const DEFAULT_KIND: DesignKind = DesignKind::Lit;
 
 /// The lit design's illuminations by default (the production design; measured in the README's
 /// robustness suite: with appearance variation, 30 of its 40 perturbations stay within 1.5 × the
-/// clean error, against 19 for `basic`; ict-actor-b stereo trains in about 4 minutes on the
-/// 2-core development machine).
+/// clean error, against 19 for `basic`; ict-actor-b stereo trains in 105 s on the 2-core
+/// development machine).
 pub const LIT_ILLUMINATIONS: usize = 6;
 /// The lit design's per-pair appearance variation by default ([`super::variation`]).
 pub const LIT_VARIATION: f32 = 0.5;
