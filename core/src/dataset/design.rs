@@ -422,7 +422,7 @@ pub fn render_training_set(
         &lightings,
         |i| design.pair_settings(settings, i),
         level,
-        |i| design.seed.wrapping_mul(7919).wrapping_add(i as u64 * 31),
+        |i| training_seed(design.seed, i),
         progress,
     );
     Ok(TrainingSet {
@@ -470,7 +470,14 @@ pub fn render_validation_set(
     })
 }
 
-/// The sensor-noise seed of validation frame `i` (training frames use `seed·7919 + 31·i`).
+/// The sensor-noise seed of training pair `i` of a design seeded `design_seed`.
+pub fn training_seed(design_seed: u64, i: usize) -> u64 {
+    design_seed
+        .wrapping_mul(7919)
+        .wrapping_add((i as u64).wrapping_mul(31))
+}
+
+/// The sensor-noise seed of validation frame `i` (training pairs use [`training_seed`]).
 pub fn validation_seed(design_seed: u64, i: usize) -> u64 {
     design_seed
         .wrapping_mul(104_729)

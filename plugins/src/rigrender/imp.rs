@@ -112,8 +112,7 @@ enum Source {
     Design {
         pairs: Vec<(FaceState, usize)>,
         lightings: Vec<Lighting>,
-        seed: u64,
-        /// The design, for each pair's appearance variation.
+        /// The design: its seed and each pair's appearance variation.
         design: Box<Design>,
         /// Held-out validation states, rendered after the pairs under the first lighting
         /// (see `ferncap_core::regress::observe`).
@@ -161,19 +160,19 @@ impl Scene {
             Source::Design {
                 pairs,
                 lightings,
-                seed,
+                design,
                 validation,
                 ..
             } => {
                 if let Some(v) = k.checked_sub(pairs.len()) {
                     // As `render_validation_set` renders validation state v.
                     let state = validation.get(v)?;
-                    let noise = ferncap_core::dataset::design::validation_seed(*seed, v);
+                    let noise = ferncap_core::dataset::design::validation_seed(design.seed, v);
                     return Some((Cow::Borrowed(state), lightings.first()?, noise));
                 }
                 let (state, li) = pairs.get(k)?;
                 // As `render_training_set` seeds the sensor noise of pair k.
-                let noise = seed.wrapping_mul(7919).wrapping_add(i.wrapping_mul(31));
+                let noise = ferncap_core::dataset::design::training_seed(design.seed, k);
                 Some((Cow::Borrowed(state), lightings.get(*li)?, noise))
             }
             Source::Performance { perf, lighting } => {
@@ -952,7 +951,6 @@ impl RigRender {
         Ok(Source::Design {
             pairs,
             lightings,
-            seed: d.seed,
             design: Box::new(d),
             validation,
         })
