@@ -34,8 +34,12 @@
 //! A frame is good when its confidence is at least `min_confidence` and the state is in the
 //! trained range (every weight in [−0.5, 1.5], the rotation and translation within
 //! `range_factor` × the trained shake range). A frame that is not good is reported with
-//! `tracking = false`, and the next frame starts again from neutral at identity, as the first
-//! frame does: recovery is automatic. After a loss, `tracking` comes back only after
+//! `tracking = false`. Its state still seeds the next frame while it is in the trained range:
+//! a light the training never saw, or a hand in front of one camera, lowers confidence
+//! without making the solution wrong, and starting every such frame from neutral had doubled
+//! the error under new light (README, the robustness suite). A state out of range, or a run
+//! of [`TrackSettings::reseed_frames`] lost frames, starts the next frame from neutral at
+//! identity, as the first frame does: recovery is automatic. After a loss, `tracking` comes back only after
 //! `recover_frames` consecutive good frames (hysteresis: one lucky frame in a run of noise is
 //! not a face); the tracker keeps its solution from those frames, so it is converged when it
 //! reports again. The first frame after [`Tracker::new`] or [`Tracker::reset`] needs no such
@@ -74,9 +78,9 @@ pub const DEFAULT_SEEDS: usize = 5;
 pub const DEFAULT_PASSES: usize = 2;
 
 /// Default [`TrackSettings::appearance_lost`].
-pub const APPEARANCE_LOST: f32 = 0.5;
+pub const APPEARANCE_LOST: f32 = 0.75;
 /// Default [`TrackSettings::appearance_good`].
-pub const APPEARANCE_GOOD: f32 = 0.8;
+pub const APPEARANCE_GOOD: f32 = 0.9;
 /// Stride, in pixels, of the sample of each view that frozen-view detection compares with
 /// the previous frame (a prime, so that the sample walks across columns: 15,100 pixels of a
 /// 1280×720 view).
@@ -91,10 +95,11 @@ pub struct TrackSettings {
     pub spread_scale_mm: f32,
     /// Below this confidence tracking is lost.
     pub min_confidence: f32,
-    /// Appearance NCC at or below which the appearance term of confidence is 0. Chosen from
-    /// measurements (README, "Loss of tracking"): a clean face scores 0.98 on average and
-    /// its 1st percentile is above 0.9; a frame with no face scores below 0.1, another camera
-    /// rig's frames below 0.6.
+    /// Appearance score (the relit correlation of [`crate::regress::check`]) at or below
+    /// which the appearance term of confidence is 0. Chosen from measurements (README, "Loss
+    /// of tracking"): a face scores above 0.86 on every frame, under its training light and
+    /// under the eight light probes; a frame with no face scores below 0.5, another actor's
+    /// face below 0.75.
     pub appearance_lost: f32,
     /// Appearance NCC at or above which the appearance term is 1 (a linear ramp from
     /// `appearance_lost`). With the default `min_confidence`, tracking needs an NCC of
@@ -109,6 +114,10 @@ pub struct TrackSettings {
     pub frozen_tolerance_dn: f32,
     /// After a loss, consecutive good frames before `tracking` is reported again.
     pub recover_frames: usize,
+    /// A lost frame whose state is in the trained range seeds the next frame, as a good one
+    /// does; after this many lost frames in a row the next starts from neutral at identity
+    /// instead (so a solution stuck in a wrong state is let go). 0: never.
+    pub reseed_frames: usize,
     /// Rotation/translation beyond this multiple of the trained ranges loses tracking.
     pub range_factor: f32,
     /// The frames were undistorted upstream (the `undistort` element): sample them through
@@ -150,6 +159,7 @@ impl TrackSettings {
         frozen_frames: 3,
         frozen_tolerance_dn: 0.1,
         recover_frames: 3,
+        reseed_frames: 15,
         range_factor: 3.0,
         undistorted_input: false,
         clamp_weights: true,
@@ -213,6 +223,8 @@ pub struct Tracker {
     check_g: Vec<f32>,
     frozen: FrozenViews,
     recovery: Recovery,
+    /// Consecutive lost frames since the last good one or re-initialisation.
+    lost_run: usize,
 }
 
 /// Recovery hysteresis: after a loss, `tracking` comes back only after a run of good frames.
@@ -459,6 +471,7 @@ impl Tracker {
                 FrozenViews::new(w as usize * h as usize, model.views())
             },
             recovery: Recovery::default(),
+            lost_run: 0,
             model,
         })
     }
@@ -488,6 +501,7 @@ impl Tracker {
         self.has_prev = false;
         self.recovery = Recovery::default();
         self.frozen.reset();
+        self.lost_run = 0;
     }
 
     /// Tracks one full-resolution stacked frame (views × width × height bytes, GRAY8).
@@ -728,8 +742,19 @@ impl Tracker {
         self.result.appearance = appearance;
         self.result.frozen = frozen;
         // A good frame seeds the next one even while recovery is being confirmed.
-        self.has_prev = good;
-        if good {
+        // A lost frame still seeds the next while its state is in the trained range (a new
+        // light or a hand lowers confidence but not the solution); out of range, or after
+        // `reseed_frames` lost frames in a row, the next frame starts from neutral.
+        self.lost_run = if good { 0 } else { self.lost_run + 1 };
+        let keep = good
+            || (self.in_range(&self.result.state)
+                && (self.settings.reseed_frames == 0
+                    || self.lost_run < self.settings.reseed_frames));
+        if self.lost_run >= self.settings.reseed_frames.max(1) {
+            self.lost_run = 0;
+        }
+        self.has_prev = keep;
+        if keep {
             self.prev.clone_from(&self.result.state);
         }
         &self.result

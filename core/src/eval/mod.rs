@@ -242,6 +242,8 @@ pub struct FrameRow {
     pub depth_mm: f32,
     pub lateral_mm: f32,
     pub confidence: f32,
+    /// The appearance check's score ([`crate::track::TrackResult::appearance`]).
+    pub appearance: f32,
     pub tracking: bool,
 }
 
@@ -290,11 +292,11 @@ impl EvalReport {
     /// The per-frame CSV, with a header.
     pub fn csv(&self) -> String {
         let mut s = String::from(
-            "frame,raw_mm,filtered_mm,rest_mm,rotation_deg,depth_mm,lateral_mm,confidence,tracking\n",
+            "frame,raw_mm,filtered_mm,rest_mm,rotation_deg,depth_mm,lateral_mm,confidence,appearance,tracking\n",
         );
         for r in &self.per_frame {
             s.push_str(&format!(
-                "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{}\n",
+                "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{}\n",
                 r.frame,
                 r.raw_mm,
                 r.filtered_mm,
@@ -303,6 +305,7 @@ impl EvalReport {
                 r.depth_mm,
                 r.lateral_mm,
                 r.confidence,
+                r.appearance,
                 r.tracking
             ));
         }
@@ -456,6 +459,7 @@ pub fn evaluate_frames(
                 depth_mm: fe.depth_mm,
                 lateral_mm: fe.lateral_mm,
                 confidence: res.confidence,
+                appearance: res.appearance,
                 tracking: res.tracking,
             });
         }

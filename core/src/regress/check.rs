@@ -11,13 +11,31 @@
 //! in each camera is averaged over the training images of that expression, sampled at their
 //! true states: a template of what the face looks like there.
 //!
+//! The template alone holds the training light. A stage light the training never saw
+//! changes the shading of the whole face, and a plain correlation with the template falls
+//! with it: a lit design's template, the mean over its illuminations, matches no one light
+//! well, and a face under a new probe scored below the loss threshold on every frame. So
+//! the template is relit before it is compared. Each point also stores the rig's unit
+//! surface normal n there, per expression. To first order, a smooth change of light
+//! multiplies the shading of a point by a linear function of its normal, a + b·n (the
+//! constant and linear spherical harmonics of irradiance). The relit templates of a camera
+//! are therefore the span of t, t·nₓ, t·n_y and t·n_z, plus a constant for the intensity
+//! offset. The span does not depend on the frame the normals are written in, so the tracked
+//! rotation does not enter.
+//!
 //! Online, the points are deformed by the tracked weights, moved by the tracked rig
 //! transform, projected and sampled, and compared with the template of the training
-//! expression nearest the tracked one: per camera, the normalised cross-correlation (NCC)
-//! over the points that camera sees. The score is the lowest over the cameras, so one
-//! frozen, covered or misplaced view is enough to lower it. NCC ignores a gain and an offset
-//! of the whole view (exposure, light strength); a face that is not there, or not where the
-//! state says, scores near 0.
+//! expression nearest the tracked one. Per camera, over the points that camera sees, the
+//! samples are fitted by least squares with the relit templates. The score is the
+//! correlation of the samples with the fit (the multiple correlation R, which is the
+//! normalised cross-correlation with the best relit template, in [0, 1]; a light from the
+//! other side can make the best relit template anticorrelate with the template itself, so
+//! the sign says nothing). The score is the
+//! lowest over the cameras, so one frozen, covered or misplaced view is enough to lower it.
+//! It ignores a gain and an offset of the whole view (exposure, light strength) and a
+//! smooth change of light; a face that is not there, or not where the state says, scores
+//! near 0: with k = 4 fitted shapes and n points, samples of pure noise score about
+//! √(k / n), 0.18 for the 128 points a camera typically sees.
 
 use serde::{Deserialize, Serialize};
 
@@ -37,13 +55,18 @@ pub struct AppearanceCheck {
     /// Templates `[e][u][c]`, one per distinct training expression (the model's
     /// `expressions` order); 0 where a point is not visible in a camera.
     pub templates: Vec<f32>,
+    /// Unit surface normals `[e][u][axis]` at the points under each expression (head
+    /// frame), which relight the templates.
+    pub normals: Vec<f32>,
 }
 
 impl AppearanceCheck {
     /// Templates per expression from training images: `samples` yields (expression index,
-    /// true flat state, views) for every training pair.
+    /// true flat state, views) for every training pair. `normals` are the points' unit
+    /// normals `[e][u][axis]` under each expression.
     pub fn build<'a>(
         points: Stage,
+        normals: Vec<f32>,
         cams: &[Camera],
         level: u32,
         intensity: Intensity,
@@ -72,7 +95,11 @@ impl AppearanceCheck {
             .zip(&count)
             .flat_map(|(s, &n)| s.iter().map(move |&v| (v / n.max(1) as f64) as f32))
             .collect();
-        AppearanceCheck { points, templates }
+        AppearanceCheck {
+            points,
+            templates,
+            normals,
+        }
     }
 
     pub fn expressions(&self, cams: usize) -> usize {
@@ -80,39 +107,59 @@ impl AppearanceCheck {
     }
 
     /// The check's score for appearance `g` (`[u][c]`, as [`appearance`] samples it) against
-    /// expression `e`'s template: the lowest per-camera NCC, in [−1, 1] (0 for a camera whose
-    /// samples or template do not vary).
+    /// expression `e`'s relit template: the lowest per-camera correlation with the best
+    /// relit template (module documentation), in [0, 1]; 0 for a camera whose samples or
+    /// template do not vary, or that sees fewer than 6 points.
     pub fn score(&self, g: &[f32], e: usize, cams: usize) -> f32 {
         let u = self.points.points;
         let t = &self.templates[e * u * cams..(e + 1) * u * cams];
+        let normals = self.normals.get(e * u * 3..(e + 1) * u * 3);
         let mut worst = f32::INFINITY;
         for c in 0..cams {
-            let (mut n, mut sg, mut st, mut sgg, mut stt, mut sgt) =
-                (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
+            // Sums for the least-squares fit of g by x = (t, t·nx, t·ny, t·nz) and a constant.
+            let (mut n, mut sy, mut syy) = (0f64, 0f64, 0f64);
+            let (mut sx, mut sxy, mut sxx) = ([0f64; K], [0f64; K], [[0f64; K]; K]);
             for k in 0..u {
                 if self.points.visibility[k] & (1 << c) == 0 {
                     continue;
                 }
-                let (a, b) = (g[k * cams + c] as f64, t[k * cams + c] as f64);
+                let (y, tv) = (g[k * cams + c] as f64, t[k * cams + c] as f64);
+                let nr = normals.map_or([0.0; 3], |nm| {
+                    [nm[3 * k] as f64, nm[3 * k + 1] as f64, nm[3 * k + 2] as f64]
+                });
+                let x = [tv, tv * nr[0], tv * nr[1], tv * nr[2]];
                 n += 1.0;
-                sg += a;
-                st += b;
-                sgg += a * a;
-                stt += b * b;
-                sgt += a * b;
+                sy += y;
+                syy += y * y;
+                for i in 0..K {
+                    sx[i] += x[i];
+                    sxy[i] += x[i] * y;
+                    for j in 0..=i {
+                        sxx[i][j] += x[i] * x[j];
+                    }
+                }
             }
-            if n < 2.0 {
+            if n < (K + 2) as f64 {
                 continue;
             }
-            let vg = sgg - sg * sg / n;
-            let vt = stt - st * st / n;
-            let cov = sgt - sg * st / n;
-            let ncc = if vg > 1e-9 && vt > 1e-9 {
-                (cov / (vg * vt).sqrt()) as f32
+            // centred (the constant absorbs the offset)
+            let vy = syy - sy * sy / n;
+            let mut a = [[0f64; K]; K];
+            let mut bv = [0f64; K];
+            for i in 0..K {
+                bv[i] = sxy[i] - sx[i] * sy / n;
+                for j in 0..=i {
+                    a[i][j] = sxx[i][j] - sx[i] * sx[j] / n;
+                    a[j][i] = a[i][j];
+                }
+            }
+            let vt = a[0][0];
+            let r = if vy > 1e-9 && vt > 1e-9 {
+                relit_correlation(a, bv, vy)
             } else {
                 0.0
             };
-            worst = worst.min(ncc);
+            worst = worst.min(r);
         }
         if worst.is_finite() { worst } else { 0.0 }
     }
@@ -137,6 +184,50 @@ impl AppearanceCheck {
     }
 }
 
+/// The relit templates' shapes: the template and the template times each normal component.
+const K: usize = 4;
+
+/// The correlation of the samples with their least-squares fit by the relit templates, from
+/// the centred normal equations `a β = b` and the samples' centred sum of squares `vy`: R,
+/// in [0, 1]. Directions the
+/// points cannot tell apart (a flat patch's constant normal) are dropped by a small ridge.
+fn relit_correlation(mut a: [[f64; K]; K], b: [f64; K], vy: f64) -> f32 {
+    let trace: f64 = (0..K).map(|i| a[i][i]).sum();
+    let ridge = 1e-6 * trace.max(1e-12);
+    for (i, row) in a.iter_mut().enumerate() {
+        row[i] += ridge;
+    }
+    // Gaussian elimination with partial pivoting (a is symmetric positive definite with
+    // the ridge, so this is stable).
+    let mut m = a;
+    let mut beta = b;
+    for col in 0..K {
+        let p = (col..K)
+            .max_by(|&i, &j| m[i][col].abs().total_cmp(&m[j][col].abs()))
+            .unwrap_or(col);
+        m.swap(col, p);
+        beta.swap(col, p);
+        let d = m[col][col];
+        if d.abs() < 1e-300 {
+            return 0.0;
+        }
+        for r in col + 1..K {
+            let f = m[r][col] / d;
+            for k in col..K {
+                m[r][k] -= f * m[col][k];
+            }
+            beta[r] -= f * beta[col];
+        }
+    }
+    for col in (0..K).rev() {
+        let s: f64 = (col + 1..K).map(|k| m[col][k] * beta[k]).sum();
+        beta[col] = (beta[col] - s) / m[col][col];
+    }
+    // explained sum of squares β·b; the fit's covariance with the template: Σ β_i a_i0
+    let explained: f64 = (0..K).map(|i| beta[i] * b[i]).sum();
+    (explained / vy).clamp(0.0, 1.0).sqrt() as f32
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -154,19 +245,78 @@ mod tests {
     }
 
     #[test]
-    fn ncc_ignores_gain_and_offset_and_takes_the_worst_camera() {
+    fn the_score_ignores_gain_and_offset_and_takes_the_worst_camera() {
+        // one expression, 8 points, cameras interleaved: [u][c]; camera 1 sees a flat patch
+        let t0 = [10.0, 25.0, 20.0, 60.0, 30.0, 15.0, 40.0, 50.0];
+        let t1 = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0];
+        let templates: Vec<f32> = (0..8).flat_map(|k| [t0[k], t1[k]]).collect();
         let check = AppearanceCheck {
-            points: stage(4, 0b11),
-            // one expression, cameras interleaved: [u][c]
-            templates: vec![10.0, 1.0, 20.0, 2.0, 30.0, 3.0, 40.0, 4.0],
+            points: stage(8, 0b11),
+            templates,
+            normals: [0.0, 0.0, 1.0].repeat(8),
         };
-        // camera 0: 2·t + 5 (NCC 1); camera 1: reversed (NCC −1)
-        let g = [25.0, 4.0, 45.0, 3.0, 65.0, 2.0, 85.0, 1.0];
-        assert!((check.score(&g, 0, 2) + 1.0).abs() < 1e-5);
-        let g = [25.0, 1.0, 45.0, 2.0, 65.0, 3.0, 85.0, 4.0];
-        assert!((check.score(&g, 0, 2) - 1.0).abs() < 1e-5);
+        // camera 0: 2·t + 5; camera 1: 3·t − 1 (both 1)
+        let g: Vec<f32> = (0..8)
+            .flat_map(|k| [2.0 * t0[k] + 5.0, 3.0 * t1[k] - 1.0])
+            .collect();
+        assert!((check.score(&g, 0, 2) - 1.0).abs() < 1e-4);
+        // camera 1 shows something else: the worst camera decides
+        let other = [5.0, 1.0, 7.0, 2.0, 8.0, 3.0, 4.0, 6.0];
+        let g: Vec<f32> = (0..8).flat_map(|k| [2.0 * t0[k] + 5.0, other[k]]).collect();
+        let s = check.score(&g, 0, 2);
+        assert!(s < 0.5, "{s}");
         // a constant (black) view scores 0
-        let g = [0.0; 8];
+        let g = [0.0; 16];
         assert_eq!(check.score(&g, 0, 2), 0.0);
+    }
+
+    #[test]
+    fn a_smooth_change_of_light_keeps_the_score_and_noise_does_not_reach_it() {
+        let u = 128;
+        let mut rng = crate::rng::Rng::new(7);
+        // normals spread over a hemisphere facing the camera, an albedo texture, shading
+        // under the training light from the upper left
+        let normals: Vec<f32> = (0..u)
+            .flat_map(|_| {
+                let (x, y) = (rng.symmetric(0.7), rng.symmetric(0.7));
+                let z = (1.0f32 - x * x - y * y).max(0.05).sqrt();
+                let l = (x * x + y * y + z * z).sqrt();
+                [x / l, y / l, z / l]
+            })
+            .collect();
+        let albedo: Vec<f32> = (0..u).map(|_| rng.range(0.4, 0.9)).collect();
+        let shade = |k: usize, l: [f32; 3], amb: f32| {
+            let n = &normals[3 * k..3 * k + 3];
+            amb + (n[0] * l[0] + n[1] * l[1] + n[2] * l[2]).max(0.0)
+        };
+        let t: Vec<f32> = (0..u)
+            .map(|k| 100.0 * albedo[k] * shade(k, [-0.5, 0.5, 0.7], 0.3))
+            .collect();
+        let check = AppearanceCheck {
+            points: stage(u, 0b1),
+            templates: t.clone(),
+            normals: normals.clone(),
+        };
+        let plain = AppearanceCheck {
+            normals: Vec::new(),
+            ..check.clone()
+        };
+        // the same face lit from the lower right, brighter, with an offset
+        let g: Vec<f32> = (0..u)
+            .map(|k| 10.0 + 140.0 * albedo[k] * shade(k, [0.6, -0.4, 0.7], 0.4))
+            .collect();
+        let (relit, ncc) = (check.score(&g, 0, 1), plain.score(&g, 0, 1));
+        // (a light from the other side, with attached shadows: beyond first order, so not 1)
+        assert!(relit > 0.75, "relit {relit} (plain NCC {ncc})");
+        assert!(relit > ncc + 0.3, "relit {relit}, plain NCC {ncc}");
+        // the template itself scores 1
+        assert!((check.score(&t, 0, 1) - 1.0).abs() < 1e-4);
+        // noise stays far below the loss threshold: about √(4/128) = 0.18
+        let mut worst = 0f32;
+        for _ in 0..20 {
+            let g: Vec<f32> = (0..u).map(|_| rng.range(0.0, 255.0)).collect();
+            worst = worst.max(check.score(&g, 0, 1).abs());
+        }
+        assert!(worst < 0.4, "noise scores {worst}");
     }
 }

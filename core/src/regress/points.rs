@@ -37,6 +37,25 @@ pub struct StagePoints {
     pub visibility: Vec<u8>,
     /// `[u][c]`.
     pub foreshortening: Vec<f32>,
+    /// Per point, the rig vertices of its triangle and its barycentric weights there (to
+    /// interpolate what the positions and deltas do not carry, such as normals).
+    pub corners: Vec<([u32; 3], [f32; 3])>,
+}
+
+impl StagePoints {
+    /// The unit surface normals at the points (head frame) of `rig` under `weights`.
+    pub fn normals(&self, rig: &Rig, weights: &[f32]) -> Vec<Vec3> {
+        let m = rig.deformed(weights);
+        self.corners
+            .iter()
+            .map(|(v, w)| {
+                (0..3)
+                    .map(|k| w[k] * m.normals[v[k] as usize])
+                    .sum::<Vec3>()
+                    .normalize_or_zero()
+            })
+            .collect()
+    }
 }
 
 impl<'a> SurfaceSampler<'a> {
@@ -194,6 +213,7 @@ impl<'a> SurfaceSampler<'a> {
             );
             out.visibility.push(mask);
             out.foreshortening.extend(alpha);
+            out.corners.push(([a, b, c].map(|i| i as u32), w));
         }
         Ok(())
     }

@@ -821,8 +821,18 @@ fn finish_model(
             v
         })
         .collect();
+    let check_normals: Vec<f32> = expressions
+        .par_iter()
+        .flat_map_iter(|e| {
+            check_pts
+                .normals(rig, e)
+                .into_iter()
+                .flat_map(|n| n.to_array())
+        })
+        .collect();
     let check = super::check::AppearanceCheck::build(
         stage_points(&check_pts, nb),
+        check_normals,
         &cams.cameras,
         settings.sample_level,
         settings.intensity,

@@ -302,6 +302,7 @@ fn check_appearance(m: &Model) -> std::result::Result<(), String> {
         ("blendshape deltas", ck.points.deltas.len(), 3 * u * b),
         ("visibility masks", ck.points.visibility.len(), u),
         ("templates", ck.templates.len(), m.expressions.len() * u * c),
+        ("normals", ck.normals.len(), m.expressions.len() * u * 3),
     ];
     for (what, have, want) in lengths {
         if have != want {
@@ -322,6 +323,9 @@ fn check_appearance(m: &Model) -> std::result::Result<(), String> {
     }
     if !finite_in(&ck.templates, 1e6) {
         return Err("a template value is not finite".into());
+    }
+    if !finite_in(&ck.normals, 1.001) {
+        return Err("a normal is not finite or longer than 1".into());
     }
     Ok(())
 }
