@@ -1,12 +1,18 @@
 //! Training-set designs [E×I, V] (§5, Table 1) and their rendering.
 //!
 //! A design samples three axes: expressions E (the neutral, every blendshape at weight 1,
-//! optional stepped weights and sampled combinations), illuminations I (light probes or
-//! built-in environments under random rotations and intensities) and rig transforms V
-//! (random shake around identity). Every expression is rendered under every illumination at
-//! the identity transform (NE·NI pairs); then NV pairs each combine one sampled transform
-//! with an expression (cycling through E) under the first illumination. So
-//! N = NE·NI + NV.
+//! optional stepped weights and sampled combinations), illuminations I and rig transforms V
+//! (random shake around identity). Every expression is rendered in NI blocks at the identity
+//! transform (NE·NI pairs); then NV pairs each combine one sampled transform with an
+//! expression (cycling through E) under the stage light. So N = NE·NI + NV.
+//!
+//! The first block is lit by the design's light as given (the stage's own light). In the lit
+//! design, each pair of the other NI − 1 blocks is lit by its own light drawn from a pool of
+//! environments (light probes or built-in presets) under a random rotation and intensity
+//! ([`Design::lightings`]). The paper lights a whole block with one illumination; drawing
+//! per pair covers NE·(NI − 1) lights for the same renders, and keeping the stage light
+//! keeps the clean accuracy of the basic design (measured in the README, "Training that
+//! transfers").
 //!
 //! Choices where the paper is silent: the viewpoint pairs cycle through the expressions
 //! (rather than all being neutral) so transform corrections are learnt across expressions;
@@ -126,8 +132,8 @@ pub struct Design {
     /// The illumination of basic/extended sets and of the viewpoint pairs: a light preset or
     /// probe file.
     pub light: String,
-    /// Environments the lit design draws from: presets or probe files. Empty = the light
-    /// probes in the shared assets when present, else the built-in presets.
+    /// Environments the lit design draws from: presets or probe files. Empty = the built-in
+    /// presets (but `flat`) and the light probes in the shared assets when present.
     pub light_pool: Vec<String>,
     /// Per-pair appearance variation strength in [0, 1] ([`super::variation`]): every
     /// training pair rendered with its own skin, camera response, optics, compression and
@@ -198,9 +204,20 @@ impl Design {
         Ok(())
     }
 
-    /// Training pair `i`'s render settings: `base` varied at this design's strength
-    /// ([`super::variation`]).
-    pub fn pair_settings(&self, base: &RenderSettings, i: usize) -> RenderSettings {
+    /// Training pair `i`'s render settings, for a pair under lighting `lighting` (its index
+    /// in [`Self::lightings`]): `base` varied at this design's strength ([`super::variation`]).
+    /// In the lit design the stage-light pairs (the first block and the viewpoint pairs) keep
+    /// `base`: they are the basic set, and the varied blocks under drawn lights teach the
+    /// robustness (held shapes read closer to their value: measured in the README).
+    pub fn pair_settings(
+        &self,
+        base: &RenderSettings,
+        i: usize,
+        lighting: usize,
+    ) -> RenderSettings {
+        if self.kind == DesignKind::Lit && lighting == 0 {
+            return *base;
+        }
         super::variation::pair_settings(base, self.variation, self.seed, i)
     }
 
@@ -246,55 +263,58 @@ impl Design {
         Ok(out)
     }
 
-    /// The environments the lit design draws from.
+    /// The environments the lit design draws from: the design's pool, else the built-in
+    /// presets (but `flat`) and the light probes of the shared assets when present.
     fn pool(&self) -> Vec<String> {
         if !self.light_pool.is_empty() {
             return self.light_pool.clone();
         }
+        let mut out: Vec<String> = crate::render::LIGHT_PRESETS
+            .iter()
+            .map(|p| p.0.to_string())
+            .filter(|n| n != "flat")
+            .collect();
         if let Some(dir) = crate::assets::find("lightprobes") {
             let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
                 .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
                 .unwrap_or_default();
             files.retain(|p| p.extension().is_some_and(|e| e == "exr" || e == "hdr"));
             files.sort();
-            if !files.is_empty() {
-                return files.iter().map(|p| p.display().to_string()).collect();
-            }
+            out.extend(files.iter().map(|p| p.display().to_string()));
         }
-        crate::render::LIGHT_PRESETS
-            .iter()
-            .map(|p| p.0.to_string())
-            .filter(|n| n != "flat")
-            .collect()
+        out
     }
 
-    /// The NI illuminations: the design's light for NI = 1, else environments from the pool
-    /// under random rotations about the vertical (full turn) and tilts (±20°), with
-    /// intensities in [0.6, 1.4].
-    pub fn lightings(&self) -> Result<Vec<Lighting>> {
+    /// The lightings the pairs of [`Self::pairs`] index. The first is the design's light as
+    /// given (no rotation, intensity 1): the stage's own light, under which the basic and
+    /// extended sets and every viewpoint pair are rendered. A lit design adds one lighting
+    /// per pair of its other NI − 1 expression blocks, each drawn on its own: an environment
+    /// from the pool under a random rotation about the vertical (full turn) and tilt (±20°),
+    /// at an intensity in [0.6, 1.4]. So a lit set of NE expressions holds every expression
+    /// under the stage light and under NI − 1 different lights, and NE·(NI − 1) distinct
+    /// lights in all.
+    pub fn lightings(&self, rig: &Rig) -> Result<Vec<Lighting>> {
+        let nominal = Lighting::load(&self.light)?;
         if self.illuminations == 1 {
-            return Ok(vec![Lighting::load(&self.light)?]);
+            return Ok(vec![nominal]);
         }
+        let drawn = (self.illuminations - 1) * self.expressions(rig)?.len();
         let pool = self.pool();
         let loaded: Vec<Lighting> = pool
             .iter()
             .map(|p| Lighting::load(p))
             .collect::<Result<_>>()?;
         let mut rng = Rng::new(self.seed ^ 0x11_6B_75);
-        Ok((0..self.illuminations)
-            .map(|i| {
-                let mut l = loaded[if i < loaded.len() {
-                    i
-                } else {
-                    rng.below(loaded.len())
-                }]
-                .clone();
-                l.rotation = Quat::from_rotation_y(rng.range(0.0, std::f32::consts::TAU))
-                    * Quat::from_rotation_x(rng.symmetric(20f32.to_radians()));
-                l.intensity = rng.range(0.6, 1.4);
-                l
-            })
-            .collect())
+        let mut out = Vec::with_capacity(1 + drawn);
+        out.push(nominal);
+        for _ in 0..drawn {
+            let mut l = loaded[rng.below(loaded.len())].clone();
+            l.rotation = Quat::from_rotation_y(rng.range(0.0, std::f32::consts::TAU))
+                * Quat::from_rotation_x(rng.symmetric(20f32.to_radians()));
+            l.intensity = rng.range(0.6, 1.4);
+            out.push(l);
+        }
+        Ok(out)
     }
 
     /// A random rig transform within the shake ranges; `depth_axis` is the rig's depth axis.
@@ -318,8 +338,14 @@ impl Design {
         self.validate()?;
         let exprs = self.expressions(rig)?;
         let mut pairs = Vec::with_capacity(exprs.len() * self.illuminations + self.viewpoints);
-        for li in 0..self.illuminations {
-            for e in &exprs {
+        for block in 0..self.illuminations {
+            for (k, e) in exprs.iter().enumerate() {
+                // the stage light, then one drawn lighting per pair ([`Self::lightings`])
+                let li = if block == 0 {
+                    0
+                } else {
+                    1 + (block - 1) * exprs.len() + k
+                };
                 pairs.push((
                     FaceState {
                         weights: e.clone(),
@@ -413,14 +439,14 @@ pub fn render_training_set(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<TrainingSet> {
     let pairs = design.pairs(rig, cams)?;
-    let lightings = design.lightings()?;
+    let lightings = design.lightings(rig)?;
     let (w, h) = cams.view_size();
     let images = render_views(
         rig,
         cams,
         &pairs,
         &lightings,
-        |i| design.pair_settings(settings, i),
+        |i| design.pair_settings(settings, i, pairs[i].1),
         level,
         |i| training_seed(design.seed, i),
         progress,
@@ -435,7 +461,7 @@ pub fn render_training_set(
 }
 
 /// Renders the validation states of a design ([`crate::regress::observe::validation_states`])
-/// under its first illumination, with sensor noise seeds the training set does not use.
+/// under its stage light (the first lighting), with sensor noise seeds the training set does not use.
 pub fn render_validation_set(
     rig: &Rig,
     cams: &CameraRig,
@@ -448,7 +474,7 @@ pub fn render_validation_set(
         design,
         cams.depth_axis(),
     );
-    let lightings = design.lightings()?;
+    let lightings = design.lightings(rig)?;
     let pairs: Vec<(FaceState, usize)> = states.into_iter().map(|s| (s, 0)).collect();
     let (w, h) = cams.view_size();
     let images = render_views(
@@ -535,4 +561,58 @@ fn render_views(
             },
         )
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lit_pairs_keep_the_stage_light_and_draw_one_light_each_beyond_it() {
+        let rig = Rig::default_actor();
+        let cams = CameraRig::load("mono-front", rig.face_center()).expect("preset");
+        let mut d = Design::new(DesignKind::Lit);
+        d.illuminations = 3;
+        d.viewpoints = 4;
+        d.light_pool = vec!["overhead".into(), "side-left".into(), "dim".into()];
+        let ne = d.expressions(&rig).expect("expressions").len();
+        let lights = d.lightings(&rig).expect("lightings");
+        assert_eq!(lights.len(), 1 + 2 * ne);
+        // the stage light as given
+        let stage = Lighting::load("studio").expect("studio");
+        assert_eq!(lights[0], stage);
+        // every drawn light comes from the pool, rotated, at an intensity in [0.6, 1.4]
+        let names: Vec<String> = d.light_pool.clone();
+        for l in &lights[1..] {
+            assert!(
+                names.contains(&l.environment.name),
+                "{}",
+                l.environment.name
+            );
+            assert!((0.6..=1.4).contains(&l.intensity));
+            assert!(l.rotation.angle_between(Quat::IDENTITY) > 0.0);
+        }
+        // and all three pool entries are drawn
+        for n in &names {
+            assert!(lights[1..].iter().any(|l| &l.environment.name == n), "{n}");
+        }
+        let pairs = d.pairs(&rig, &cams).expect("pairs");
+        assert_eq!(pairs.len(), 3 * ne + 4);
+        // block 0 and the viewpoint pairs under the stage light; the other blocks each under
+        // a light of its own
+        assert!(pairs[..ne].iter().all(|p| p.1 == 0));
+        assert!(pairs[3 * ne..].iter().all(|p| p.1 == 0));
+        let mut drawn: Vec<usize> = pairs[ne..3 * ne].iter().map(|p| p.1).collect();
+        drawn.sort();
+        assert_eq!(drawn, (1..1 + 2 * ne).collect::<Vec<_>>());
+        // the stage-light pairs keep the base settings; the drawn-light pairs vary
+        let base = RenderSettings::default();
+        for (i, p) in pairs.iter().enumerate() {
+            let varied = d.pair_settings(&base, i, p.1) != base;
+            assert_eq!(varied, p.1 != 0, "pair {i}");
+        }
+        // basic: the stage light alone
+        let b = Design::new(DesignKind::Basic);
+        assert_eq!(b.lightings(&rig).expect("basic"), vec![stage]);
+    }
 }

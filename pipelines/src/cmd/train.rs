@@ -47,11 +47,12 @@ pub struct DesignArgs {
     /// Depth translation range along the rig's viewing axis, ± mm (0 to 100).
     #[arg(long, default_value_t = ShakeRange::DEFAULT.depth_mm, allow_negative_numbers = true, value_parser = args::number(0.0, 100.0))]
     pub depth_mm: f32,
-    /// Light of basic/extended sets: a preset or an .exr/.hdr probe.
+    /// The stage light: a preset or an .exr/.hdr probe (basic and extended render under it
+    /// alone; lit renders every expression under it and under NI − 1 lights from the pool).
     #[arg(long, default_value = "studio")]
     pub light: String,
-    /// Environments for the lit design, comma separated (default: the shared light probes
-    /// when present, else the built-in presets).
+    /// Environments for the lit design, comma separated (default: the built-in presets but
+    /// flat, and the shared light probes when present). The stage light is --light.
     #[arg(long, default_value = "")]
     pub light_pool: String,
     /// What the training renderer adds, `key=value,…` (specular, subsurface, albedo-gain,

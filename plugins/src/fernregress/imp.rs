@@ -318,12 +318,14 @@ impl ObjectImpl for FernRegress {
                     .nick("Minimum confidence")
                     .blurb(
                         "Tracking is lost on a frame whose confidence is below this: the \
-                         frame is reported with tracking=false and the next one starts again \
-                         from neutral at identity; tracking=true comes back after 3 good \
-                         frames in a row. Confidence is the least of the regressions' \
-                         agreement (exp(-spread / 3 mm)), the appearance check (each view's \
-                         correlation with the expected face, 0 at 0.5 to 1 at 0.8) and 0 \
-                         while a view repeats its pixels (a stalled camera)",
+                         frame is reported with tracking=false (its state still seeds the \
+                         next frame while in the trained range; 15 lost frames in a row, or \
+                         a state out of range, restart from neutral at identity); \
+                         tracking=true comes back after 3 good frames in a row. Confidence is \
+                         the least of the regressions' agreement (exp(-spread / 3 mm)), the \
+                         appearance check (each view's correlation with the expected face, \
+                         relit for the stage light, 0 at 0.75 to 1 at 0.9) and 0 while a view \
+                         repeats its pixels (a stalled camera)",
                     )
                     .minimum(0.0)
                     .maximum(1.0)

@@ -266,7 +266,7 @@ impl Started {
         // A design's training pair k: its own appearance, as `render_training_set` draws it.
         let settings = match &scene.source {
             Source::Design { design, pairs, .. } if (i as usize) < pairs.len() => {
-                design.pair_settings(&work.settings, i as usize)
+                design.pair_settings(&work.settings, i as usize, pairs[i as usize].1)
             }
             _ => work.settings,
         };
@@ -352,8 +352,8 @@ impl ObjectImpl for RigRender {
                         "Illumination: a preset (studio, flat, overhead, side-left, side-right, \
                          dim) or an .exr/.hdr light probe; with design=lit, a comma-separated \
                          pool of environments to draw the illuminations from. Unset: the \
-                         design's or the performance's own light (studio; lit: the shared \
-                         light probes, else the presets)",
+                         design's or the performance's own light (studio; lit: the stage \
+                         light studio and a pool of the presets and the shared light probes)",
                     )
                     .mutable_ready()
                     .build(),
@@ -934,7 +934,7 @@ impl RigRender {
             d.light = l;
         }
         let pairs = d.pairs(rig, cams).map_err(|e| core_error("design", e))?;
-        let lightings = d.lightings().map_err(|e| core_error("lights", e))?;
+        let lightings = d.lightings(rig).map_err(|e| core_error("lights", e))?;
         gst::info!(
             CAT,
             imp = self,
