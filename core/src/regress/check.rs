@@ -211,10 +211,11 @@ fn relit_correlation(mut a: [[f64; K]; K], b: [f64; K], vy: f64) -> f32 {
         if d.abs() < 1e-300 {
             return 0.0;
         }
+        let pivot = m[col];
         for r in col + 1..K {
             let f = m[r][col] / d;
-            for k in col..K {
-                m[r][k] -= f * m[col][k];
+            for (x, &p) in m[r][col..].iter_mut().zip(&pivot[col..]) {
+                *x -= f * p;
             }
             beta[r] -= f * beta[col];
         }

@@ -122,13 +122,16 @@ fn cache_dir() -> PathBuf {
 }
 
 /// The cached model for the built-in actor on `cameras`: its name changes with anything that
-/// changes training (ferncap's version, the model format, the camera rig and the design), so
-/// a stale file is never reused.
+/// changes training (ferncap's version, the model format, the camera rig, the design, and
+/// whether the shared light probes are there for the production design's light pool), so a
+/// stale file is never reused.
 fn cached_model_path(cameras: &str) -> PathBuf {
     let key = format!(
-        "{}-{}-{cameras}-basic-paper",
+        "{}-{}-{cameras}-{}-production-probes={}",
         env!("CARGO_PKG_VERSION"),
-        model_file::FORMAT_VERSION
+        model_file::FORMAT_VERSION,
+        ferncap_core::dataset::design::DEFAULT_KIND,
+        ferncap_core::assets::find("lightprobes").is_some()
     );
     let hash = crc32(key.as_bytes());
     cache_dir().join(format!("default-{cameras}-{hash:08x}.ferns"))
@@ -166,7 +169,14 @@ pub fn run(a: DemoArgs) -> CliResult {
                     a.cameras,
                     p.display()
                 );
-                super::train::train_graph("default", &a.cameras, None, &p)?;
+                super::train::train_graph(
+                    "default",
+                    &a.cameras,
+                    Some(ferncap_core::dataset::design::Design::new(
+                        ferncap_core::dataset::design::DEFAULT_KIND,
+                    )),
+                    &p,
+                )?;
             }
             p
         }
