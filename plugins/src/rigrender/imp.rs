@@ -394,9 +394,10 @@ impl ObjectImpl for RigRender {
                 glib::ParamSpecUInt::builder("illuminations")
                     .nick("Illuminations")
                     .blurb(
-                        "design=lit: NI, the number of illuminations every expression is \
-                         rendered under (0: the design's default, 6; basic and extended have \
-                         one)",
+                        "design=lit: NI, the number of blocks every expression is rendered \
+                         in: the first under the stage light, each of the others with a light \
+                         of its own drawn from the pool per pair (0: the design's default, 6; \
+                         basic and extended have one)",
                     )
                     .maximum(10_000)
                     .default_value(DEFAULT_ILLUMINATIONS)
