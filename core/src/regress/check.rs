@@ -30,8 +30,8 @@
 //! correlation of the samples with the fit (the multiple correlation R, which is the
 //! normalised cross-correlation with the best relit template, in [0, 1]; a light from the
 //! other side can make the best relit template anticorrelate with the template itself, so
-//! the sign says nothing). The score is the
-//! lowest over the cameras, so one frozen, covered or misplaced view is enough to lower it.
+//! the sign says nothing). The score is the lowest over the cameras, so one frozen, covered
+//! or misplaced view is enough to lower it.
 //! It ignores a gain and an offset of the whole view (exposure, light strength) and a
 //! smooth change of light; a face that is not there, or not where the state says, scores
 //! near 0: with k = 4 fitted shapes and n points, samples of pure noise score about
@@ -109,7 +109,8 @@ impl AppearanceCheck {
     /// The check's score for appearance `g` (`[u][c]`, as [`appearance`] samples it) against
     /// expression `e`'s relit template: the lowest per-camera correlation with the best
     /// relit template (module documentation), in [0, 1]; 0 for a camera whose samples or
-    /// template do not vary, or that sees fewer than 6 points.
+    /// template do not vary, or that sees fewer than 6 points. A check without normals (the
+    /// unit tests build some) scores the plain correlation with the template.
     pub fn score(&self, g: &[f32], e: usize, cams: usize) -> f32 {
         let u = self.points.points;
         let t = &self.templates[e * u * cams..(e + 1) * u * cams];
@@ -189,43 +190,19 @@ const K: usize = 4;
 
 /// The correlation of the samples with their least-squares fit by the relit templates, from
 /// the centred normal equations `a β = b` and the samples' centred sum of squares `vy`: R,
-/// in [0, 1]. Directions the
-/// points cannot tell apart (a flat patch's constant normal) are dropped by a small ridge.
-fn relit_correlation(mut a: [[f64; K]; K], b: [f64; K], vy: f64) -> f32 {
+/// in [0, 1]. Directions the points cannot tell apart (a flat patch's constant normal, or no
+/// normals at all) are dropped by a small ridge, which also keeps `a` positive definite.
+fn relit_correlation(a: [[f64; K]; K], b: [f64; K], vy: f64) -> f32 {
     let trace: f64 = (0..K).map(|i| a[i][i]).sum();
-    let ridge = 1e-6 * trace.max(1e-12);
-    for (i, row) in a.iter_mut().enumerate() {
-        row[i] += ridge;
+    // `a` is symmetric: its rows are its columns
+    let m = glam::DMat4::from_cols_array_2d(&a)
+        + glam::DMat4::from_diagonal(glam::DVec4::splat(1e-6 * trace.max(1e-12)));
+    let b = glam::DVec4::from_array(b);
+    // explained sum of squares β·b
+    let explained = (m.inverse() * b).dot(b);
+    if !explained.is_finite() {
+        return 0.0;
     }
-    // Gaussian elimination with partial pivoting (a is symmetric positive definite with
-    // the ridge, so this is stable).
-    let mut m = a;
-    let mut beta = b;
-    for col in 0..K {
-        let p = (col..K)
-            .max_by(|&i, &j| m[i][col].abs().total_cmp(&m[j][col].abs()))
-            .unwrap_or(col);
-        m.swap(col, p);
-        beta.swap(col, p);
-        let d = m[col][col];
-        if d.abs() < 1e-300 {
-            return 0.0;
-        }
-        let pivot = m[col];
-        for r in col + 1..K {
-            let f = m[r][col] / d;
-            for (x, &p) in m[r][col..].iter_mut().zip(&pivot[col..]) {
-                *x -= f * p;
-            }
-            beta[r] -= f * beta[col];
-        }
-    }
-    for col in (0..K).rev() {
-        let s: f64 = (col + 1..K).map(|k| m[col][k] * beta[k]).sum();
-        beta[col] = (beta[col] - s) / m[col][col];
-    }
-    // explained sum of squares β·b; the fit's covariance with the template: Σ β_i a_i0
-    let explained: f64 = (0..K).map(|i| beta[i] * b[i]).sum();
     (explained / vy).clamp(0.0, 1.0).sqrt() as f32
 }
 
