@@ -18,9 +18,9 @@
 //! face. Confidence is the least of three terms, each in [0, 1]:
 //! - agreement: `exp(−spread / spread_scale_mm)`, where spread is the mean distance (mm, over
 //!   the sparse points) between each regression's result and the fused state;
-//! - appearance: the appearance check's NCC ([`crate::regress::check`]: the lowest per-camera
-//!   correlation of what the cameras show at the tracked state with the training template of
-//!   the nearest expression) through a linear ramp, 0 at or below `appearance_lost` and 1 at
+//! - appearance: the appearance check's score ([`crate::regress::check`]: the lowest
+//!   per-camera correlation of what the cameras show at the tracked state with the training
+//!   template of the nearest expression, relit for the stage light) through a linear ramp, 0 at or below `appearance_lost` and 1 at
 //!   or above `appearance_good`. A face that is not there, or not where the state says (the
 //!   wrong camera rig, a covered camera), correlates poorly in at least one view;
 //! - freshness: 0 while a view is frozen, 1 otherwise. A stalled camera repeats its last frame
@@ -101,8 +101,8 @@ pub struct TrackSettings {
     /// under the eight light probes; a frame with no face scores below 0.5, another actor's
     /// face below 0.75.
     pub appearance_lost: f32,
-    /// Appearance NCC at or above which the appearance term is 1 (a linear ramp from
-    /// `appearance_lost`). With the default `min_confidence`, tracking needs an NCC of
+    /// Appearance score at or above which the appearance term is 1 (a linear ramp from
+    /// `appearance_lost`). With the default `min_confidence`, tracking needs a score of
     /// `appearance_lost + min_confidence × (appearance_good − appearance_lost)`.
     pub appearance_good: f32,
     /// Consecutive repeats after which a view is frozen (0: never; for synthetic input
@@ -365,7 +365,7 @@ impl SeedTables {
 }
 
 /// A frame's confidence (see the module doc): the least of the agreement term of `spread_mm`,
-/// the appearance ramp of the check's NCC `appearance`, and 0 when a view is `frozen`.
+/// the appearance ramp of the check's score `appearance`, and 0 when a view is `frozen`.
 pub fn confidence(settings: &TrackSettings, spread_mm: f32, appearance: f32, frozen: bool) -> f32 {
     if frozen {
         return 0.0;
@@ -741,18 +741,17 @@ impl Tracker {
         self.result.spread_mm = spread;
         self.result.appearance = appearance;
         self.result.frozen = frozen;
-        // A good frame seeds the next one even while recovery is being confirmed.
-        // A lost frame still seeds the next while its state is in the trained range (a new
-        // light or a hand lowers confidence but not the solution); out of range, or after
-        // `reseed_frames` lost frames in a row, the next frame starts from neutral.
+        // A good frame seeds the next one even while recovery is being confirmed. A lost
+        // frame does too while its state is in the trained range (a new light or a hand
+        // lowers confidence but not the solution); out of range, or after `reseed_frames`
+        // lost frames in a row, the next frame starts from neutral.
         self.lost_run = if good { 0 } else { self.lost_run + 1 };
-        let keep = good
-            || (self.in_range(&self.result.state)
-                && (self.settings.reseed_frames == 0
-                    || self.lost_run < self.settings.reseed_frames));
-        if self.lost_run >= self.settings.reseed_frames.max(1) {
+        let reseed_due =
+            self.settings.reseed_frames > 0 && self.lost_run >= self.settings.reseed_frames;
+        if reseed_due {
             self.lost_run = 0;
         }
+        let keep = good || (!reseed_due && self.in_range(&self.result.state));
         self.has_prev = keep;
         if keep {
             self.prev.clone_from(&self.result.state);
@@ -833,7 +832,7 @@ mod tests {
         // … and the appearance term when that is
         let c = confidence(&s, 1.0, lost + 0.03, false);
         assert!((c - 0.03 / (good - lost)).abs() < 1e-5, "{c}");
-        // tracking needs NCC ≥ lost + min_confidence × (good − lost)
+        // tracking needs a score ≥ lost + min_confidence × (good − lost)
         let edge = lost + s.min_confidence * (good - lost);
         assert!(confidence(&s, 0.0, edge + 1e-4, false) >= s.min_confidence);
         assert!(confidence(&s, 0.0, edge - 1e-4, false) < s.min_confidence);
