@@ -265,7 +265,7 @@ impl Design {
 
     /// The environments the lit design draws from: the design's pool, else the built-in
     /// presets (but `flat`) and the light probes of the shared assets when present.
-    fn pool(&self) -> Vec<String> {
+    pub fn pool(&self) -> Vec<String> {
         if !self.light_pool.is_empty() {
             return self.light_pool.clone();
         }
@@ -285,6 +285,12 @@ impl Design {
         out
     }
 
+    /// The stage light: the design's light as given (no rotation, intensity 1), lighting 0 of
+    /// [`Self::lightings`].
+    pub fn stage_lighting(&self) -> Result<Lighting> {
+        Lighting::load(&self.light)
+    }
+
     /// The lightings the pairs of [`Self::pairs`] index. The first is the design's light as
     /// given (no rotation, intensity 1): the stage's own light, under which the basic and
     /// extended sets and every viewpoint pair are rendered. A lit design adds one lighting
@@ -294,7 +300,7 @@ impl Design {
     /// under the stage light and under NI − 1 different lights, and NE·(NI − 1) distinct
     /// lights in all.
     pub fn lightings(&self, rig: &Rig) -> Result<Vec<Lighting>> {
-        let nominal = Lighting::load(&self.light)?;
+        let nominal = self.stage_lighting()?;
         if self.illuminations == 1 {
             return Ok(vec![nominal]);
         }
@@ -474,14 +480,14 @@ pub fn render_validation_set(
         design,
         cams.depth_axis(),
     );
-    let lightings = design.lightings(rig)?;
+    let stage = [design.stage_lighting()?];
     let pairs: Vec<(FaceState, usize)> = states.into_iter().map(|s| (s, 0)).collect();
     let (w, h) = cams.view_size();
     let images = render_views(
         rig,
         cams,
         &pairs,
-        &lightings[..1],
+        &stage,
         |_| *settings,
         level,
         |i| validation_seed(design.seed, i),

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use clap::Args;
+use ferncap_core::dataset::design::{DEFAULT_KIND, Design};
 use ferncap_core::eval::RegionDeformer;
 use ferncap_core::regress::model_file;
 use ferncap_core::rig::Rig;
@@ -121,17 +122,17 @@ fn cache_dir() -> PathBuf {
         .join("ferncap")
 }
 
-/// The cached model for the built-in actor on `cameras`: its name changes with anything that
-/// changes training (ferncap's version, the model format, the camera rig, the design, and
-/// whether the shared light probes are there for the production design's light pool), so a
-/// stale file is never reused.
-fn cached_model_path(cameras: &str) -> PathBuf {
+/// The cached model for the built-in actor on `cameras`, trained with `design`: its name
+/// changes with anything that changes training (ferncap's version, the model format, the
+/// camera rig, the design and the environments of its light pool), so a stale file is never
+/// reused.
+fn cached_model_path(cameras: &str, design: &Design) -> PathBuf {
     let key = format!(
-        "{}-{}-{cameras}-{}-production-probes={}",
+        "{}-{}-{cameras}-{}-pool={}",
         env!("CARGO_PKG_VERSION"),
         model_file::FORMAT_VERSION,
-        ferncap_core::dataset::design::DEFAULT_KIND,
-        ferncap_core::assets::find("lightprobes").is_some()
+        design.kind,
+        design.pool().join(",")
     );
     let hash = crc32(key.as_bytes());
     cache_dir().join(format!("default-{cameras}-{hash:08x}.ferns"))
@@ -157,7 +158,8 @@ pub fn run(a: DemoArgs) -> CliResult {
     let model_path = match &a.model {
         Some(p) => p.clone(),
         None => {
-            let p = cached_model_path(&a.cameras);
+            let design = Design::new(DEFAULT_KIND);
+            let p = cached_model_path(&a.cameras, &design);
             let usable = !a.retrain && model_file::load(&p).is_ok();
             if usable {
                 println!("ferncap demo: using the cached model {}", p.display());
@@ -169,14 +171,7 @@ pub fn run(a: DemoArgs) -> CliResult {
                     a.cameras,
                     p.display()
                 );
-                super::train::train_graph(
-                    "default",
-                    &a.cameras,
-                    Some(ferncap_core::dataset::design::Design::new(
-                        ferncap_core::dataset::design::DEFAULT_KIND,
-                    )),
-                    &p,
-                )?;
+                super::train::train_graph("default", &a.cameras, design, &p)?;
             }
             p
         }

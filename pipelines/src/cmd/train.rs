@@ -461,17 +461,17 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
     })
 }
 
-/// Trains with the defaults (basic design, the paper's settings): used by `ferncap demo`.
+/// Trains `design` with the default regressor settings: used by `ferncap demo`.
 pub fn train_graph(
     rig: &str,
     cameras: &str,
-    design: Option<Design>,
+    design: Design,
     out: &std::path::Path,
 ) -> Result<TrainOutcome, Box<dyn std::error::Error>> {
     let job = TrainJob {
         rig,
         cameras,
-        design: design.unwrap_or_else(|| Design::new(DesignKind::Basic)),
+        design,
         settings: TrainSettings::default(),
         out,
         render_options: String::new(),
