@@ -135,26 +135,25 @@ fn references_outside_the_rig_folder_are_refused() {
 #[test]
 fn texture_without_texcoords_is_an_error() {
     let png = png(2, 2, &TEXELS);
-    let mut d = Doc::default();
-    let view = d.view(&png);
-    let mut root = material_rig(
-        &mut d,
-        json!({"bufferView": view, "mimeType": "image/png"}),
-        false,
-    );
+    // the material rig with the PNG embedded in a buffer view
+    let embedded = || {
+        let mut d = Doc::default();
+        let view = d.view(&png);
+        let root = material_rig(
+            &mut d,
+            json!({"bufferView": view, "mimeType": "image/png"}),
+            false,
+        );
+        (d, root)
+    };
+    let (d, mut root) = embedded();
     root["meshes"][0]["primitives"][0]["attributes"]
         .as_object_mut()
         .unwrap()
         .remove("TEXCOORD_0");
     expect_err(&d, &root, "tex-no-uv.glb", "no TEXCOORD_0");
     // also when the textured material was already seen on a primitive that has UVs
-    let mut d = Doc::default();
-    let view = d.view(&png);
-    let mut root = material_rig(
-        &mut d,
-        json!({"bufferView": view, "mimeType": "image/png"}),
-        false,
-    );
+    let (d, mut root) = embedded();
     root["meshes"][0]["primitives"][1]["material"] = json!(0);
     root["meshes"][0]["primitives"][1]["attributes"]
         .as_object_mut()
@@ -162,13 +161,7 @@ fn texture_without_texcoords_is_an_error() {
         .remove("TEXCOORD_0");
     expect_err(&d, &root, "tex-no-uv-cached.glb", "no TEXCOORD_0");
     // texCoord 1 is not supported
-    let mut d = Doc::default();
-    let view = d.view(&png);
-    let mut root = material_rig(
-        &mut d,
-        json!({"bufferView": view, "mimeType": "image/png"}),
-        false,
-    );
+    let (d, mut root) = embedded();
     root["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["texCoord"] = json!(1);
     expect_err(&d, &root, "tex-coord1.glb", "TEXCOORD_1");
 }
