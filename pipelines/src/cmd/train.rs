@@ -397,6 +397,9 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
     let train_bar = bar((s.stages * s.ferns) as u64, "train");
     train_bar.set_position(0);
     let t0 = Instant::now();
+    // What the model file was before: ferntrain writes it at the very end, and an interrupt
+    // in that window stops the pipeline before its done message is read.
+    let before = file_stamp(&job.out);
     let mut done: Option<TrainDoneInfo> = None;
     let mut rendering = true;
     let mut rendered = 0;
@@ -433,6 +436,26 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
             }
         },
     );
+    // An interrupt after the model was written, before its done message was read: the
+    // (atomically replaced) file is a whole new model, and the run succeeded.
+    if matches!(&result, Err(e) if e.downcast_ref::<Interrupted>().is_some())
+        && done.is_none()
+        && file_stamp(&job.out) != before
+        && let Ok(m) = model_file::load(&job.out)
+    {
+        done = Some(TrainDoneInfo {
+            location: job.out.display().to_string(),
+            pairs: m.report.pairs as u64,
+            samples: m.report.samples as u64,
+            seconds: t0.elapsed().as_secs_f64(),
+            error_mm: m
+                .report
+                .stage_error_mm
+                .last()
+                .map_or(f64::NAN, |&e| f64::from(e)),
+            partial: false,
+        });
+    }
     match result {
         // A model that was written before the interrupt took effect is complete.
         Err(e) if e.downcast_ref::<Interrupted>().is_some() && done.is_none() => {
@@ -459,6 +482,12 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
         train_seconds: d.seconds,
         total_seconds: t0.elapsed().as_secs_f64(),
     })
+}
+
+/// The modification time and length of `path`, or `None` where it does not exist.
+fn file_stamp(path: &std::path::Path) -> Option<(std::time::SystemTime, u64)> {
+    let m = std::fs::metadata(path).ok()?;
+    Some((m.modified().ok()?, m.len()))
 }
 
 /// Trains `design` with the default regressor settings: used by `ferncap demo`.
@@ -598,6 +627,14 @@ fn run_direct(
         &val.images,
         ferncap_core::track::TrackSettings::default(),
     )?;
+    if cancelled() {
+        return Err(Interrupted(format!(
+            "training cancelled while measuring observability: no model written, {} is \
+             unchanged",
+            a.out.display()
+        ))
+        .into());
+    }
     model_file::save(&model, &a.out)?;
     let size = std::fs::metadata(&a.out).map(|m| m.len()).unwrap_or(0);
     let report = serde_json::json!({

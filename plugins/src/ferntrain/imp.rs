@@ -979,6 +979,19 @@ impl FernTrain {
                 }
             }
         }
+        // a flush or state change during the observability measurement cancels too: the
+        // file is written only by a run nobody stopped
+        if self.cancel.load(Ordering::Acquire) {
+            gst::info!(
+                CAT,
+                imp = self,
+                "training cancelled after {:.1} s (flush or state change): no model written, \
+                 {} is unchanged",
+                t0.elapsed().as_secs_f64(),
+                location.display()
+            );
+            return false;
+        }
         if let Err(e) = model_file::save(&model, &location) {
             gst::element_imp_error!(
                 self,
