@@ -9,7 +9,7 @@ use ferncap_core::dataset::performance::{Performance, PerformanceSpec};
 use ferncap_core::eval::evaluate;
 use ferncap_core::filter::FilterSettings;
 use ferncap_core::imgproc::Views;
-use ferncap_core::regress::cascade::{Compiled, Scratch, run};
+use ferncap_core::regress::cascade::{Compiled, Scratch, fern_bin, normalize_quat};
 use ferncap_core::regress::runtime::FastModel;
 use ferncap_core::regress::{Model, TrainSettings, model_file};
 use ferncap_core::render::{Lighting, RenderSettings};
@@ -23,8 +23,11 @@ fn rig() -> &'static Rig {
     RIG.get_or_init(Rig::default_actor)
 }
 
+/// The basic design with the default 72 viewpoints: at sampling level 2, 24 viewpoints
+/// left this small model 0.73 mm on `seed=7` and 5 frames lost to 1.5–2 mm errors, where
+/// 72 give 0.40 mm and none lost (level 3: 0.49 and 0.34 mm).
 fn small_design() -> Design {
-    basic_design(24)
+    basic_design(72)
 }
 
 fn small_settings() -> TrainSettings {
@@ -62,8 +65,8 @@ fn training_reduces_the_error_every_stage_and_counts_match() {
     assert!(e.last().unwrap() < &(0.5 * e[0]));
     // M = (me + 6 mr + 6 mt) · N with the paper's me = 20, mr = mt = 2
     assert_eq!(m.report.samples, (20 + 12 + 12) * m.report.pairs);
-    // the neutral, every blendshape at 1 and at 0.5 (the default steps), 24 viewpoints
-    assert_eq!(m.report.pairs, 2 * rig().blendshape_count() + 1 + 24);
+    // the neutral, every blendshape at 1 and at 0.5 (the default steps), 72 viewpoints
+    assert_eq!(m.report.pairs, 2 * rig().blendshape_count() + 1 + 72);
 }
 
 #[test]
@@ -168,33 +171,133 @@ fn fast_runtime_matches_the_reference_cascade() {
             s
         })
         .collect();
-    let mut reference = states.clone();
+    let states0 = states.clone();
+    // Stage by stage, both runtimes start from the same state (the fast runtime's result of
+    // the stages before), so a difference cannot compound. The fast runtime stores bin outputs as i16 (1/32767 of the
+    // largest output per variable) and computes feature values in another order (fused
+    // multiply-adds, intrinsics scaled to the level), so a feature within rounding of its
+    // threshold may land in the other bin: a difference is accepted only where it is exactly
+    // such a flip of a feature whose reference value is within `NEAR` of 0.
+    const NEAR: f32 = 5e-3;
+    const TOL: f32 = 5e-4;
+    let nc = comp.cams;
+    let nbins = 1usize << comp.depth;
+    let (mut flips, mut near_total) = (0, 0);
     let mut scratch = Scratch::default();
-    for s in &mut reference {
-        run(&m, &comp, &views, s, &mut scratch);
+    let mut g = Vec::new();
+    for (k, stage) in m.stages.iter().enumerate() {
+        let mut one = (*m).clone();
+        one.stages = vec![stage.clone()];
+        one.settings.stages = 1;
+        let fast1 = FastModel::new(&one);
+        let cs = &comp.stages[k];
+        let mut fast_states = states.clone();
+        let mut work = fast1.work_for(states.len());
+        fast1.run_batch(&views, &mut fast_states, &mut work);
+        for (s, fast_s) in states.iter_mut().zip(&fast_states) {
+            g.resize(stage.points * nc, 0.0);
+            ferncap_core::regress::cascade::appearance(
+                stage,
+                &m.cameras.cameras,
+                comp.level,
+                comp.intensity,
+                s,
+                &views,
+                &mut scratch.pos,
+                &mut g,
+            );
+            // the reference bins, and the features near their thresholds
+            let mut bins = Vec::with_capacity(comp.ferns);
+            let mut near = Vec::new();
+            for f in 0..comp.ferns {
+                bins.push(fern_bin(cs, f, comp.depth, nc, &g));
+                for d in 0..comp.depth {
+                    let i = f * comp.depth + d;
+                    let (u, v) = (cs.fu[i] as usize, cs.fs[i] as usize);
+                    let h = &cs.planes[i * (nc + 1)..(i + 1) * (nc + 1)];
+                    let x = h[nc]
+                        + (0..nc)
+                            .map(|c| h[c] * (g[u * nc + c] - g[v * nc + c]))
+                            .sum::<f32>();
+                    if x.abs() < NEAR {
+                        near.push((f, d));
+                    }
+                }
+            }
+            near_total += near.len();
+            let apply = |bins: &[usize]| {
+                let mut out = s.clone();
+                for (f, &b) in bins.iter().enumerate() {
+                    let o = &stage.bins[(f * nbins + b) * m.dim()..(f * nbins + b + 1) * m.dim()];
+                    for (x, &y) in out.iter_mut().zip(o) {
+                        *x += y;
+                    }
+                }
+                normalize_quat(&mut out);
+                out
+            };
+            let max_diff = |a: &[f32]| {
+                a.iter()
+                    .zip(fast_s)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0, f32::max)
+            };
+            let reference = apply(&bins);
+            let mut best = max_diff(&reference);
+            // no difference beyond the quantisation, or one or two flips of near features
+            if best >= TOL {
+                let mut candidates: Vec<Vec<(usize, usize)>> =
+                    near.iter().map(|&n| vec![n]).collect();
+                for (i, &a) in near.iter().enumerate() {
+                    for &b in &near[i + 1..] {
+                        candidates.push(vec![a, b]);
+                    }
+                }
+                for c in candidates {
+                    let mut alt = bins.clone();
+                    for &(f, d) in &c {
+                        alt[f] ^= 1 << d;
+                    }
+                    let e = max_diff(&apply(&alt));
+                    if e < best {
+                        best = e;
+                    }
+                }
+                flips += 1;
+            }
+            assert!(
+                best < TOL,
+                "stage {k}: the fast runtime differs from the reference by {best}, \
+                 not explained by a flip of the {} features within {NEAR} of their thresholds",
+                near.len()
+            );
+            *s = fast_s.clone();
+        }
     }
-    let mut work = fast.work_for(states.len());
-    fast.run_batch(&views, &mut states, &mut work);
-    // The fast runtime stores bin outputs as i16 (1/65534 of each fern's largest output), and
-    // a fern compares features to thresholds, so a last-digit difference can flip one bin:
-    // results agree closely, not bitwise.
-    for (a, b) in states.iter().zip(&reference) {
-        let diffs: Vec<f32> = a.iter().zip(b).map(|(x, y)| (x - y).abs()).collect();
-        let max = diffs.iter().cloned().fold(0.0, f32::max);
-        let mean = diffs.iter().sum::<f32>() / diffs.len() as f32;
-        println!("fast vs reference: max {max}, mean {mean}");
-        assert!(
-            max < 1e-3 && mean < 1e-4,
-            "fast and reference cascades differ: max {max}, mean {mean}"
-        );
-    }
+    println!(
+        "fast vs reference: {flips} stage runs explained by bin flips, {near_total} near features"
+    );
+    // the rounding flips are rare, or the comparison would not test much
+    assert!(flips * 4 <= m.stages.len() * states.len(), "{flips} flips");
     // the regressions did something
     assert!(
         states
             .iter()
-            .zip(&reference)
-            .all(|(a, _)| a.iter().any(|v| v.abs() > 1e-6))
+            .zip(&states0)
+            .all(|(a, b)| a.iter().zip(b).any(|(x, y)| (x - y).abs() > 1e-3))
     );
+    // the whole cascade in one call is the stages chained
+    let mut whole = states0;
+    let mut work = fast.work_for(whole.len());
+    fast.run_batch(&views, &mut whole, &mut work);
+    for (a, b) in whole.iter().zip(&states) {
+        let max = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
+        assert!(max < 1e-5, "whole cascade against chained stages: {max}");
+    }
 }
 
 #[test]

@@ -134,9 +134,10 @@ pub struct TrainSettings {
     pub pair_radius_mm: f32,
     pub augmentation: Augmentation,
     /// Pyramid level at which intensities are sampled (0 = full resolution; each level halves
-    /// it). Features are more stable on the smoothed, smaller images (the README's "Sampling
-    /// level" measurements). The default is 3, which keeps twice level 4's detail for rigs
-    /// that see the face smaller.
+    /// it). The default is 2: on the production design eyelids and lip edges are only a few
+    /// pixels wide at level 3, and level 2 reads them (README, "Sampling level": held weights
+    /// 0.031 against 0.057, `seed=1` 0.224 against 0.380 mm on ict-actor-b). Coarser levels
+    /// are smoother and suit small training sets (`basic` with few viewpoints).
     pub sample_level: u32,
     pub features: FeatureKind,
     /// ω = shrinkage · M / 2^D (Eq. 6 uses 1).
@@ -180,7 +181,7 @@ impl TrainSettings {
         points: 1200,
         pair_radius_mm: 10.0,
         augmentation: Augmentation::DEFAULT,
-        sample_level: 3,
+        sample_level: 2,
         features: FeatureKind::Multiview,
         shrinkage: 1.0,
         min_foreshortening: 0.1,

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use clap::Args;
 use ferncap_core::dataset::design::{DEFAULT_KIND, Design};
 use ferncap_core::eval::RegionDeformer;
-use ferncap_core::regress::model_file;
+use ferncap_core::regress::{TrainSettings, model_file};
 use ferncap_core::rig::Rig;
 use ferncap_core::state::{FaceState, StateRecord};
 use gst::prelude::*;
@@ -124,15 +124,16 @@ fn cache_dir() -> PathBuf {
 
 /// The cached model for the built-in actor on `cameras`, trained with `design`: its name
 /// changes with anything that changes training (ferncap's version, the model format, the
-/// camera rig, the design and the environments of its light pool), so a stale file is never
-/// reused.
+/// camera rig, the design, the environments of its light pool and the default regressor
+/// settings, such as the sampling level), so a stale file is never reused.
 fn cached_model_path(cameras: &str, design: &Design) -> PathBuf {
     let key = format!(
-        "{}-{}-{cameras}-{}-pool={}",
+        "{}-{}-{cameras}-{}-pool={}-{:?}",
         env!("CARGO_PKG_VERSION"),
         model_file::FORMAT_VERSION,
         design.kind,
-        design.pool().join(",")
+        design.pool().join(","),
+        TrainSettings::default()
     );
     let hash = crc32(key.as_bytes());
     cache_dir().join(format!("default-{cameras}-{hash:08x}.ferns"))
