@@ -399,7 +399,7 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
     let t0 = Instant::now();
     // What the model file was before: ferntrain writes it at the very end, and an interrupt
     // in that window stops the pipeline before its done message is read.
-    let before = file_stamp(&job.out);
+    let before = file_stamp(job.out);
     let mut done: Option<TrainDoneInfo> = None;
     let mut rendering = true;
     let mut rendered = 0;
@@ -440,8 +440,8 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
     // (atomically replaced) file is a whole new model, and the run succeeded.
     if matches!(&result, Err(e) if e.downcast_ref::<Interrupted>().is_some())
         && done.is_none()
-        && file_stamp(&job.out) != before
-        && let Ok(m) = model_file::load(&job.out)
+        && file_stamp(job.out) != before
+        && let Ok(m) = model_file::load(job.out)
     {
         done = Some(TrainDoneInfo {
             location: job.out.display().to_string(),
