@@ -354,7 +354,8 @@ fn properties_have_the_paper_defaults() {
     assert_eq!(el.property::<u32>("ferns"), 200);
     assert_eq!(el.property::<u32>("depth"), 5);
     assert_eq!(el.property::<u32>("points"), 1200);
-    assert_eq!(el.property::<u32>("level"), 3);
+    // not the paper's: ferncap samples at level 2 (README, "Sampling level")
+    assert_eq!(el.property::<u32>("level"), 2);
     assert_eq!(el.property::<u32>("me"), 20);
     assert_eq!(el.property::<u32>("mr"), 2);
     assert_eq!(el.property::<u32>("mt"), 2);
