@@ -10,7 +10,7 @@
 //! mean age of its weights, σt·√(2/π) ≈ 2.8 frames at σt = 3.5.
 //!
 //! [`FilterMethod::Adaptive`] (the default): the One Euro filter on every blend weight, and a
-//! constant-velocity filter on the head pose.
+//! constant-acceleration filter on the head pose.
 //! - The One Euro filter (Casiez, Roussel and Vogel, CHI 2012) is a first-order low-pass
 //!   whose cutoff rises with the signal's speed: fc = min_cutoff + β·|ẋ|, with ẋ itself
 //!   low-passed at `d_cutoff`. Held still, it smooths at `min_cutoff`; moving, its cutoff
@@ -21,6 +21,13 @@
 //!   residual, with β = α²/(2 − α) (Benedict–Bordner); it follows a steady motion without lag
 //!   and averages the tracker's jitter. It runs on the translation (mm) and on the rotation
 //!   quaternion (sign-aligned, renormalised).
+//! - By default the pose filter also models acceleration (an α-β-γ filter, the steady state
+//!   of a constant-acceleration Kalman filter, with β and γ of a critically damped filter):
+//!   head motion is smooth, and a constant-velocity filter trails every change of speed by a
+//!   bias of about a·dt²·(1 − α)/β. On ict-actor-b (`seed=1`) that lag is what the filter
+//!   cost in mean error: at the same jitter (0.37 × raw) the acceleration model's mean error
+//!   is 1.03 × raw against 1.09 × (README, "Weights an animator can trust").
+//!   `acceleration = false` keeps the constant-velocity filter.
 //!
 //! Time comes from the frames' timestamps where known, else from `fps`.
 //!
@@ -107,6 +114,9 @@ pub struct FilterSettings {
     /// the rotation, in (0, 1] (1: no smoothing).
     pub translation_gain: f32,
     pub rotation_gain: f32,
+    /// Adaptive: the pose filter models acceleration too (an α-β-γ filter: no lag on a
+    /// steady acceleration); false: constant velocity (α-β).
+    pub acceleration: bool,
     /// Frame rate assumed when frames carry no timestamps, Hz.
     pub fps: f32,
 }
@@ -128,8 +138,9 @@ pub const ONE_EURO_ROTATION: OneEuro = OneEuro {
     d_cutoff_hz: 1.0,
 };
 
-/// The constant-velocity gains, measured on ict-actor-b (see the README).
-pub const POSE_GAIN: f32 = 0.45;
+/// The pose filter's position gain α, measured on ict-actor-b with the acceleration model
+/// (see the README).
+pub const POSE_GAIN: f32 = 0.39;
 
 impl Default for FilterSettings {
     fn default() -> Self {
@@ -137,6 +148,7 @@ impl Default for FilterSettings {
             method: FilterMethod::Adaptive,
             translation_gain: POSE_GAIN,
             rotation_gain: POSE_GAIN,
+            acceleration: true,
             sigma_t: 3.5,
             sigma_v: 0.05,
             weights: ONE_EURO_WEIGHTS,
@@ -233,17 +245,32 @@ struct EuroState {
     /// Adaptive: velocities of the translation (mm/s) and of the quaternion (1/s).
     vt: Vec3,
     vq: Vec4,
+    /// Adaptive with acceleration: accelerations of the translation and the quaternion.
+    at: Vec3,
+    aq: Vec4,
 }
 
-/// One α-β step: predict `x + v·dt`, correct by the residual to `z`.
+/// One α-β step: predict `x + v·dt`, correct by the residual to `z`. With an acceleration
+/// `acc`, one α-β-γ step: predict `x + v·dt + a·dt²/2`, correct all three, with β and γ
+/// from α as for a critically damped filter (β = 2(2 − α) − 4√(1 − α), γ = β²/2α).
 #[inline]
-fn alpha_beta<V>(x: &mut V, v: &mut V, z: V, alpha: f32, dt: f32)
+fn alpha_beta<V>(x: &mut V, v: &mut V, acc: Option<&mut V>, z: V, alpha: f32, dt: f32)
 where
     V: Copy
         + std::ops::Add<Output = V>
         + std::ops::Sub<Output = V>
         + std::ops::Mul<f32, Output = V>,
 {
+    if let Some(a) = acc {
+        let beta = 2.0 * (2.0 - alpha) - 4.0 * (1.0 - alpha).sqrt();
+        let gamma = beta * beta / (2.0 * alpha);
+        let pred = *x + *v * dt + *a * (0.5 * dt * dt);
+        let r = z - pred;
+        *x = pred + r * alpha;
+        *v = *v + *a * dt + r * (beta / dt);
+        *a = *a + r * (2.0 * gamma / (dt * dt));
+        return;
+    }
     let beta = alpha * alpha / (2.0 - alpha);
     let pred = *x + *v * dt;
     let r = z - pred;
@@ -341,6 +368,8 @@ impl TemporalFilter {
             e.dq_speed = 0.0;
             e.vt = Vec3::ZERO;
             e.vq = Vec4::ZERO;
+            e.at = Vec3::ZERO;
+            e.aq = Vec4::ZERO;
             self.primed = true;
             self.out.clone_from(s);
             return &self.out;
@@ -355,12 +384,26 @@ impl TemporalFilter {
             *o = f.step(x, dt, &st.weights);
         }
         if st.method == FilterMethod::Adaptive {
-            alpha_beta(&mut e.t, &mut e.vt, s.translation, st.translation_gain, dt);
+            alpha_beta(
+                &mut e.t,
+                &mut e.vt,
+                st.acceleration.then_some(&mut e.at),
+                s.translation,
+                st.translation_gain,
+                dt,
+            );
             let mut q = Vec4::from(s.rotation);
             if q.dot(e.q) < 0.0 {
                 q = -q;
             }
-            alpha_beta(&mut e.q, &mut e.vq, q, st.rotation_gain, dt);
+            alpha_beta(
+                &mut e.q,
+                &mut e.vq,
+                st.acceleration.then_some(&mut e.aq),
+                q,
+                st.rotation_gain,
+                dt,
+            );
             e.q = e.q.normalize_or(Vec4::W);
             self.out.translation = e.t;
             self.out.rotation = Quat::from_vec4(e.q);
@@ -663,6 +706,33 @@ mod tests {
             FilterMethod::OneEuro
         );
         assert!("bogus".parse::<FilterMethod>().is_err());
+    }
+
+    #[test]
+    fn the_acceleration_model_follows_a_steady_acceleration_that_constant_velocity_trails() {
+        // x = a t² / 2, a = 100 mm/s², at 60 fps
+        let (a, dt) = (100.0f32, 1.0 / 60.0);
+        let run = |acceleration: bool| {
+            let mut f = TemporalFilter::new(FilterSettings {
+                acceleration,
+                ..FilterSettings::default()
+            });
+            let mut err = 0.0;
+            for i in 0..240 {
+                let t = i as f32 * dt;
+                let x = 0.5 * a * t * t;
+                err = x - f.push(&state(0.0, x)).translation.x;
+            }
+            err
+        };
+        let alpha = POSE_GAIN;
+        let beta = alpha * alpha / (2.0 - alpha);
+        // the constant-velocity filter's steady bias a·dt²·(1 − α)/β
+        let bias = a * dt * dt * (1.0 - alpha) / beta;
+        let cv = run(false);
+        assert!((cv - bias).abs() < 0.05 * bias, "{cv} against {bias}");
+        let ca = run(true);
+        assert!(ca.abs() < 0.01 * bias, "{ca}");
     }
 
     #[test]

@@ -276,7 +276,7 @@ fn one_euro_follows_a_step_faster_than_the_gaussian_and_off_passes_through() {
 
 #[test]
 fn the_adaptive_default_follows_a_moving_head_without_trailing() {
-    // A head moving at 1 mm per frame: the default constant-velocity filter predicts the
+    // A head moving at 1 mm per frame: the default pose filter predicts the
     // motion, the One Euro low-pass trails it; translation-gain=1 passes it unfiltered.
     let ramp = |props: &[(&str, &str)]| {
         let mut r = rig(props);
@@ -296,6 +296,24 @@ fn the_adaptive_default_follows_a_moving_head_without_trailing() {
     );
     let unfiltered = ramp(&[("translation-gain", "1")]);
     assert!(unfiltered.abs() < 1e-4, "{unfiltered}");
+    // A head speeding up (x = 0.02 f² mm): the default acceleration model keeps up, the
+    // constant-velocity filter (pose-acceleration=false) trails by a steady bias.
+    let speeding = |props: &[(&str, &str)]| {
+        let mut r = rig(props);
+        let mut err = 0.0;
+        for f in 0..120 {
+            let x = 0.02 * (f * f) as f32;
+            let (_, out) = r.filter(&record(f, [0.2, 0.2, 0.2], x, true));
+            err = x - out.translation_mm[0];
+        }
+        err
+    };
+    let ca = speeding(&[]);
+    let cv = speeding(&[("pose-acceleration", "false")]);
+    assert!(
+        ca.abs() < 0.02 && cv > 0.1,
+        "acceleration {ca}, constant velocity {cv}"
+    );
 }
 
 #[test]

@@ -148,7 +148,7 @@ impl std::str::FromStr for Frames {
 /// The temporal filter, shared by `eval` and `experiment`.
 #[derive(Args, Clone, Debug)]
 pub struct FilterArgs {
-    /// Temporal filter: adaptive (One Euro on the weights, constant velocity on the pose; the
+    /// Temporal filter: adaptive (One Euro on the weights, constant acceleration on the pose; the
     /// default), one-euro (adaptive low-pass on all), gaussian (the paper's half-Gaussian and
     /// bilateral filter) or off.
     #[arg(long, default_value_t = FilterSettings::default().method)]
@@ -177,12 +177,16 @@ pub struct FilterArgs {
     /// one-euro: cutoff added per rad/s of rotation speed, Hz.
     #[arg(long, default_value_t = FilterSettings::default().rotation.beta)]
     pub rotation_beta: f32,
-    /// adaptive: constant-velocity position gain α of the translation, in (0, 1].
+    /// adaptive: position gain α of the pose filter on the translation, in (0, 1].
     #[arg(long, default_value_t = FilterSettings::default().translation_gain)]
     pub translation_gain: f32,
-    /// adaptive: constant-velocity position gain α of the rotation, in (0, 1].
+    /// adaptive: position gain α of the pose filter on the rotation, in (0, 1].
     #[arg(long, default_value_t = FilterSettings::default().rotation_gain)]
     pub rotation_gain: f32,
+    /// adaptive: a constant-velocity pose filter (α-β) instead of the default
+    /// constant-acceleration one (α-β-γ).
+    #[arg(long)]
+    pub constant_velocity: bool,
 }
 
 impl FilterArgs {
@@ -209,6 +213,7 @@ impl FilterArgs {
             },
             translation_gain: self.translation_gain,
             rotation_gain: self.rotation_gain,
+            acceleration: !self.constant_velocity,
             ..d
         };
         s.validate()?;

@@ -25,7 +25,7 @@ const MAX_SIGMA_T: f32 = 30.0;
 const MAX_SIGMA_V: f32 = 10.0;
 const DEFAULT_METHOD: Method = Method::Adaptive;
 const MAX_CUTOFF: f32 = 1000.0;
-/// The smallest constant-velocity gain: below it the pose would take seconds to settle.
+/// The smallest pose-filter gain: below it the pose would take seconds to settle.
 const MIN_GAIN: f32 = 0.01;
 const MAX_BETA: f32 = 10_000.0;
 
@@ -92,9 +92,11 @@ struct Settings {
     sigma_v: f32,
     /// One Euro parameters of the weights, the translation and the rotation.
     euro: [OneEuro; 3],
-    /// Adaptive: constant-velocity position gains α of the translation and the rotation.
+    /// Adaptive: position gains α of the translation and the rotation.
     translation_gain: f32,
     rotation_gain: f32,
+    /// Adaptive: the pose filter models acceleration (α-β-γ) or only velocity (α-β).
+    pose_acceleration: bool,
     skip_bad_lines: bool,
 }
 
@@ -108,6 +110,7 @@ impl Default for Settings {
             euro: [d.weights, d.translation, d.rotation],
             translation_gain: d.translation_gain,
             rotation_gain: d.rotation_gain,
+            pose_acceleration: d.acceleration,
             skip_bad_lines: DEFAULT_SKIP_BAD_LINES,
         }
     }
@@ -124,6 +127,7 @@ impl Settings {
             rotation: self.euro[2],
             translation_gain: self.translation_gain,
             rotation_gain: self.rotation_gain,
+            acceleration: self.pose_acceleration,
             ..FilterSettings::default()
         }
     }
@@ -175,7 +179,7 @@ impl ObjectImpl for FaceFilter {
                 glib::ParamSpecEnum::builder_with_default("method", DEFAULT_METHOD)
                     .nick("Filter method")
                     .blurb(
-                        "adaptive: One Euro on the blend weights and a constant-velocity filter \
+                        "adaptive: One Euro on the blend weights and an alpha-beta-gamma filter \
                          on the head pose, which follows a moving head without trailing; \
                          one-euro: adaptive low-pass on weights and pose that smooths jitter \
                          when still and follows fast changes; gaussian: the paper's causal \
@@ -214,10 +218,10 @@ impl ObjectImpl for FaceFilter {
                 glib::ParamSpecFloat::builder("translation-gain")
                     .nick("Translation gain")
                     .blurb(
-                        "method=adaptive: position gain alpha of the constant-velocity filter \
-                         on the head translation, per frame (velocity gain alpha^2/(2-alpha)); \
-                         lower smooths more, 1 passes the translation unfiltered. A change \
-                         restarts the filter",
+                        "method=adaptive: position gain alpha of the pose filter on the head \
+                         translation, per frame (its velocity and acceleration gains follow \
+                         from it, see pose-acceleration); lower smooths more, 1 passes the \
+                         translation unfiltered. A change restarts the filter",
                     )
                     .minimum(MIN_GAIN)
                     .maximum(1.0)
@@ -227,13 +231,25 @@ impl ObjectImpl for FaceFilter {
                 glib::ParamSpecFloat::builder("rotation-gain")
                     .nick("Rotation gain")
                     .blurb(
-                        "method=adaptive: position gain alpha of the constant-velocity filter \
-                         on the head rotation, per frame; lower smooths more, 1 passes the \
-                         rotation unfiltered. A change restarts the filter",
+                        "method=adaptive: position gain alpha of the pose filter on the head \
+                         rotation, per frame; lower smooths more, 1 passes the rotation \
+                         unfiltered. A change restarts the filter",
                     )
                     .minimum(MIN_GAIN)
                     .maximum(1.0)
                     .default_value(d.rotation_gain)
+                    .mutable_playing()
+                    .build(),
+                glib::ParamSpecBoolean::builder("pose-acceleration")
+                    .nick("Pose acceleration")
+                    .blurb(
+                        "method=adaptive: the pose filter models the head's acceleration (an \
+                         alpha-beta-gamma filter, which follows a smooth change of speed \
+                         without lag); false: constant velocity (alpha-beta, velocity gain \
+                         alpha^2/(2-alpha)), which trails every change of speed. A change \
+                         restarts the filter",
+                    )
+                    .default_value(d.pose_acceleration)
                     .mutable_playing()
                     .build(),
                 glib::ParamSpecBoolean::builder("skip-bad-lines")
@@ -305,6 +321,15 @@ impl ObjectImpl for FaceFilter {
                 settings.rotation_gain = value.get().expect("type checked upstream");
                 gst::info!(CAT, imp = self, "rotation-gain: {}", settings.rotation_gain);
             }
+            "pose-acceleration" => {
+                settings.pose_acceleration = value.get().expect("type checked upstream");
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "pose-acceleration: {}",
+                    settings.pose_acceleration
+                );
+            }
             "skip-bad-lines" => {
                 settings.skip_bad_lines = value.get().unwrap_or(DEFAULT_SKIP_BAD_LINES);
                 gst::info!(
@@ -336,6 +361,7 @@ impl ObjectImpl for FaceFilter {
             "sigma-v" => settings.sigma_v.to_value(),
             "translation-gain" => settings.translation_gain.to_value(),
             "rotation-gain" => settings.rotation_gain.to_value(),
+            "pose-acceleration" => settings.pose_acceleration.to_value(),
             "skip-bad-lines" => settings.skip_bad_lines.to_value(),
             "bad-lines" => self.bad_lines.total().to_value(),
             name => match EURO_PROPERTIES.iter().find(|p| p.0 == name) {

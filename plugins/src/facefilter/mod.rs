@@ -4,8 +4,9 @@
 //! buffer), in place: each buffer's line is replaced by the filtered state, and its
 //! timestamps, flags and metas (the ground-truth meta included) stay. The filter is
 //! [`TemporalFilter`], chosen by `method`: `adaptive` (default), a One Euro low-pass per
-//! blend weight and a constant-velocity α-β filter on the translation and the rotation
-//! (`translation-gain`, `rotation-gain`: α); `one-euro`, an adaptive low-pass per
+//! blend weight and a constant-acceleration α-β-γ filter on the translation and the rotation
+//! (`translation-gain`, `rotation-gain`: α; `pose-acceleration=false`: constant velocity,
+//! α-β); `one-euro`, an adaptive low-pass per
 //! blend weight, on the translation and on the rotation, whose cutoff rises with speed, so
 //! jitter is smoothed when still and fast changes are followed without trailing (time from
 //! the buffers' PTS, in whole frames at the caps' frame rate); `gaussian`, the paper's (§4.2): causal, over the last ⌈3σt⌉ frames, a
@@ -36,12 +37,12 @@ mod imp;
 #[repr(u32)]
 #[enum_type(name = "GstFerncapFilterMethod")]
 pub enum Method {
-    /// One Euro on the blend weights, a constant-velocity (α-β) filter on the head pose.
+    /// One Euro on the blend weights, a constant-acceleration (α-β-γ) filter on the head pose.
     #[default]
     #[enum_value(
-        name = "Adaptive: One Euro on the blend weights, a constant-velocity alpha-beta filter \
-                on the head pose (translation-gain, rotation-gain), which follows a moving \
-                head without trailing",
+        name = "Adaptive: One Euro on the blend weights, an alpha-beta-gamma filter on the head \
+                pose (translation-gain, rotation-gain, pose-acceleration), which follows a \
+                moving head without trailing",
         nick = "adaptive"
     )]
     Adaptive = 3,
