@@ -21,7 +21,7 @@
 //! | subsurface | U(0°, 25°) |
 //! | optical blur | σ + U(0, 0.8) px |
 //! | defocus | with p = 0.25, disc radius U(0.5, 3) px |
-//! | motion blur | with p = 0.25, U(1, 8) px in a random direction |
+//! | motion blur | with p = 0.25, U(1, 16) px in a random direction |
 //! | vignetting | U(0, 0.4) |
 //! | read noise | U(1, 3) × the base σ |
 //! | JPEG | with p = 0.3, quality U(40, 95) |
@@ -76,7 +76,7 @@ pub fn pair_settings(base: &RenderSettings, strength: f32, seed: u64, i: usize) 
     let (defocus_on, defocus) = (chance(&mut r, s, 0.25), r.range(0.5, 3.0));
     let (motion_on, motion, angle) = (
         chance(&mut r, s, 0.25),
-        r.range(1.0, 8.0),
+        r.range(1.0, 16.0),
         r.range(0.0, 180.0),
     );
     let vignetting = r.range(0.0, 0.4) * s;
