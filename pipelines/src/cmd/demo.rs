@@ -10,6 +10,7 @@ use clap::Args;
 use ferncap_core::dataset::design::{DEFAULT_KIND, Design};
 use ferncap_core::eval::RegionDeformer;
 use ferncap_core::regress::{TrainSettings, model_file};
+use ferncap_core::render::RenderSettings;
 use ferncap_core::rig::Rig;
 use ferncap_core::state::{FaceState, StateRecord};
 use gst::prelude::*;
@@ -124,19 +125,41 @@ fn cache_dir() -> PathBuf {
 
 /// The cached model for the built-in actor on `cameras`, trained with `design`: its name
 /// changes with anything that changes training (ferncap's version, the model format, the
-/// camera rig, the design, the environments of its light pool and the default regressor
-/// settings, such as the sampling level), so a stale file is never reused.
-fn cached_model_path(cameras: &str, design: &Design) -> PathBuf {
+/// camera rig, the design, the environments of its light pool, the default regressor
+/// settings such as the sampling level, and every training pair's state, light and render
+/// settings, so that a change of the design's draws is seen too), so a stale file is never
+/// reused.
+fn cached_model_path(
+    cameras: &str,
+    design: &Design,
+) -> Result<PathBuf, Box<dyn std::error::Error>> {
+    let rig = Rig::load("default")?;
+    let cams = ferncap_core::camera::CameraRig::load(cameras, rig.face_center())?;
+    let base = RenderSettings::default();
+    let pairs: Vec<String> = design
+        .pairs(&rig, &cams)?
+        .iter()
+        .enumerate()
+        .map(|(i, (state, light))| {
+            format!(
+                "{state:?}{light}{:?}",
+                design.pair_settings(&base, i, *light)
+            )
+        })
+        .collect();
+    let lights = format!("{:?}", design.lightings(&rig)?);
     let key = format!(
-        "{}-{}-{cameras}-{}-pool={}-{:?}",
+        "{}-{}-{cameras}-{}-pool={}-{:?}-pairs={:08x}-lights={:08x}",
         env!("CARGO_PKG_VERSION"),
         model_file::FORMAT_VERSION,
         design.kind,
         design.pool().join(","),
-        TrainSettings::default()
+        TrainSettings::default(),
+        crc32(pairs.concat().as_bytes()),
+        crc32(lights.as_bytes())
     );
     let hash = crc32(key.as_bytes());
-    cache_dir().join(format!("default-{cameras}-{hash:08x}.ferns"))
+    Ok(cache_dir().join(format!("default-{cameras}-{hash:08x}.ferns")))
 }
 
 fn crc32(b: &[u8]) -> u32 {
@@ -160,7 +183,7 @@ pub fn run(a: DemoArgs) -> CliResult {
         Some(p) => p.clone(),
         None => {
             let design = Design::new(DEFAULT_KIND);
-            let p = cached_model_path(&a.cameras, &design);
+            let p = cached_model_path(&a.cameras, &design)?;
             let usable = !a.retrain && model_file::load(&p).is_ok();
             if usable {
                 println!("ferncap demo: using the cached model {}", p.display());
@@ -408,6 +431,25 @@ mod tests {
                 lost: 0,
             })
             .collect()
+    }
+
+    #[test]
+    fn the_cached_model_is_named_by_what_its_training_draws() {
+        let d = Design::new(DEFAULT_KIND);
+        let p = cached_model_path("helmet-wide", &d).unwrap();
+        assert_eq!(p, cached_model_path("helmet-wide", &d).unwrap());
+        // another variation strength or seed draws other pairs: another file
+        let varied = Design {
+            variation: d.variation * 0.5,
+            ..d.clone()
+        };
+        assert_ne!(p, cached_model_path("helmet-wide", &varied).unwrap());
+        let seeded = Design {
+            seed: d.seed + 1,
+            ..d.clone()
+        };
+        assert_ne!(p, cached_model_path("helmet-wide", &seeded).unwrap());
+        assert_ne!(p, cached_model_path("helmet-narrow", &d).unwrap());
     }
 
     #[test]
