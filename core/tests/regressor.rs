@@ -9,7 +9,7 @@ use ferncap_core::dataset::performance::{Performance, PerformanceSpec};
 use ferncap_core::eval::evaluate;
 use ferncap_core::filter::FilterSettings;
 use ferncap_core::imgproc::Views;
-use ferncap_core::regress::cascade::{Compiled, Scratch, fern_bin, normalize_quat};
+use ferncap_core::regress::cascade::{Compiled, Scratch, feature_value, fern_bin, normalize_quat};
 use ferncap_core::regress::runtime::FastModel;
 use ferncap_core::regress::{Model, TrainSettings, model_file};
 use ferncap_core::render::{Lighting, RenderSettings};
@@ -212,14 +212,7 @@ fn fast_runtime_matches_the_reference_cascade() {
             for f in 0..comp.ferns {
                 bins.push(fern_bin(cs, f, comp.depth, nc, &g));
                 for d in 0..comp.depth {
-                    let i = f * comp.depth + d;
-                    let (u, v) = (cs.fu[i] as usize, cs.fs[i] as usize);
-                    let h = &cs.planes[i * (nc + 1)..(i + 1) * (nc + 1)];
-                    let x = h[nc]
-                        + (0..nc)
-                            .map(|c| h[c] * (g[u * nc + c] - g[v * nc + c]))
-                            .sum::<f32>();
-                    if x.abs() < NEAR {
+                    if feature_value(cs, f * comp.depth + d, nc, &g).abs() < NEAR {
                         near.push((f, d));
                     }
                 }

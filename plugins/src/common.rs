@@ -324,6 +324,27 @@ pub struct TrainDoneInfo {
 }
 
 impl TrainDoneInfo {
+    /// The message for `model`, written to `location` after `seconds` of training.
+    pub fn of_model(
+        model: &ferncap_core::regress::Model,
+        location: &std::path::Path,
+        seconds: f64,
+        partial: bool,
+    ) -> Self {
+        TrainDoneInfo {
+            location: location.display().to_string(),
+            pairs: model.report.pairs as u64,
+            samples: model.report.samples as u64,
+            seconds,
+            error_mm: model
+                .report
+                .stage_error_mm
+                .last()
+                .map_or(f64::NAN, |&e| f64::from(e)),
+            partial,
+        }
+    }
+
     pub fn to_structure(&self) -> gst::Structure {
         gst::Structure::builder(TRAIN_DONE_MSG)
             .field(DONE_FIELD_LOCATION, &self.location)

@@ -139,19 +139,25 @@ pub fn appearance(
     }
 }
 
+/// Feature `i` (fern f's split d is `i = f·D + d`) of a compiled stage for appearance `g`:
+/// the signed distance of its intensity differences from the split hyperplane (> 0: bit set).
+#[inline]
+pub fn feature_value(cs: &CompiledStage, i: usize, nc: usize, g: &[f32]) -> f32 {
+    let (u, s) = (cs.fu[i] as usize, cs.fs[i] as usize);
+    let h = &cs.planes[i * (nc + 1)..(i + 1) * (nc + 1)];
+    let mut v = h[nc];
+    for c in 0..nc {
+        v += h[c] * (g[u * nc + c] - g[s * nc + c]);
+    }
+    v
+}
+
 /// The bin index of fern `f` of a compiled stage for appearance `g`.
 #[inline]
 pub fn fern_bin(cs: &CompiledStage, f: usize, depth: usize, nc: usize, g: &[f32]) -> usize {
     let mut bin = 0usize;
     for d in 0..depth {
-        let i = f * depth + d;
-        let (u, s) = (cs.fu[i] as usize, cs.fs[i] as usize);
-        let h = &cs.planes[i * (nc + 1)..(i + 1) * (nc + 1)];
-        let mut v = h[nc];
-        for c in 0..nc {
-            v += h[c] * (g[u * nc + c] - g[s * nc + c]);
-        }
-        bin |= ((v > 0.0) as usize) << d;
+        bin |= ((feature_value(cs, f * depth + d, nc, g) > 0.0) as usize) << d;
     }
     bin
 }

@@ -123,21 +123,21 @@ fn cache_dir() -> PathBuf {
         .join("ferncap")
 }
 
-/// The cached model for the built-in actor on `cameras`, trained with `design`: its name
+/// The cached model for the built-in actor `rig` on `cameras`, trained with `design`: its name
 /// changes with anything that changes training (ferncap's version, the model format, the
 /// camera rig, the design, the environments of its light pool, the default regressor
 /// settings such as the sampling level, and every training pair's state, light and render
 /// settings, so that a change of the design's draws is seen too), so a stale file is never
 /// reused.
 fn cached_model_path(
+    rig: &Rig,
     cameras: &str,
     design: &Design,
 ) -> Result<PathBuf, Box<dyn std::error::Error>> {
-    let rig = Rig::load("default")?;
     let cams = ferncap_core::camera::CameraRig::load(cameras, rig.face_center())?;
     let base = RenderSettings::default();
     let pairs: Vec<String> = design
-        .pairs(&rig, &cams)?
+        .pairs(rig, &cams)?
         .iter()
         .enumerate()
         .map(|(i, (state, light))| {
@@ -147,7 +147,7 @@ fn cached_model_path(
             )
         })
         .collect();
-    let lights = format!("{:?}", design.lightings(&rig)?);
+    let lights = format!("{:?}", design.lightings(rig)?);
     let key = format!(
         "{}-{}-{cameras}-{}-pool={}-{:?}-pairs={:08x}-lights={:08x}",
         env!("CARGO_PKG_VERSION"),
@@ -179,29 +179,37 @@ fn crc32(b: &[u8]) -> u32 {
 
 pub fn run(a: DemoArgs) -> CliResult {
     init_gst()?;
-    let model_path = match &a.model {
-        Some(p) => p.clone(),
+    let rig = Rig::load("default")?;
+    let (model_path, model) = match &a.model {
+        Some(p) => (p.clone(), model_file::load(p)?),
         None => {
             let design = Design::new(DEFAULT_KIND);
-            let p = cached_model_path(&a.cameras, &design)?;
-            let usable = !a.retrain && model_file::load(&p).is_ok();
-            if usable {
-                println!("ferncap demo: using the cached model {}", p.display());
+            let p = cached_model_path(&rig, &a.cameras, &design)?;
+            let cached = if a.retrain {
+                None
             } else {
-                std::fs::create_dir_all(cache_dir())
-                    .map_err(|e| format!("{}: {e}", cache_dir().display()))?;
-                println!(
-                    "ferncap demo: training the built-in actor on {} (once; cached in {})",
-                    a.cameras,
-                    p.display()
-                );
-                super::train::train_graph("default", &a.cameras, design, &p)?;
-            }
-            p
+                model_file::load(&p).ok()
+            };
+            let model = match cached {
+                Some(m) => {
+                    println!("ferncap demo: using the cached model {}", p.display());
+                    m
+                }
+                None => {
+                    std::fs::create_dir_all(cache_dir())
+                        .map_err(|e| format!("{}: {e}", cache_dir().display()))?;
+                    println!(
+                        "ferncap demo: training the built-in actor on {} (once; cached in {})",
+                        a.cameras,
+                        p.display()
+                    );
+                    super::train::train_graph("default", &a.cameras, design, &p)?;
+                    model_file::load(&p)?
+                }
+            };
+            (p, model)
         }
     };
-    let model = model_file::load(&model_path)?;
-    let rig = Rig::load("default")?;
     if model.blendshapes != rig.blendshape_names() {
         return Err(format!(
             "{} was not trained on the built-in actor",
@@ -435,21 +443,23 @@ mod tests {
 
     #[test]
     fn the_cached_model_is_named_by_what_its_training_draws() {
+        let rig = Rig::load("default").unwrap();
+        let path = |cameras: &str, d: &Design| cached_model_path(&rig, cameras, d).unwrap();
         let d = Design::new(DEFAULT_KIND);
-        let p = cached_model_path("helmet-wide", &d).unwrap();
-        assert_eq!(p, cached_model_path("helmet-wide", &d).unwrap());
+        let p = path("helmet-wide", &d);
+        assert_eq!(p, path("helmet-wide", &d));
         // another variation strength or seed draws other pairs: another file
         let varied = Design {
             variation: d.variation * 0.5,
             ..d.clone()
         };
-        assert_ne!(p, cached_model_path("helmet-wide", &varied).unwrap());
+        assert_ne!(p, path("helmet-wide", &varied));
         let seeded = Design {
             seed: d.seed + 1,
             ..d.clone()
         };
-        assert_ne!(p, cached_model_path("helmet-wide", &seeded).unwrap());
-        assert_ne!(p, cached_model_path("helmet-narrow", &d).unwrap());
+        assert_ne!(p, path("helmet-wide", &seeded));
+        assert_ne!(p, path("helmet-narrow", &d));
     }
 
     #[test]

@@ -443,18 +443,12 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
         && file_stamp(job.out) != before
         && let Ok(m) = model_file::load(job.out)
     {
-        done = Some(TrainDoneInfo {
-            location: job.out.display().to_string(),
-            pairs: m.report.pairs as u64,
-            samples: m.report.samples as u64,
-            seconds: t0.elapsed().as_secs_f64(),
-            error_mm: m
-                .report
-                .stage_error_mm
-                .last()
-                .map_or(f64::NAN, |&e| f64::from(e)),
-            partial: false,
-        });
+        done = Some(TrainDoneInfo::of_model(
+            &m,
+            job.out,
+            t0.elapsed().as_secs_f64(),
+            false,
+        ));
     }
     match result {
         // A model that was written before the interrupt took effect is complete.

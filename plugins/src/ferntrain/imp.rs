@@ -834,6 +834,18 @@ impl FernTrain {
         true
     }
 
+    /// Logs a training stopped by a flush or state change `t0` after it began.
+    fn log_cancelled(&self, t0: Instant, location: &std::path::Path) {
+        gst::info!(
+            CAT,
+            imp = self,
+            "training cancelled after {:.1} s (flush or state change): no model written, {} \
+             is unchanged",
+            t0.elapsed().as_secs_f64(),
+            location.display()
+        );
+    }
+
     /// EOS: trains and writes the model. Errors are posted here.
     fn finish(&self) -> bool {
         let mut guard = lock(&self.state);
@@ -914,14 +926,7 @@ impl FernTrain {
         {
             Ok(m) => m,
             Err(ferncap_core::Error::Cancelled) => {
-                gst::info!(
-                    CAT,
-                    imp = self,
-                    "training cancelled after {:.1} s (flush or state change): no model \
-                     written, {} is unchanged",
-                    t0.elapsed().as_secs_f64(),
-                    location.display()
-                );
+                self.log_cancelled(t0, &location);
                 return false;
             }
             Err(e) => {
@@ -982,14 +987,7 @@ impl FernTrain {
         // a flush or state change during the observability measurement cancels too: the
         // file is written only by a run nobody stopped
         if self.cancel.load(Ordering::Acquire) {
-            gst::info!(
-                CAT,
-                imp = self,
-                "training cancelled after {:.1} s (flush or state change): no model written, \
-                 {} is unchanged",
-                t0.elapsed().as_secs_f64(),
-                location.display()
-            );
+            self.log_cancelled(t0, &location);
             return false;
         }
         if let Err(e) = model_file::save(&model, &location) {
@@ -1001,18 +999,7 @@ impl FernTrain {
             return false;
         }
         let seconds = t0.elapsed().as_secs_f64();
-        let done = TrainDoneInfo {
-            location: location.display().to_string(),
-            pairs: model.report.pairs as u64,
-            samples: model.report.samples as u64,
-            seconds,
-            error_mm: model
-                .report
-                .stage_error_mm
-                .last()
-                .map_or(f64::NAN, |&e| f64::from(e)),
-            partial,
-        };
+        let done = TrainDoneInfo::of_model(&model, &location, seconds, partial);
         gst::info!(
             CAT,
             imp = self,
