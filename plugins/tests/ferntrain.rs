@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::sync::Once;
 
 use ferncap_core::camera::CameraRig;
+use ferncap_core::dataset::augment::Augmentation;
 use ferncap_core::dataset::design::{Design, DesignKind, render_training_set};
 use ferncap_core::regress::train::train;
 use ferncap_core::regress::{Selection, ShakeRange, Split, TrainSettings, model_file};
@@ -33,7 +34,8 @@ fn a_rendered_design_trains_a_model() {
     let location = temp("e2e.ferns");
     let pipeline = gst::parse::launch(&format!(
         "rigrender design=basic viewpoints=4 ! ferntrain name=train location={} stages=2 \
-         ferns=10 points=200 selection=foreshortening split=random",
+         ferns=10 points=200 selection=foreshortening split=random noise-shapes=4 \
+         noise-max=0.2 beta-balance=0.5 eye-fraction=0.2 motion-fraction=0.4 intensity=log",
         location.display()
     ))
     .unwrap()
@@ -121,6 +123,15 @@ fn a_rendered_design_trains_a_model() {
         points: 200,
         selection: Selection::Foreshortening,
         split: Split::Random,
+        beta_balance: 0.5,
+        eye_fraction: 0.2,
+        motion_fraction: 0.4,
+        intensity: ferncap_core::imgproc::Intensity::Log,
+        augmentation: Augmentation {
+            noise_shapes: 4,
+            noise_max: 0.2,
+            ..Augmentation::DEFAULT
+        },
         ..TrainSettings::default()
     };
     assert_eq!(

@@ -158,6 +158,14 @@ pub struct TrainSettings {
     /// Fraction of each stage's U points drawn on the eyeballs (iris, sclera), so the ferns
     /// can see gaze; used only for rigs with a gaze model ([`crate::rig::gaze`]).
     pub eye_fraction: f32,
+    /// Fraction of each stage's U points drawn by blendshape motion rather than by area
+    /// ([`points::SurfaceSampler`]): density ∝ area · Σ_j |B_j − B0| / (shape j's total),
+    /// so every blendshape gets the same share of these points where it moves, and shapes
+    /// of small regions (eyelids, lip edges) are not left with a few points. 0: the paper's
+    /// uniform sampling by area. The default 0.3 took the held-weight error on ict-actor-b
+    /// from 0.031 to 0.024 and `seed=1` from 0.220 to 0.204 mm (README, "Weights an animator
+    /// sees").
+    pub motion_fraction: f32,
     /// How sampled intensities become feature values ([`crate::imgproc::Intensity`]):
     /// `linear` (the paper's intensity differences) or `log` (log ratios, unchanged by a
     /// common gain).
@@ -190,6 +198,7 @@ impl TrainSettings {
         split: Split::Correlated,
         beta_balance: 1.0,
         eye_fraction: 0.1,
+        motion_fraction: 0.3,
         intensity: crate::imgproc::Intensity::Linear,
         seed: 1,
     };
@@ -235,6 +244,14 @@ impl TrainSettings {
             return bad(format!(
                 "eye fraction must be in [0, 0.5], got {}",
                 self.eye_fraction
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.motion_fraction)
+            || self.eye_fraction + self.motion_fraction > 1.0
+        {
+            return bad(format!(
+                "motion fraction must be in [0, 1] and, with the eye fraction, at most 1; got {}",
+                self.motion_fraction
             ));
         }
         if !(self.shrinkage.is_finite() && self.shrinkage >= 0.0) {

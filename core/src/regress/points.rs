@@ -21,6 +21,9 @@ pub struct SurfaceSampler<'a> {
     dense: Vec<Vec<Vec3>>,
     /// Cumulative area of the sample-region triangles.
     cdf: Vec<f32>,
+    /// Cumulative motion-weighted area of the sample-region triangles
+    /// ([`Self::sample`]'s `motion_count`).
+    motion_cdf: Vec<f32>,
     /// Cumulative area of the eyeball triangles (gaze), and the triangles.
     eye_cdf: Vec<f32>,
     eye_tris: Vec<u32>,
@@ -61,7 +64,7 @@ impl StagePoints {
 impl<'a> SurfaceSampler<'a> {
     pub fn new(rig: &'a Rig, cams: &CameraRig) -> Self {
         let neutral = rig.deformed(&[]);
-        let dense = rig
+        let dense: Vec<Vec<Vec3>> = rig
             .blendshapes()
             .iter()
             .map(|b| b.to_dense(rig.vertex_count()))
@@ -81,6 +84,7 @@ impl<'a> SurfaceSampler<'a> {
                 .collect()
         };
         let cdf = cumulative(rig.sample_triangles());
+        let motion_cdf = motion_cumulative(rig, &dense, &cdf);
         let eye_tris = if rig.gaze().is_some() {
             rig.eye_triangles().to_vec()
         } else {
@@ -101,6 +105,7 @@ impl<'a> SurfaceSampler<'a> {
             neutral,
             dense,
             cdf,
+            motion_cdf,
             eye_cdf,
             eye_tris,
             views,
@@ -113,12 +118,16 @@ impl<'a> SurfaceSampler<'a> {
     }
 
     /// Draws `count` points visible (α ≥ `min_cos`) in at least one of `cams`: `eye_count` of
-    /// them on the eyeballs (when the rig has a gaze model), the rest on the sample region.
+    /// them on the eyeballs (when the rig has a gaze model), then `motion_count` on the
+    /// sample region by blendshape motion (density ∝ area · Σ_j |B_j − B0| / shape j's
+    /// total, so each blendshape draws an equal share where it moves), the rest on the
+    /// sample region by area.
     pub fn sample(
         &self,
         cams: &CameraRig,
         count: usize,
         eye_count: usize,
+        motion_count: usize,
         min_cos: f32,
         rng: &mut Rng,
     ) -> Result<StagePoints> {
@@ -137,6 +146,17 @@ impl<'a> SurfaceSampler<'a> {
             rng,
             &mut out,
         )?;
+        if self.motion_cdf.last().is_some_and(|&a| a > 0.0) {
+            self.draw(
+                cams,
+                self.rig.sample_triangles(),
+                &self.motion_cdf,
+                (eye_count + motion_count).min(count),
+                min_cos,
+                rng,
+                &mut out,
+            )?;
+        }
         self.draw(
             cams,
             self.rig.sample_triangles(),
@@ -217,6 +237,51 @@ impl<'a> SurfaceSampler<'a> {
         }
         Ok(())
     }
+}
+
+/// Cumulative motion-weighted area of the sample-region triangles: triangle t weighs
+/// area_t · Σ_j m_j(t) / Σ_t' area_t' m_j(t'), where m_j(t) is the mean displacement of
+/// blendshape j at t's corners (mm). Each blendshape that moves the region contributes the
+/// same total, spread over where it moves. `area_cdf` is the cumulative area of the same
+/// triangles. Empty where no blendshape moves the region.
+fn motion_cumulative(rig: &Rig, dense: &[Vec<Vec3>], area_cdf: &[f32]) -> Vec<f32> {
+    let tris = rig.sample_triangles();
+    let area: Vec<f32> = area_cdf
+        .iter()
+        .scan(0.0, |prev, &c| {
+            let a = c - *prev;
+            *prev = c;
+            Some(a)
+        })
+        .collect();
+    let mut weight = vec![0f64; tris.len()];
+    for d in dense {
+        let m: Vec<f64> = tris
+            .iter()
+            .map(|&t| {
+                let [a, b, c] = rig.triangles()[t as usize].map(|i| i as usize);
+                ((d[a].length() + d[b].length() + d[c].length()) / 3.0) as f64
+            })
+            .collect();
+        let total: f64 = m.iter().zip(&area).map(|(m, &a)| m * a as f64).sum();
+        if total <= 1e-12 {
+            continue;
+        }
+        for ((w, m), &a) in weight.iter_mut().zip(&m).zip(&area) {
+            *w += m * a as f64 / total;
+        }
+    }
+    if weight.iter().all(|&w| w <= 0.0) {
+        return Vec::new();
+    }
+    let mut acc = 0f64;
+    weight
+        .iter()
+        .map(|w| {
+            acc += w;
+            acc as f32
+        })
+        .collect()
 }
 
 /// β (Eq. 7): how much a unit step of each state variable moves the mesh, as the mean
@@ -312,4 +377,44 @@ pub fn balanced_beta(rig: &Rig, residuals: &[f32], dim: usize, gamma: f32) -> Ve
         beta.iter_mut().for_each(|b| *b /= s);
     }
     beta
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points drawn by motion crowd where small-region shapes move: the eyelids' share of
+    /// them is over twice their share of the area (2.9 × on the built-in actor).
+    #[test]
+    fn motion_weighted_points_cover_small_regions() {
+        let rig = Rig::default_actor();
+        let cams = CameraRig::load("helmet-wide", rig.face_center()).expect("cameras");
+        let sampler = SurfaceSampler::new(&rig, &cams);
+        let blink = rig.blendshape_index("eyeBlink_L").expect("eyeBlink_L");
+        let share = |motion: usize| {
+            let mut rng = Rng::new(7);
+            let pts = sampler
+                .sample(&cams, 3000, 0, motion, 0.1, &mut rng)
+                .expect("points");
+            assert_eq!(pts.pos0.len(), 3000);
+            let moving = pts
+                .deltas
+                .iter()
+                .filter(|d| d[blink].length() > 0.5)
+                .count();
+            moving as f32 / pts.pos0.len() as f32
+        };
+        let (uniform, weighted) = (share(0), share(3000));
+        assert!(uniform > 0.0, "some uniform points on the lid");
+        assert!(
+            weighted > 2.0 * uniform,
+            "eyelid share: by area {uniform:.4}, by motion {weighted:.4}"
+        );
+        // a mixed draw lies between
+        let mixed = share(1000);
+        assert!(
+            mixed > uniform && mixed < weighted,
+            "{uniform} {mixed} {weighted}"
+        );
+    }
 }

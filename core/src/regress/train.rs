@@ -256,6 +256,7 @@ pub fn train_cancellable(
             cams,
             settings.points,
             (settings.points as f32 * settings.eye_fraction).round() as usize,
+            (settings.points as f32 * settings.motion_fraction).round() as usize,
             settings.min_foreshortening,
             &mut srng,
         )?;
@@ -798,6 +799,7 @@ fn finish_model(
     let check_pts = sampler.sample(
         cams,
         super::check::CHECK_POINTS,
+        0,
         0,
         settings.min_foreshortening,
         &mut crng,

@@ -56,7 +56,7 @@ pub fn run(cmd: ModelCommand) -> CliResult {
                 m.views()
             );
             println!(
-                "regressor     T = {}, F = {}, D = {}, U = {}, level {}, {:?} features, {:?} selection, {:?} split, β balance {}",
+                "regressor     T = {}, F = {}, D = {}, U = {}, level {}, {:?} features, {:?} selection, {:?} split, β balance {}, {} intensity",
                 s.stages,
                 s.ferns,
                 s.depth,
@@ -65,7 +65,13 @@ pub fn run(cmd: ModelCommand) -> CliResult {
                 s.features,
                 s.selection,
                 s.split,
-                s.beta_balance
+                s.beta_balance,
+                s.intensity
+            );
+            println!(
+                "points        {:.0} % on the eyeballs, {:.0} % by blendshape motion, the rest by area",
+                100.0 * s.eye_fraction,
+                100.0 * s.motion_fraction
             );
             let a = &s.augmentation;
             println!(

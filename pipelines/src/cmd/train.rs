@@ -162,19 +162,23 @@ pub struct RegressorArgs {
     pub split: Split,
     /// β balance γ in [0, 1]: 0 weighs the residual's variables by the mesh motion they cause
     /// (the paper's β), 1 by their own spread in training (every blend weight counts alike).
-    #[arg(long, default_value_t = TrainSettings::default().beta_balance)]
+    #[arg(long, default_value_t = TrainSettings::default().beta_balance, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
     pub beta_balance: f32,
     /// Weight noise: blendshapes perturbed in every other initial training state (0: none,
     /// the paper), so the regressor learns to remove small weight errors.
-    #[arg(long, default_value_t = TrainSettings::default().augmentation.noise_shapes)]
+    #[arg(long, default_value_t = TrainSettings::default().augmentation.noise_shapes, allow_negative_numbers = true, value_parser = args::count(0usize, Augmentation::MAX_NOISE_SHAPES))]
     pub noise_shapes: usize,
     /// Weight noise: largest perturbation of a weight.
-    #[arg(long, default_value_t = TrainSettings::default().augmentation.noise_max)]
+    #[arg(long, default_value_t = TrainSettings::default().augmentation.noise_max, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
     pub noise_max: f32,
     /// Fraction of each stage's sample points drawn on the eyeballs, for gaze (rigs with
     /// eyeball meshes and eyeLook* shapes).
-    #[arg(long, default_value_t = TrainSettings::default().eye_fraction)]
+    #[arg(long, default_value_t = TrainSettings::default().eye_fraction, allow_negative_numbers = true, value_parser = args::number(0.0, 0.5))]
     pub eye_fraction: f32,
+    /// Fraction of each stage's sample points drawn by blendshape motion instead of by area
+    /// (every blendshape gets an equal share of them where it moves: eyelids, lip edges).
+    #[arg(long, default_value_t = TrainSettings::default().motion_fraction, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
+    pub motion_fraction: f32,
     /// Feature values: linear (the paper's intensity differences) or log (log ratios,
     /// unchanged by a common gain: exposure, light strength).
     #[arg(long, default_value_t = TrainSettings::default().intensity)]
@@ -195,6 +199,7 @@ impl RegressorArgs {
             split: self.split,
             beta_balance: self.beta_balance,
             eye_fraction: self.eye_fraction,
+            motion_fraction: self.motion_fraction,
             intensity: self.intensity,
             seed,
             ..TrainSettings::default()
@@ -382,6 +387,12 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
         ("sr", a.sr_deg.to_string()),
         ("st", a.st_mm.to_string()),
         ("pair-radius", s.pair_radius_mm.to_string()),
+        ("noise-shapes", a.noise_shapes.to_string()),
+        ("noise-max", a.noise_max.to_string()),
+        ("beta-balance", s.beta_balance.to_string()),
+        ("eye-fraction", s.eye_fraction.to_string()),
+        ("motion-fraction", s.motion_fraction.to_string()),
+        ("intensity", s.intensity.to_string()),
         ("seed", s.seed.to_string()),
     ] {
         sink.set_property_from_str(k, &v);
@@ -719,6 +730,11 @@ mod tests {
             ("--sr-deg", "ferntrain", "sr", false),
             ("--st-mm", "ferntrain", "st", false),
             ("--pair-radius-mm", "ferntrain", "pair-radius", false),
+            ("--noise-shapes", "ferntrain", "noise-shapes", true),
+            ("--noise-max", "ferntrain", "noise-max", false),
+            ("--beta-balance", "ferntrain", "beta-balance", false),
+            ("--eye-fraction", "ferntrain", "eye-fraction", false),
+            ("--motion-fraction", "ferntrain", "motion-fraction", false),
             ("--viewpoints", "rigrender", "viewpoints", true),
             ("--rotation-deg", "rigrender", "rotation-deg", false),
             ("--lateral-mm", "rigrender", "lateral-mm", false),

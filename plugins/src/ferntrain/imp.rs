@@ -20,7 +20,7 @@ use gst_base::prelude::*;
 use gst_base::subclass::prelude::*;
 use gst_video::prelude::*;
 
-use super::{FeatureSelection, FeatureSplit, Features};
+use super::{FeatureIntensity, FeatureSelection, FeatureSplit, Features};
 use crate::common::{self, RigInfo, TrainDoneInfo, TrainProgressInfo, lock};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
@@ -48,6 +48,12 @@ const DEFAULT_MT: u32 = CORE.augmentation.mt as u32;
 const DEFAULT_SR: f64 = CORE.augmentation.sr_deg as f64;
 const DEFAULT_ST: f64 = CORE.augmentation.st_mm as f64;
 const DEFAULT_PAIR_RADIUS: f64 = CORE.pair_radius_mm as f64;
+const DEFAULT_NOISE_SHAPES: u32 = CORE.augmentation.noise_shapes as u32;
+const DEFAULT_NOISE_MAX: f64 = CORE.augmentation.noise_max as f64;
+const DEFAULT_BETA_BALANCE: f64 = CORE.beta_balance as f64;
+const DEFAULT_EYE_FRACTION: f64 = CORE.eye_fraction as f64;
+const DEFAULT_MOTION_FRACTION: f64 = CORE.motion_fraction as f64;
+const DEFAULT_INTENSITY: FeatureIntensity = FeatureIntensity::of(CORE.intensity);
 const DEFAULT_SEED: u64 = CORE.seed;
 const DEFAULT_ROTATION_DEG: f64 = ShakeRange::DEFAULT.rotation_deg as f64;
 const DEFAULT_LATERAL_MM: f64 = ShakeRange::DEFAULT.lateral_mm as f64;
@@ -73,6 +79,12 @@ struct Settings {
     sr: f64,
     st: f64,
     pair_radius: f64,
+    noise_shapes: u32,
+    noise_max: f64,
+    beta_balance: f64,
+    eye_fraction: f64,
+    motion_fraction: f64,
+    intensity: FeatureIntensity,
     seed: u64,
     rig: Option<String>,
     cameras: Option<String>,
@@ -100,6 +112,12 @@ impl Default for Settings {
             sr: DEFAULT_SR,
             st: DEFAULT_ST,
             pair_radius: DEFAULT_PAIR_RADIUS,
+            noise_shapes: DEFAULT_NOISE_SHAPES,
+            noise_max: DEFAULT_NOISE_MAX,
+            beta_balance: DEFAULT_BETA_BALANCE,
+            eye_fraction: DEFAULT_EYE_FRACTION,
+            motion_fraction: DEFAULT_MOTION_FRACTION,
+            intensity: DEFAULT_INTENSITY,
             seed: DEFAULT_SEED,
             rig: None,
             cameras: None,
@@ -124,9 +142,15 @@ impl Settings {
             selection: self.selection.into(),
             split: self.split.into(),
             pair_radius_mm: self.pair_radius as f32,
+            beta_balance: self.beta_balance as f32,
+            eye_fraction: self.eye_fraction as f32,
+            motion_fraction: self.motion_fraction as f32,
+            intensity: self.intensity.into(),
             seed: self.seed,
             ..TrainSettings::default()
         };
+        s.augmentation.noise_shapes = self.noise_shapes as usize;
+        s.augmentation.noise_max = self.noise_max as f32;
         s.augmentation.me = self.me as usize;
         s.augmentation.mr = self.mr as usize;
         s.augmentation.mt = self.mt as usize;
@@ -344,6 +368,57 @@ impl ObjectImpl for FernTrain {
                     1000.0,
                     DEFAULT_PAIR_RADIUS,
                 ),
+                uint(
+                    "noise-shapes",
+                    "Weight-noise shapes",
+                    "Blendshapes perturbed in every other initial training state, so the \
+                     regressor learns to remove small weight errors (0: none, the paper)",
+                    0,
+                    ferncap_core::dataset::augment::Augmentation::MAX_NOISE_SHAPES as u32,
+                    DEFAULT_NOISE_SHAPES,
+                ),
+                double(
+                    "noise-max",
+                    "Weight-noise amplitude",
+                    "Largest perturbation of a weight by the weight noise",
+                    0.0,
+                    1.0,
+                    DEFAULT_NOISE_MAX,
+                ),
+                double(
+                    "beta-balance",
+                    "β balance",
+                    "γ: 0 weighs the residual's variables by the mesh motion they cause (the \
+                     paper's β), 1 by their own spread in training (every blend weight counts \
+                     alike)",
+                    0.0,
+                    1.0,
+                    DEFAULT_BETA_BALANCE,
+                ),
+                double(
+                    "eye-fraction",
+                    "Eyeball point fraction",
+                    "Fraction of each stage's sample points drawn on the eyeballs, for gaze \
+                     (rigs with eyeball meshes)",
+                    0.0,
+                    0.5,
+                    DEFAULT_EYE_FRACTION,
+                ),
+                double(
+                    "motion-fraction",
+                    "Motion-weighted point fraction",
+                    "Fraction of each stage's sample points drawn by blendshape motion instead \
+                     of by area, so every blendshape gets an equal share where it moves \
+                     (eyelids, lip edges); with the eye fraction at most 1",
+                    0.0,
+                    1.0,
+                    DEFAULT_MOTION_FRACTION,
+                ),
+                glib::ParamSpecEnum::builder_with_default("intensity", DEFAULT_INTENSITY)
+                    .nick("Feature intensity")
+                    .blurb("How sampled intensities become feature values")
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecUInt64::builder("seed")
                     .nick("Seed")
                     .blurb("Seed of the regressor's randomness (sample points, features)")
@@ -442,6 +517,12 @@ impl ObjectImpl for FernTrain {
             "sr" => s.sr = value.get().unwrap_or(DEFAULT_SR),
             "st" => s.st = value.get().unwrap_or(DEFAULT_ST),
             "pair-radius" => s.pair_radius = value.get().unwrap_or(DEFAULT_PAIR_RADIUS),
+            "noise-shapes" => s.noise_shapes = value.get().unwrap_or(DEFAULT_NOISE_SHAPES),
+            "noise-max" => s.noise_max = value.get().unwrap_or(DEFAULT_NOISE_MAX),
+            "beta-balance" => s.beta_balance = value.get().unwrap_or(DEFAULT_BETA_BALANCE),
+            "eye-fraction" => s.eye_fraction = value.get().unwrap_or(DEFAULT_EYE_FRACTION),
+            "motion-fraction" => s.motion_fraction = value.get().unwrap_or(DEFAULT_MOTION_FRACTION),
+            "intensity" => s.intensity = value.get().unwrap_or(DEFAULT_INTENSITY),
             "seed" => s.seed = value.get().unwrap_or(DEFAULT_SEED),
             "rig" => s.rig = string(),
             "cameras" => s.cameras = string(),
@@ -482,6 +563,12 @@ impl ObjectImpl for FernTrain {
             "sr" => s.sr.to_value(),
             "st" => s.st.to_value(),
             "pair-radius" => s.pair_radius.to_value(),
+            "noise-shapes" => s.noise_shapes.to_value(),
+            "noise-max" => s.noise_max.to_value(),
+            "beta-balance" => s.beta_balance.to_value(),
+            "eye-fraction" => s.eye_fraction.to_value(),
+            "motion-fraction" => s.motion_fraction.to_value(),
+            "intensity" => s.intensity.to_value(),
             "seed" => s.seed.to_value(),
             "rig" => s.rig.to_value(),
             "cameras" => s.cameras.to_value(),

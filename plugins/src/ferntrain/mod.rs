@@ -33,6 +33,7 @@
 //!
 //! [`TrainingSet::push_frame`]: ferncap_core::dataset::design::TrainingSet::push_frame
 
+use ferncap_core::imgproc::Intensity;
 use ferncap_core::regress::{FeatureKind, Selection, Split};
 use gst::glib;
 use gst::prelude::*;
@@ -74,6 +75,47 @@ impl From<Features> for FeatureKind {
         match f {
             Features::Multiview => FeatureKind::Multiview,
             Features::Stacked => FeatureKind::Stacked,
+        }
+    }
+}
+
+/// How sampled intensities become feature values ([`Intensity`]).
+#[derive(Debug, Default, Eq, PartialEq, Ord, PartialOrd, Hash, Clone, Copy, glib::Enum)]
+#[repr(u32)]
+#[enum_type(name = "GstFerncapIntensity")]
+pub enum FeatureIntensity {
+    #[default]
+    #[enum_value(name = "Linear: intensity differences (the paper's)", nick = "linear")]
+    Linear = 0,
+    #[enum_value(
+        name = "Log: log-intensity differences, unchanged by a common gain (exposure, light strength)",
+        nick = "log"
+    )]
+    Log = 1,
+    #[enum_value(
+        name = "Normalized: differences in units of each view's own spread, unchanged by a gain and an offset of that camera",
+        nick = "normalized"
+    )]
+    Normalized = 2,
+}
+
+impl FeatureIntensity {
+    /// The element's value of core's.
+    pub(crate) const fn of(v: Intensity) -> Self {
+        match v {
+            Intensity::Linear => FeatureIntensity::Linear,
+            Intensity::Log => FeatureIntensity::Log,
+            Intensity::Normalized => FeatureIntensity::Normalized,
+        }
+    }
+}
+
+impl From<FeatureIntensity> for Intensity {
+    fn from(v: FeatureIntensity) -> Self {
+        match v {
+            FeatureIntensity::Linear => Intensity::Linear,
+            FeatureIntensity::Log => Intensity::Log,
+            FeatureIntensity::Normalized => Intensity::Normalized,
         }
     }
 }
