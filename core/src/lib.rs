@@ -36,6 +36,7 @@ macro_rules! named_enum {
 pub mod align;
 pub mod assets;
 pub mod camera;
+pub mod closed_eyes;
 pub mod dataset;
 pub mod error;
 pub mod eval;

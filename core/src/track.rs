@@ -50,6 +50,7 @@ use std::sync::Arc;
 use glam::{Quat, Vec3};
 use rayon::prelude::*;
 
+use crate::closed_eyes::ClosedEyes;
 use crate::imgproc::Views;
 use crate::regress::Model;
 use crate::regress::cascade::normalize_quat;
@@ -138,6 +139,10 @@ pub struct TrackSettings {
     /// 0 up to τ, unchanged from 2τ; [`crate::regress::observe`]), so a shape the actor
     /// does not make reads 0 instead of the regression's noise. False: raw weights.
     pub noise_floor: bool,
+    /// Under a closed eyelid, stream no eyeWide and hold the eye's gaze where it was while
+    /// open ([`crate::closed_eyes`]): the cameras cannot see either. False: the weights as
+    /// regressed.
+    pub closed_eyes: bool,
 }
 
 impl Default for TrackSettings {
@@ -167,6 +172,7 @@ impl TrackSettings {
         passes: DEFAULT_PASSES,
         refine: 0,
         noise_floor: true,
+        closed_eyes: true,
     };
 }
 
@@ -225,6 +231,8 @@ pub struct Tracker {
     recovery: Recovery,
     /// Consecutive lost frames since the last good one or re-initialisation.
     lost_run: usize,
+    /// The closed-eye rule ([`TrackSettings::closed_eyes`]).
+    closed_eyes: ClosedEyes,
 }
 
 /// Recovery hysteresis: after a loss, `tracking` comes back only after a run of good frames.
@@ -472,6 +480,7 @@ impl Tracker {
             },
             recovery: Recovery::default(),
             lost_run: 0,
+            closed_eyes: ClosedEyes::new(&model.blendshapes),
             model,
         })
     }
@@ -502,6 +511,7 @@ impl Tracker {
         self.recovery = Recovery::default();
         self.frozen.reset();
         self.lost_run = 0;
+        self.closed_eyes.reset();
     }
 
     /// Tracks one full-resolution stacked frame (views × width × height bytes, GRAY8).
@@ -732,6 +742,9 @@ impl Tracker {
             &mut self.check_pos,
             &mut self.check_g,
         );
+        if self.settings.closed_eyes {
+            self.closed_eyes.apply(&mut self.mean[..b]);
+        }
         self.result.state.set_from_flat(&self.mean);
         let confidence = confidence(&self.settings, spread, appearance, frozen);
         let good = confidence >= self.settings.min_confidence && self.in_range(&self.result.state);

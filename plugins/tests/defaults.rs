@@ -114,6 +114,7 @@ fn fernregress_defaults_are_cores() {
             ("transform-seeds", n(t.lt as u32)),
             ("min-confidence", n(t.min_confidence)),
             ("noise-floor", n(t.noise_floor as u8)),
+            ("closed-eyes", n(t.closed_eyes as u8)),
         ],
     );
 }

@@ -79,6 +79,10 @@ pub struct EvalArgs {
     /// Stream raw weights, without shrinking each by the model's noise floor.
     #[arg(long)]
     no_noise_floor: bool,
+    /// Stream eyeWide and gaze as regressed under a closed eyelid, instead of no eyeWide and
+    /// the gaze held from while the eye was open.
+    #[arg(long)]
+    no_closed_eyes: bool,
     /// Write the summary as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -260,6 +264,7 @@ impl EvalArgs {
             refine: self.refine,
             passes: self.passes,
             noise_floor: !self.no_noise_floor,
+            closed_eyes: !self.no_closed_eyes,
             ..TrackSettings::default()
         }
     }

@@ -50,6 +50,7 @@ const DEFAULT_MIN_CONFIDENCE: f32 = TrackSettings::DEFAULT.min_confidence;
 const DEFAULT_PROCESSING_LATENCY: u64 = 5_000_000;
 const DEFAULT_LEAKY: Leaky = Leaky::Auto;
 const DEFAULT_NOISE_FLOOR: bool = TrackSettings::DEFAULT.noise_floor;
+const DEFAULT_CLOSED_EYES: bool = TrackSettings::DEFAULT.closed_eyes;
 const DEFAULT_QUEUE_SIZE: u32 = 2;
 const MAX_QUEUE_SIZE: u32 = 64;
 /// 0/1: the clock timecode runs at the stream's frame rate.
@@ -75,6 +76,7 @@ struct Settings {
     queue_size: u32,
     undistorted: bool,
     noise_floor: bool,
+    closed_eyes: bool,
     timecode_rate: gst::Fraction,
     timecode_start: String,
     timecode_take: Option<PathBuf>,
@@ -92,6 +94,7 @@ impl Default for Settings {
             queue_size: DEFAULT_QUEUE_SIZE,
             undistorted: false,
             noise_floor: DEFAULT_NOISE_FLOOR,
+            closed_eyes: DEFAULT_CLOSED_EYES,
             timecode_rate: DEFAULT_TIMECODE_RATE,
             timecode_start: DEFAULT_TIMECODE_START.to_string(),
             timecode_take: None,
@@ -107,6 +110,7 @@ impl Settings {
             min_confidence: self.min_confidence,
             undistorted_input: self.undistorted,
             noise_floor: self.noise_floor,
+            closed_eyes: self.closed_eyes,
             ..TrackSettings::default()
         }
     }
@@ -288,6 +292,17 @@ impl ObjectImpl for FernRegress {
                          streams the raw weights",
                     )
                     .default_value(DEFAULT_NOISE_FLOOR)
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecBoolean::builder("closed-eyes")
+                    .nick("Closed eyes")
+                    .blurb(
+                        "Under a closed eyelid (eyeBlink from 0.6, fully from 0.9), stream no \
+                         eyeWide and hold the eye's eyeLook* weights where they were while the \
+                         eye was open: the cameras see neither behind a closed lid (ARKit \
+                         names). False streams the weights as regressed",
+                    )
+                    .default_value(DEFAULT_CLOSED_EYES)
                     .mutable_ready()
                     .build(),
                 glib::ParamSpecUInt::builder("expression-seeds")
@@ -472,6 +487,10 @@ impl ObjectImpl for FernRegress {
                 settings.noise_floor = value.get().unwrap_or(DEFAULT_NOISE_FLOOR);
                 gst::info!(CAT, imp = self, "noise-floor: {}", settings.noise_floor);
             }
+            "closed-eyes" => {
+                settings.closed_eyes = value.get().unwrap_or(DEFAULT_CLOSED_EYES);
+                gst::info!(CAT, imp = self, "closed-eyes: {}", settings.closed_eyes);
+            }
             "undistorted" => {
                 settings.undistorted = value.get().unwrap_or(false);
                 gst::info!(CAT, imp = self, "undistorted: {}", settings.undistorted);
@@ -557,6 +576,7 @@ impl ObjectImpl for FernRegress {
                 .to_value(),
             "undistorted" => settings.undistorted.to_value(),
             "noise-floor" => settings.noise_floor.to_value(),
+            "closed-eyes" => settings.closed_eyes.to_value(),
             "expression-seeds" => settings.expression_seeds.to_value(),
             "transform-seeds" => settings.transform_seeds.to_value(),
             "min-confidence" => settings.min_confidence.to_value(),
