@@ -491,33 +491,10 @@ fn mean_views(frames: &[&[u8]], w: usize, h: usize, views: usize) -> Vec<Plane> 
         .collect()
 }
 
-/// Solves the 6×6 system `a x = b` (Gaussian elimination with partial pivoting).
-#[allow(clippy::needless_range_loop)] // index form mirrors the elimination's algebra
-fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
-    for col in 0..6 {
-        let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if a[piv][col].abs() < 1e-12 {
-            return None;
-        }
-        a.swap(col, piv);
-        b.swap(col, piv);
-        for row in col + 1..6 {
-            let f = a[row][col] / a[col][col];
-            for k in col..6 {
-                a[row][k] -= f * a[col][k];
-            }
-            b[row] -= f * b[col];
-        }
-    }
-    let mut x = [0.0; 6];
-    for row in (0..6).rev() {
-        let mut s = b[row];
-        for k in row + 1..6 {
-            s -= a[row][k] * x[k];
-        }
-        x[row] = s / a[row][row];
-    }
-    Some(x)
+/// Solves the 6×6 system `a x = b` ([`crate::linalg::solve`]).
+fn solve6(a: [[f64; 6]; 6], b: [f64; 6]) -> Option<[f64; 6]> {
+    let x = crate::linalg::solve(a.iter().flatten().copied().collect(), b.to_vec())?;
+    x.try_into().ok()
 }
 
 /// Estimates the head pose in `cams` from `frames` of a neutral face (stacked GRAY8 frames of

@@ -35,6 +35,7 @@ macro_rules! named_enum {
 
 pub mod align;
 pub mod assets;
+pub mod calibration_floor;
 pub mod camera;
 pub mod closed_eyes;
 pub mod dataset;
@@ -45,6 +46,7 @@ pub mod export;
 pub mod filter;
 pub mod imgproc;
 pub mod limits;
+pub mod linalg;
 pub mod loss;
 pub mod mapping;
 pub mod preview;

@@ -17,6 +17,8 @@
 //! Each row reports the mean vertex error, the depth error and the weight MAE, each also as
 //! a ratio to the clean run's, the spurious weight, the mean confidence and the Spearman
 //! correlation between per-frame confidence and per-frame error ([`crate::eval::confidence`]).
+//! Calibration rows also report the geometric floor ([`crate::calibration_floor`]): the error
+//! of the state that best reprojects the truth through the model's cameras.
 
 use std::sync::Arc;
 
@@ -359,6 +361,13 @@ pub struct SuiteRow {
     /// Spearman ρ of per-frame confidence with per-frame error (−1: confidence knows).
     pub spearman: Option<f32>,
     pub lost_frames: usize,
+    /// Calibration rows: the error of an ideal geometric tracker, the state that best
+    /// reprojects the truth through the model's cameras ([`crate::calibration_floor`]): mean
+    /// vertex error and depth error, mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub floor_mm: Option<f32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub floor_depth_mm: Option<f32>,
     /// The whole evaluation.
     pub report: EvalReport,
 }
@@ -411,7 +420,16 @@ pub fn run(
             filter,
             &|f, total| progress(k, n, f, total),
         )?;
-        rows.push(SuiteRow::new(pert, measured, report, rows.first()));
+        let mut row = SuiteRow::new(pert, measured, report, rows.first());
+        if matches!(
+            pert.change,
+            Change::Focal { .. } | Change::CameraRotation { .. }
+        ) {
+            let f = crate::calibration_floor::over_performance(rig, &perf, &model.cameras, &cams);
+            row.floor_mm = Some(f.mean_mm);
+            row.floor_depth_mm = Some(f.depth_mm);
+        }
+        rows.push(row);
     }
     Ok(rows)
 }
@@ -444,6 +462,8 @@ impl SuiteRow {
             confidence: report.confidence.mean,
             spearman: report.confidence.spearman_error,
             lost_frames: report.lost_frames,
+            floor_mm: None,
+            floor_depth_mm: None,
             report,
         }
     }
@@ -474,6 +494,18 @@ pub fn table(rows: &[SuiteRow]) -> String {
             r.spearman.map_or_else(|| "-".into(), |v| format!("{v:.2}")),
             r.lost_frames
         ));
+    }
+    let clean = rows.first().map_or(0.0, |r| r.mean_mm);
+    for r in rows {
+        if let (Some(f), Some(d)) = (r.floor_mm, r.floor_depth_mm) {
+            s.push_str(&format!(
+                "\n{} {}: geometric floor {f:.3} mm ({:.2} × clean), depth {d:.3} mm (the state \
+                 that best reprojects the truth through the model's cameras)",
+                r.perturbation,
+                r.parameter,
+                if clean > 0.0 { f / clean } else { 0.0 }
+            ));
+        }
     }
     s
 }
