@@ -30,12 +30,10 @@ const ITERATIONS: usize = 20;
 /// Finite-difference step of the projection's derivative, mm.
 const EPS_MM: f32 = 1e-3;
 
-/// The rig's linear model on the fit's vertices.
+/// The rig's linear model on the fit's vertices: [`FIT_VERTICES`] of the sample region,
+/// evenly spaced.
 pub struct FloorModel {
-    base: Vec<Vec3>,
-    /// `[j][k]`: blendshape j's delta at fit vertex k.
-    deltas: Vec<Vec3>,
-    count: usize,
+    deformer: RegionDeformer,
     blendshapes: usize,
 }
 
@@ -43,34 +41,16 @@ impl FloorModel {
     pub fn new(rig: &Rig) -> Self {
         let region = rig.sample_region();
         let step = (region.len() / FIT_VERTICES).max(1);
-        let picked: Vec<usize> = region.iter().step_by(step).map(|&v| v as usize).collect();
-        let base = picked.iter().map(|&v| rig.neutral()[v]).collect();
-        let mut deltas = Vec::with_capacity(picked.len() * rig.blendshape_count());
-        for b in rig.blendshapes() {
-            let dense = b.to_dense(rig.vertex_count());
-            deltas.extend(picked.iter().map(|&v| dense[v]));
-        }
+        let picked: Vec<u32> = region.iter().step_by(step).copied().collect();
         FloorModel {
-            base,
-            deltas,
-            count: picked.len(),
+            deformer: RegionDeformer::of_vertices(rig, &picked),
             blendshapes: rig.blendshape_count(),
         }
     }
 
     /// Fit vertices of `s` in rig space.
     fn positions(&self, s: &FaceState, out: &mut Vec<Vec3>) {
-        out.clear();
-        out.extend_from_slice(&self.base);
-        for (j, &w) in s.weights.iter().enumerate().take(self.blendshapes) {
-            if w != 0.0 {
-                let d = &self.deltas[j * self.count..(j + 1) * self.count];
-                out.iter_mut().zip(d).for_each(|(p, d)| *p += w * *d);
-            }
-        }
-        for p in out.iter_mut() {
-            *p = s.rotation * *p + s.translation;
-        }
+        self.deformer.positions(s, out);
     }
 }
 
@@ -89,6 +69,18 @@ pub fn floor_state(
     tracked_with: &CameraRig,
     taken_with: &CameraRig,
 ) -> FaceState {
+    let obs = observations(m, truth, tracked_with, taken_with);
+    fit(m, truth.clone(), &obs, tracked_with)
+}
+
+/// Where each fit vertex of `truth` lands through `taken_with` (pixels), for the vertices
+/// that both camera rigs project.
+fn observations(
+    m: &FloorModel,
+    truth: &FaceState,
+    tracked_with: &CameraRig,
+    taken_with: &CameraRig,
+) -> Vec<Obs> {
     let mut pts = Vec::new();
     m.positions(truth, &mut pts);
     let mut obs = Vec::new();
@@ -104,7 +96,7 @@ pub fn floor_state(
             }
         }
     }
-    fit(m, truth.clone(), &obs, tracked_with)
+    obs
 }
 
 /// Sum of squared reprojection errors of `s`, px², and the vertices it used.
@@ -155,7 +147,7 @@ fn fit(m: &FloorModel, start: FaceState, obs: &[Obs], cams: &CameraRig) -> FaceS
                     row[3 + i] = comp(d(e));
                 }
                 for j in 0..b {
-                    row[6 + j] = comp(d(s.rotation * m.deltas[j * m.count + o.k]));
+                    row[6 + j] = comp(d(s.rotation * m.deformer.delta(j, o.k)));
                 }
                 let res = comp(r);
                 for u in 0..n {
@@ -264,16 +256,7 @@ mod tests {
     fn the_fit_recovers_the_truth_with_the_right_cameras() {
         let (rig, cams, truth) = setup();
         let m = FloorModel::new(&rig);
-        let mut pts = Vec::new();
-        m.positions(&truth, &mut pts);
-        let obs: Vec<Obs> = (0..cams.len())
-            .flat_map(|c| {
-                let cam = &cams.cameras[c];
-                pts.iter()
-                    .enumerate()
-                    .filter_map(move |(k, &x)| cam.project(x).map(|target| Obs { k, c, target }))
-            })
-            .collect();
+        let obs = observations(&m, &truth, &cams, &cams);
         let mut start = truth.clone();
         start.rotation = Quat::from_rotation_x(0.015) * start.rotation;
         start.translation += Vec3::new(1.0, 0.5, -1.5);
@@ -302,17 +285,8 @@ mod tests {
         let e = err(&rig, &est, &truth);
         assert!(e > 0.05, "floor {e} mm");
         // the fit lowered the reprojection error of the truth itself
+        let obs = observations(&m, &truth, &cams, &taken);
         let mut pts = Vec::new();
-        m.positions(&truth, &mut pts);
-        let obs: Vec<Obs> = (0..cams.len())
-            .flat_map(|c| {
-                let (cam, tk) = (&cams.cameras[c], &taken.cameras[c]);
-                pts.iter().enumerate().filter_map(move |(k, &x)| {
-                    cam.project(x)?;
-                    tk.project(x).map(|target| Obs { k, c, target })
-                })
-            })
-            .collect();
         let (c_truth, c_floor) = (
             cost(&m, &truth, &obs, &cams, &mut pts),
             cost(&m, &est, &obs, &cams, &mut pts),

@@ -39,7 +39,7 @@ pub use confidence::ConfidenceSummary;
 pub use frames::{FrameSource, ImageFolder, RenderedFrames};
 pub use weights::{WeightFrames, WeightSummary};
 
-/// Deforms only the sample-region vertices, fast, into rig space.
+/// Deforms only the sample-region vertices (or another subset), fast, into rig space.
 pub struct RegionDeformer {
     base: Vec<Vec3>,
     /// `[j][r]`.
@@ -48,22 +48,36 @@ pub struct RegionDeformer {
 }
 
 impl RegionDeformer {
+    /// The deformer of the rig's sample region.
     pub fn new(rig: &Rig) -> Self {
-        let region = rig.sample_region();
-        let base = region.iter().map(|&v| rig.neutral()[v as usize]).collect();
-        let mut deltas = Vec::with_capacity(region.len() * rig.blendshape_count());
+        Self::of_vertices(rig, rig.sample_region())
+    }
+
+    /// The deformer of `vertices` (rig vertex indices), in that order.
+    pub fn of_vertices(rig: &Rig, vertices: &[u32]) -> Self {
+        let base = vertices
+            .iter()
+            .map(|&v| rig.neutral()[v as usize])
+            .collect();
+        let mut deltas = Vec::with_capacity(vertices.len() * rig.blendshape_count());
         for b in rig.blendshapes() {
             let dense = b.to_dense(rig.vertex_count());
-            deltas.extend(region.iter().map(|&v| dense[v as usize]));
+            deltas.extend(vertices.iter().map(|&v| dense[v as usize]));
         }
         RegionDeformer {
             base,
             deltas,
-            count: region.len(),
+            count: vertices.len(),
         }
     }
 
-    /// Sample-region vertices of `s` in rig space.
+    /// Blendshape `j`'s delta at vertex `k` of the deformer (head frame, mm).
+    #[inline]
+    pub fn delta(&self, j: usize, k: usize) -> Vec3 {
+        self.deltas[j * self.count + k]
+    }
+
+    /// The deformer's vertices of `s` in rig space.
     pub fn positions(&self, s: &FaceState, out: &mut Vec<Vec3>) {
         out.clear();
         out.extend_from_slice(&self.base);
