@@ -19,8 +19,12 @@ fn init() {
 
 const WEIGHTS: &str = "jawOpen=0.5,mouthSmile_L=0.4";
 
-/// A one-state take holding the truth of the rendered frame (PTS 0).
+/// A one-state take holding the truth of the rendered frame (PTS 0), in a file of its own:
+/// the tests run in parallel, and a file shared between runs was rewritten while another
+/// run's takesrc read it.
 fn truth_take() -> (std::path::PathBuf, FaceState) {
+    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let rig = Rig::default_actor();
     let weights = rig.parse_weights(WEIGHTS).unwrap();
     let state = FaceState {
@@ -28,7 +32,8 @@ fn truth_take() -> (std::path::PathBuf, FaceState) {
         ..FaceState::neutral(rig.blendshape_count())
     };
     let rec = StateRecord::new(0, Some(0), &rig.blendshape_names(), &state, 1.0, true);
-    let path = std::env::temp_dir().join(format!("ferncap-overlay-{}.jsonl", std::process::id()));
+    let path =
+        std::env::temp_dir().join(format!("ferncap-overlay-{}-{n}.jsonl", std::process::id()));
     std::fs::write(&path, rec.to_line()).unwrap();
     (path, state)
 }
@@ -83,6 +88,7 @@ fn run(caps_after: &str) -> Result<(Vec<u8>, Vec<u8>, String), String> {
         None => Err("timed out".into()),
     };
     let _ = pipeline.set_state(gst::State::Null);
+    let _ = std::fs::remove_file(&take);
     res?;
     let (t, _) = truth.lock().unwrap().clone();
     let (o, f) = out.lock().unwrap().clone();
@@ -98,7 +104,8 @@ fn landmarks_are_drawn_on_the_rendered_face_where_the_camera_projects_them() {
     let (w, h) = cams.view_size();
     let (w, h) = (w as usize, h as usize);
     assert_eq!(out.len(), 4 * w * h * 2);
-    let (_, state) = truth_take();
+    let (path, state) = truth_take();
+    let _ = std::fs::remove_file(path);
     let mesh = rig.deformed(&state.weights);
     let mut on_face = 0;
     let mut total = 0;
