@@ -25,7 +25,7 @@
 //! | vignetting | U(0, 0.4) |
 //! | read noise | U(1, 3) × the base σ |
 //! | JPEG | with p = 0.3, quality U(40, 95) |
-//! | occluder | with p = 0.15, a hand, microphone or hair at scale U(0.7, 1.2) |
+//! | occluder | with p = [`OCCLUDER_PROBABILITY`], a hand, microphone or hair at scale U(0.7, 1.2) |
 //!
 //! Calibration error is not drawn. Turning each pair's cameras by up to 0.5° (and focal
 //! lengths by 1 %) was tried: on ict-actor-b, helmet-wide, `basic` at strength 1, it raised the
@@ -40,6 +40,13 @@ use crate::rng::Rng;
 
 /// The largest variation strength.
 pub const MAX_STRENGTH: f32 = 1.0;
+
+/// The probability of an occluder at full strength (0.25 of the varied pairs at the production
+/// design's strength 0.5). Measured on the robustness suite, training seeds 1 and 2 (README,
+/// "Training that transfers"): against 0.15, the hand over a quarter of one view went 0.509 /
+/// 0.490 → 0.395 / 0.443 mm, the microphone 1.28 / 1.53 → 1.13 / 1.17 × clean and hair
+/// 1.43 / 1.52 → 1.17 / 1.32 ×; the clean run 0.213 / 0.198 → 0.221 / 0.195 mm.
+pub const OCCLUDER_PROBABILITY: f32 = 0.5;
 
 /// The stream of pair `i`'s draws.
 fn rng(seed: u64, i: usize) -> Rng {
@@ -82,7 +89,11 @@ pub fn pair_settings(base: &RenderSettings, strength: f32, seed: u64, i: usize) 
     let vignetting = r.range(0.0, 0.4) * s;
     let noise = 1.0 + r.range(0.0, 2.0) * s;
     let (jpeg_on, quality) = (chance(&mut r, s, 0.3), r.range(40.0, 95.0));
-    let (occ_on, occ_kind, occ_scale) = (chance(&mut r, s, 0.15), r.below(3), r.range(0.7, 1.2));
+    let (occ_on, occ_kind, occ_scale) = (
+        chance(&mut r, s, OCCLUDER_PROBABILITY),
+        r.below(3),
+        r.range(0.7, 1.2),
+    );
 
     out.sensor.exposure *= stops.exp2();
     if gamma_on && out.gamma.is_none() {
@@ -168,15 +179,19 @@ mod tests {
             occ += v.occluder.is_some() as usize;
             spec += v.specular.is_some() as usize;
         }
-        // probabilities 0.3, 0.15 and 0.6 within sampling error
+        // probabilities 0.3, OCCLUDER_PROBABILITY and 0.6 within sampling error
         let f = |k: usize| k as f32 / n as f32;
         assert!((f(jpeg) - 0.3).abs() < 0.04, "{}", f(jpeg));
-        assert!((f(occ) - 0.15).abs() < 0.03, "{}", f(occ));
+        assert!((f(occ) - OCCLUDER_PROBABILITY).abs() < 0.04, "{}", f(occ));
         assert!((f(spec) - 0.6).abs() < 0.04, "{}", f(spec));
         // half strength halves the probabilities and the ranges
         let half: Vec<_> = (0..n).map(|i| pair_settings(&base, 0.5, 1, i)).collect();
         let occ_half = half.iter().filter(|v| v.occluder.is_some()).count();
-        assert!((f(occ_half) - 0.075).abs() < 0.025, "{}", f(occ_half));
+        assert!(
+            (f(occ_half) - OCCLUDER_PROBABILITY / 2.0).abs() < 0.035,
+            "{}",
+            f(occ_half)
+        );
         assert!(half.iter().all(|v| {
             let st = (v.sensor.exposure / base.sensor.exposure).log2();
             (-0.5..=0.5).contains(&st)
