@@ -355,6 +355,43 @@ fn lit_design_renders_each_expression_under_each_illumination() {
 }
 
 #[test]
+fn lit_design_renders_its_first_block_under_the_stage_light() {
+    let props = "design=lit illuminations=2 viewpoints=0 validation=false cameras=mono-front \
+                 lights=overhead";
+    let staged = run(&format!("{props} stage-light=dim")).ok();
+    let plain = run(props).ok();
+    let rig = rig();
+    let cams = CameraRig::load("mono-front", rig.face_center()).unwrap();
+    let mut design = Design::new(DesignKind::Lit);
+    design.illuminations = 2;
+    design.viewpoints = 0;
+    design.light = "dim".into();
+    design.light_pool = vec!["overhead".into()];
+    let set = render_training_set(
+        rig,
+        &cams,
+        &design,
+        &RenderSettings::default(),
+        0,
+        &|_, _| {},
+    )
+    .unwrap();
+    assert_eq!(staged.buffers().len(), set.images.len());
+    for (i, img) in set.images.iter().enumerate() {
+        assert!(
+            staged.data(i) == img.data,
+            "pair {i} differs from render_training_set with the stage light dim"
+        );
+    }
+    // the first block is lit by the stage light, the second by the pool as before
+    assert!(
+        staged.data(0) != plain.data(0),
+        "the stage light changed nothing"
+    );
+    assert!(staged.data(75) == plain.data(75));
+}
+
+#[test]
 fn performance_mode_renders_the_generated_performance() {
     let r = run("performance=seed=1 frames=10 cameras=mono-front").ok();
     let rig = rig();
@@ -484,6 +521,12 @@ fn bad_properties_are_errors_on_the_bus() {
         ("design=basic lights=studio,flat", "only design=lit"),
         ("design=basic illuminations=3", "only the lit design"),
         ("design=basic steps=jawOpen", "name:steps"),
+        (
+            "design=basic stage-light=dim",
+            "stage-light applies to design=lit",
+        ),
+        ("design=lit stage-light=dim,studio", "is not one light"),
+        ("design=lit stage-light=nolight", "nolight"),
         ("design=basic steps=noShape:3", "noShape"),
         ("performance=seed=x", "neither a performance JSON file"),
         (

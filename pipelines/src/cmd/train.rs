@@ -318,14 +318,11 @@ pub struct TrainOutcome {
     pub total_seconds: f64,
 }
 
-/// Runs the offline element graph (rigrender ! ferntrain) with progress bars: rendering from
-/// ferntrain's frame count, training from its `ferntrain-progress` messages.
-pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error::Error>> {
+/// The graph's source: `rigrender` set to render `job`'s design.
+fn training_source(job: &TrainJob<'_>) -> Result<gst::Element, Box<dyn std::error::Error>> {
     use gst::prelude::*;
-    use gstferncap::common::{TrainDoneInfo, TrainProgressInfo};
     super::run::init_gst()?;
     let d = &job.design;
-    let s = &job.settings;
     let src = gst::ElementFactory::make("rigrender").build()?;
     let steps: Vec<String> = d.steps.iter().map(|(n, k)| format!("{n}:{k}")).collect();
     let lights = if d.kind == DesignKind::Lit && !d.light_pool.is_empty() {
@@ -364,11 +361,26 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
     if !job.render_options.is_empty() {
         src.set_property("render-options", &job.render_options);
     }
+    // A lit design's stage light (its first block's): rigrender's `lights` is its pool.
+    if d.kind == DesignKind::Lit && d.light != "studio" {
+        src.set_property("stage-light", &d.light);
+    }
     if !(d.kind != DesignKind::Lit && d.light == "studio"
         || d.kind == DesignKind::Lit && d.light_pool.is_empty())
     {
         src.set_property_from_str("lights", &lights);
     }
+    Ok(src)
+}
+
+/// Runs the offline element graph (rigrender ! ferntrain) with progress bars: rendering from
+/// ferntrain's frame count, training from its `ferntrain-progress` messages.
+pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error::Error>> {
+    use gst::prelude::*;
+    use gstferncap::common::{TrainDoneInfo, TrainProgressInfo};
+    super::run::init_gst()?;
+    let s = &job.settings;
+    let src = training_source(job)?;
     let sink = gst::ElementFactory::make("ferntrain").build()?;
     let a = &s.augmentation;
     for (k, v) in [
@@ -402,7 +414,7 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
     src.link(&sink)?;
     let rig = Rig::load(job.rig)?;
     let cams = CameraRig::load(job.cameras, rig.face_center())?;
-    let pairs = d.pairs(&rig, &cams)?.len() as u64;
+    let pairs = job.design.pairs(&rig, &cams)?.len() as u64;
     check_memory(pairs, &cams, s)?;
     let render_bar = bar(pairs, "render");
     let train_bar = bar((s.stages * s.ferns) as u64, "train");
@@ -769,5 +781,49 @@ mod tests {
         assert_eq!(want.kind, DesignKind::Lit, "the production design");
         want.seed = a.seed;
         assert_eq!(a.design.design(a.seed).unwrap(), want);
+    }
+
+    /// The graph renders a lit design's first block under `--light` (it used to be studio
+    /// whatever `--light` said), and its pool under `--light-pool`.
+    #[test]
+    fn the_graph_takes_the_lit_designs_stage_light() {
+        let source = |args: &[&str]| {
+            let cli = Cli::try_parse_from(args).unwrap();
+            let a = &cli.train;
+            let job = TrainJob {
+                rig: &a.rig,
+                cameras: &a.cameras,
+                design: a.design.design(a.seed).unwrap(),
+                settings: a.regressor.settings(a.seed),
+                out: &a.out,
+                render_options: String::new(),
+            };
+            let src = training_source(&job).unwrap();
+            (
+                src.property::<Option<String>>("stage-light"),
+                src.property::<Option<String>>("lights"),
+            )
+        };
+        assert_eq!(
+            source(&[
+                "train",
+                "--light",
+                "dim",
+                "--light-pool",
+                "overhead,side-left"
+            ]),
+            (Some("dim".into()), Some("overhead,side-left".into()))
+        );
+        assert_eq!(
+            source(&["train", "--light", "dim"]),
+            (Some("dim".into()), None)
+        );
+        // the default stage light is rigrender's own
+        assert_eq!(source(&["train"]), (None, None));
+        // basic renders under its one light, from `lights`
+        assert_eq!(
+            source(&["train", "--design", "basic", "--light", "dim"]),
+            (None, Some("dim".into()))
+        );
     }
 }

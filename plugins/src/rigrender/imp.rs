@@ -57,6 +57,8 @@ struct Settings {
     rig: String,
     cameras: String,
     lights: Option<String>,
+    /// design=lit: the light of the first block (unset: studio).
+    stage_light: Option<String>,
     design: Option<String>,
     viewpoints: u32,
     illuminations: u32,
@@ -85,6 +87,7 @@ impl Default for Settings {
             rig: DEFAULT_RIG.to_string(),
             cameras: DEFAULT_CAMERAS.to_string(),
             lights: None,
+            stage_light: None,
             design: None,
             viewpoints: DEFAULT_VIEWPOINTS,
             illuminations: DEFAULT_ILLUMINATIONS,
@@ -357,6 +360,16 @@ impl ObjectImpl for RigRender {
                     )
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecString::builder("stage-light")
+                    .nick("Stage light")
+                    .blurb(
+                        "design=lit: the light the first block of expressions is rendered \
+                         under, unrotated (the stage's own light: a preset or an .exr/.hdr \
+                         light probe); the other blocks draw from `lights`. Unset: studio. \
+                         Other modes take their one light from `lights`",
+                    )
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecString::builder("render-options")
                     .nick("Render options")
                     .blurb(
@@ -569,6 +582,7 @@ impl ObjectImpl for RigRender {
             "rig" => s.rig = string().unwrap_or_else(|| DEFAULT_RIG.to_string()),
             "cameras" => s.cameras = string().unwrap_or_else(|| DEFAULT_CAMERAS.to_string()),
             "lights" => s.lights = string(),
+            "stage-light" => s.stage_light = string(),
             "render-options" => s.render_options = string(),
             "design" => s.design = string(),
             "viewpoints" => s.viewpoints = value.get().unwrap_or(DEFAULT_VIEWPOINTS),
@@ -605,6 +619,7 @@ impl ObjectImpl for RigRender {
             "rig" => s.rig.to_value(),
             "cameras" => s.cameras.to_value(),
             "lights" => s.lights.to_value(),
+            "stage-light" => s.stage_light.to_value(),
             "render-options" => s.render_options.to_value(),
             "design" => s.design.to_value(),
             "viewpoints" => s.viewpoints.to_value(),
@@ -922,6 +937,24 @@ impl RigRender {
         }
         d.validate().map_err(|e| core_error("variation", e))?;
         let lights = light_list(&s.lights);
+        match (&s.stage_light, kind) {
+            (Some(l), DesignKind::Lit) => {
+                let l = l.trim();
+                if l.is_empty() || l.contains(',') {
+                    return Err(settings_error(format!(
+                        "stage-light: {l:?} is not one light (a preset or a light probe)"
+                    )));
+                }
+                d.light = l.to_string();
+            }
+            (Some(_), _) => {
+                return Err(settings_error(format!(
+                    "stage-light applies to design=lit; design={} takes its light from lights",
+                    kind_name.trim()
+                )));
+            }
+            (None, _) => {}
+        }
         if kind == DesignKind::Lit {
             d.light_pool = lights;
         } else if lights.len() > 1 {
