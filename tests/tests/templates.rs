@@ -389,6 +389,51 @@ fn the_train_template_writes_a_model() {
     assert_eq!(model_file::load(&out).unwrap().stages.len(), 2);
 }
 
+/// `ferncap train --direct` trains on what the element graph gives ferntrain, so both give
+/// the same model. The viewpoint pairs' rotations are what tells them apart: the graph
+/// carries them through rigrender's truth, which normalises the quaternions, and the direct
+/// path trained on them as drawn (an ulp or two off unit length), which drifted to another
+/// model.
+#[test]
+fn direct_training_gives_the_graphs_model() {
+    let _g = heavy();
+    let dir = scratch("direct-graph");
+    let train = |out: &Path, direct: bool| {
+        let out = out.display().to_string();
+        let mut args = vec![
+            "train",
+            "--design",
+            "basic",
+            "--viewpoints",
+            "6",
+            "--stages",
+            "2",
+            "--ferns",
+            "10",
+            "--points",
+            "200",
+            "--seed",
+            "3",
+            "--out",
+            &out,
+        ];
+        if direct {
+            args.push("--direct");
+        }
+        let o = run_for(ferncap(&args), Duration::from_secs(300), "ferncap train");
+        ok(&o, "ferncap train");
+        model_file::load(Path::new(&out)).unwrap()
+    };
+    let graph = train(&dir.join("graph.ferns"), false);
+    let direct = train(&dir.join("direct.ferns"), true);
+    assert!(graph.transforms.len() > 1, "viewpoints were drawn");
+    assert_eq!(graph.transforms, direct.transforms);
+    assert_eq!(graph.report.stage_error_mm, direct.report.stage_error_mm);
+    assert!(graph.stages == direct.stages, "the stages differ");
+    assert!(graph.check == direct.check, "the appearance checks differ");
+    assert_eq!(graph.observability, direct.observability);
+}
+
 /// `ferncap train` stderr lines as they come, with their arrival time.
 fn stderr_lines(child: &mut std::process::Child) -> mpsc::Receiver<String> {
     let (tx, rx) = mpsc::channel();

@@ -574,6 +574,13 @@ pub fn run(a: TrainArgs) -> CliResult {
     Ok(())
 }
 
+/// Normalises every state's rotation quaternion.
+fn unit_rotations(states: &mut [ferncap_core::state::FaceState]) {
+    for s in states {
+        s.rotation = s.rotation.normalize();
+    }
+}
+
 /// `--direct`: the same in-process, without GStreamer (render, then train).
 fn run_direct(
     a: TrainArgs,
@@ -594,7 +601,7 @@ fn run_direct(
         super::run::on_interrupt(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))?;
     }
     let pb = bar(pairs as u64, "render");
-    let set = render_training_set(
+    let mut set = render_training_set(
         &rig,
         &cams,
         &design,
@@ -602,6 +609,11 @@ fn run_direct(
         settings.sample_level,
         &|d, _| pb.set_position(d as u64),
     )?;
+    // The states as the graph's ferntrain reads them from rigrender's truth: with unit
+    // quaternions (`StateRecord::state` normalises). A viewpoint's rotation from Euler angles
+    // is off unit length by an ulp or two, and training on it unnormalised drifted to
+    // another (equally good) model.
+    unit_rotations(&mut set.states);
     pb.finish();
     let render_s = t0.elapsed().as_secs_f64();
     let shake = design.shake();
@@ -637,7 +649,8 @@ fn run_direct(
     pb.finish();
     let train_s = t1.elapsed().as_secs_f64();
     let mut model = model;
-    let val = render_validation_set(&rig, &cams, &design, &render, settings.sample_level)?;
+    let mut val = render_validation_set(&rig, &cams, &design, &render, settings.sample_level)?;
+    unit_rotations(&mut val.states);
     model.observability = ferncap_core::regress::observe::measure(
         &model,
         &val.states,
