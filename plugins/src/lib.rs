@@ -19,6 +19,10 @@ mod takesrc;
 mod timecode;
 mod undistort;
 
+/// The plugin's version as GStreamer records it: the crate version and the commit it was
+/// built from (an installed `libgstferncap.so` of another build records another).
+pub const PLUGIN_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "-", env!("COMMIT_ID"));
+
 fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
     common::register_truth_meta();
     multicamsync::register(plugin)?;

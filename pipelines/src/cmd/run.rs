@@ -22,13 +22,36 @@ pub struct RunArgs {
 }
 
 /// Initialises GStreamer and registers the ferncap elements in-process, so no
-/// GST_PLUGIN_PATH or installed plugin is needed.
+/// GST_PLUGIN_PATH or installed plugin is needed. A ferncap plugin GStreamer already knows
+/// (installed, or on GST_PLUGIN_PATH) takes precedence; when it is another build than this
+/// binary's, a warning says so once, since its elements then train and track, not this
+/// binary's.
 pub fn init_gst() -> Result<(), Box<dyn std::error::Error>> {
     gst::init()?;
     if gst::ElementFactory::find("fernregress").is_none() {
         gstferncap::plugin_register_static()?;
+    } else if let Some(p) = gst::Registry::get().find_plugin("ferncap") {
+        let file = p.filename().map(|f| f.display().to_string());
+        if let Some(w) = other_build_warning(&p.version(), file.as_deref()) {
+            static ONCE: std::sync::Once = std::sync::Once::new();
+            ONCE.call_once(|| eprintln!("{w}"));
+        }
     }
     Ok(())
+}
+
+/// The warning for a registered ferncap plugin of version `found` (from `file`), or `None`
+/// when it is this binary's own build.
+fn other_build_warning(found: &str, file: Option<&str>) -> Option<String> {
+    (found != gstferncap::PLUGIN_VERSION).then(|| {
+        format!(
+            "ferncap: warning: GStreamer loads the ferncap plugin {} (build {found}), not this \
+             binary's elements (build {}): its elements run these pipelines; update it \
+             (`make install`) or remove it",
+            file.unwrap_or("(no file)"),
+            gstferncap::PLUGIN_VERSION
+        )
+    })
 }
 
 /// What an interrupt (Ctrl-C, SIGTERM) does to a running pipeline.
@@ -215,4 +238,23 @@ pub fn run(a: RunArgs) -> CliResult {
     init_gst()?;
     let pipeline = parse(&filled)?;
     run_pipeline(&pipeline, Duration::from_secs(10), |_| {})
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_another_builds_plugin_is_warned_about() {
+        assert_eq!(
+            other_build_warning(gstferncap::PLUGIN_VERSION, Some("/x/libgstferncap.so")),
+            None
+        );
+        let w = other_build_warning("0.1.0-0123abc", Some("/x/libgstferncap.so")).unwrap();
+        assert!(
+            w.contains("/x/libgstferncap.so") && w.contains("0.1.0-0123abc"),
+            "{w}"
+        );
+        assert!(w.contains(gstferncap::PLUGIN_VERSION), "{w}");
+    }
 }
