@@ -8,9 +8,12 @@ BIN_DIR    ?= $(HOME)/.local/bin
 
 # Debian packages the build, the tests and the demo need. libclang-dev: the v4l crate
 # (`ferncap cameras`) generates its V4L2 bindings with bindgen at build time.
+# gstreamer1.0-plugins-ugly: x264enc, for the H.264 rows of `ferncap experiment robustness`
+# (left out, with a message, where it is missing).
 DEB_PACKAGES := pkg-config libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev \
 	gstreamer1.0-tools gstreamer1.0-plugins-base gstreamer1.0-plugins-good \
-	gstreamer1.0-libav fonts-dejavu-core python3 python3-venv libclang-dev
+	gstreamer1.0-plugins-ugly gstreamer1.0-libav fonts-dejavu-core python3 python3-venv \
+	libclang-dev
 
 .PHONY: all deps build test demo install lint bench clean
 
