@@ -256,6 +256,26 @@ fn assert_state_eq(got: &FaceState, want: &FaceState, what: &str) {
     );
 }
 
+/// `design`'s training set through `cams`, as `ferncap train --direct` renders it (level 0).
+fn training_set(design: &Design, cams: &CameraRig) -> ferncap_core::dataset::design::TrainingSet {
+    render_training_set(
+        rig(),
+        cams,
+        design,
+        &RenderSettings::default(),
+        0,
+        &|_, _| {},
+    )
+    .unwrap()
+}
+
+/// Asserts that `r`'s first frames are `set`'s images, pixel for pixel.
+fn assert_frames_are(r: &Run, set: &ferncap_core::dataset::design::TrainingSet, what: &str) {
+    for (i, img) in set.images.iter().enumerate() {
+        assert!(r.data(i) == img.data, "pair {i} differs from {what}");
+    }
+}
+
 #[test]
 fn design_mode_emits_every_pair_then_eos() {
     let r = run("design=basic viewpoints=4 cameras=mono-front").ok();
@@ -289,21 +309,7 @@ fn design_mode_emits_every_pair_then_eos() {
         );
     }
     // The very frames `ferncap train` renders for this design: same pairs, lights and noise.
-    let set = render_training_set(
-        rig,
-        &cams,
-        &design,
-        &RenderSettings::default(),
-        0,
-        &|_, _| {},
-    )
-    .unwrap();
-    for (i, img) in set.images.iter().enumerate() {
-        assert!(
-            r.data(i) == img.data,
-            "pair {i} differs from render_training_set"
-        );
-    }
+    assert_frames_are(&r, &training_set(&design, &cams), "render_training_set");
     // The viewpoint pairs are shaken: not at the identity.
     assert!(r.truths()[76].translation_mm != [0.0; 3]);
     // EOS is the last thing the sink saw.
@@ -319,24 +325,12 @@ fn varied_design_renders_what_ferncap_train_renders() {
     let mut design = Design::new(DesignKind::Basic);
     design.viewpoints = 2;
     design.variation = 1.0;
-    let set = render_training_set(
-        rig,
-        &cams,
-        &design,
-        &RenderSettings::default(),
-        0,
-        &|_, _| {},
-    )
-    .unwrap();
+    let set = training_set(&design, &cams);
     assert_eq!(r.buffers().len(), set.images.len());
-    let mut changed = 0;
-    for (i, img) in set.images.iter().enumerate() {
-        assert!(
-            r.data(i) == img.data,
-            "varied pair {i} differs from render_training_set"
-        );
-        changed += (r.data(i) != plain.data(i)) as usize;
-    }
+    assert_frames_are(&r, &set, "render_training_set (varied)");
+    let changed = (0..set.images.len())
+        .filter(|&i| r.data(i) != plain.data(i))
+        .count();
     // every pair's exposure, albedo and noise are drawn anew
     assert_eq!(changed, set.images.len(), "only {changed} pairs vary");
 }
@@ -367,22 +361,13 @@ fn lit_design_renders_its_first_block_under_the_stage_light() {
     design.viewpoints = 0;
     design.light = "dim".into();
     design.light_pool = vec!["overhead".into()];
-    let set = render_training_set(
-        rig,
-        &cams,
-        &design,
-        &RenderSettings::default(),
-        0,
-        &|_, _| {},
-    )
-    .unwrap();
+    let set = training_set(&design, &cams);
     assert_eq!(staged.buffers().len(), set.images.len());
-    for (i, img) in set.images.iter().enumerate() {
-        assert!(
-            staged.data(i) == img.data,
-            "pair {i} differs from render_training_set with the stage light dim"
-        );
-    }
+    assert_frames_are(
+        &staged,
+        &set,
+        "render_training_set with the stage light dim",
+    );
     // the first block is lit by the stage light, the second by the pool as before
     assert!(
         staged.data(0) != plain.data(0),
