@@ -21,6 +21,8 @@ mod undistort;
 
 /// The plugin's version as GStreamer records it: the crate version and the commit it was
 /// built from (an installed `libgstferncap.so` of another build records another).
+/// `plugin_define!` below takes the same expression (it needs a literal, not this constant);
+/// a test holds the two equal.
 pub const PLUGIN_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "-", env!("COMMIT_ID"));
 
 fn plugin_init(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {

@@ -163,6 +163,15 @@ fn run(props: &str) -> Run {
     run_with(props, "fakesink sync=false")
 }
 
+/// The version GStreamer records for the plugin is the one `ferncap` compares an installed
+/// plugin's with.
+#[test]
+fn the_registered_version_is_plugin_version() {
+    init();
+    let p = gst::Registry::get().find_plugin("ferncap").unwrap();
+    assert_eq!(p.version(), gstferncap::PLUGIN_VERSION);
+}
+
 #[test]
 fn caps_describe_the_stacked_views() {
     for (cams, views) in [("mono-front", 1), ("helmet-wide", 2)] {

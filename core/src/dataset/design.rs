@@ -382,6 +382,7 @@ impl Design {
 /// Rendered training pairs (I_n, Ŝ_n), stored at the regressor's sampling level.
 #[derive(Clone, Debug, Default)]
 pub struct TrainingSet {
+    /// The true state of each pair, rotations of unit length.
     pub states: Vec<FaceState>,
     /// One stacked set of views per pair, at pyramid `level`.
     pub images: Vec<Views>,
@@ -458,12 +459,27 @@ pub fn render_training_set(
         progress,
     );
     Ok(TrainingSet {
-        states: pairs.into_iter().map(|p| p.0).collect(),
+        states: truth_states(pairs),
         images,
         level,
         full_width: w as usize,
         full_height: h as usize,
     })
+}
+
+/// The rendered pairs' states as training reads them: with unit rotation quaternions, as the
+/// truth rigrender attaches to each frame carries them to ferntrain
+/// ([`crate::state::StateRecord::state`] normalises). A viewpoint's rotation from Euler angles
+/// is an ulp or two off unit length, and training on it as drawn gave another model than the
+/// element graph's.
+fn truth_states(pairs: Vec<(FaceState, usize)>) -> Vec<FaceState> {
+    pairs
+        .into_iter()
+        .map(|(mut s, _)| {
+            s.rotation = s.rotation.normalize();
+            s
+        })
+        .collect()
 }
 
 /// Renders the validation states of a design ([`crate::regress::observe::validation_states`])
@@ -494,7 +510,7 @@ pub fn render_validation_set(
         &|_, _| {},
     );
     Ok(TrainingSet {
-        states: pairs.into_iter().map(|p| p.0).collect(),
+        states: truth_states(pairs),
         images,
         level,
         full_width: w as usize,

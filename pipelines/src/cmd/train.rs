@@ -378,9 +378,9 @@ fn training_source(job: &TrainJob<'_>) -> Result<gst::Element, Box<dyn std::erro
 pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error::Error>> {
     use gst::prelude::*;
     use gstferncap::common::{TrainDoneInfo, TrainProgressInfo};
-    super::run::init_gst()?;
-    let s = &job.settings;
+    // (training_source initialises GStreamer)
     let src = training_source(job)?;
+    let s = &job.settings;
     let sink = gst::ElementFactory::make("ferntrain").build()?;
     let a = &s.augmentation;
     for (k, v) in [
@@ -574,13 +574,6 @@ pub fn run(a: TrainArgs) -> CliResult {
     Ok(())
 }
 
-/// Normalises every state's rotation quaternion.
-fn unit_rotations(states: &mut [ferncap_core::state::FaceState]) {
-    for s in states {
-        s.rotation = s.rotation.normalize();
-    }
-}
-
 /// `--direct`: the same in-process, without GStreamer (render, then train).
 fn run_direct(
     a: TrainArgs,
@@ -601,7 +594,7 @@ fn run_direct(
         super::run::on_interrupt(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))?;
     }
     let pb = bar(pairs as u64, "render");
-    let mut set = render_training_set(
+    let set = render_training_set(
         &rig,
         &cams,
         &design,
@@ -609,11 +602,6 @@ fn run_direct(
         settings.sample_level,
         &|d, _| pb.set_position(d as u64),
     )?;
-    // The states as the graph's ferntrain reads them from rigrender's truth: with unit
-    // quaternions (`StateRecord::state` normalises). A viewpoint's rotation from Euler angles
-    // is off unit length by an ulp or two, and training on it unnormalised drifted to
-    // another (equally good) model.
-    unit_rotations(&mut set.states);
     pb.finish();
     let render_s = t0.elapsed().as_secs_f64();
     let shake = design.shake();
@@ -649,8 +637,7 @@ fn run_direct(
     pb.finish();
     let train_s = t1.elapsed().as_secs_f64();
     let mut model = model;
-    let mut val = render_validation_set(&rig, &cams, &design, &render, settings.sample_level)?;
-    unit_rotations(&mut val.states);
+    let val = render_validation_set(&rig, &cams, &design, &render, settings.sample_level)?;
     model.observability = ferncap_core::regress::observe::measure(
         &model,
         &val.states,
