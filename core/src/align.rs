@@ -65,6 +65,14 @@ pub struct AlignSettings {
     /// elsewhere than the renders') weigh less than the face's features; 0 compares the
     /// images as they are.
     pub highpass_px: u32,
+    /// Also refine the cameras ([`CameraCorrection`]): every camera but the first turned
+    /// about its own centre, and every camera's focal length scaled. The first camera's turn
+    /// is not separable from the head's pose, so the head pose found absorbs it: the aligned
+    /// rig ([`AlignReport::refined_rig`]) is the one that explains the frames with the neutral
+    /// head at its nominal placement. The corrections are not unique (a focal scale trades
+    /// against the head's depth, a turn of the second camera against the head's rotation and
+    /// the first camera's), so read the rig as a whole, not each number, as what was found.
+    pub refine_cameras: bool,
 }
 
 impl Default for AlignSettings {
@@ -79,6 +87,7 @@ impl Default for AlignSettings {
             iterations: 12,
             max_frames: 120,
             highpass_px: 3,
+            refine_cameras: false,
         }
     }
 }
@@ -129,9 +138,67 @@ pub struct AlignReport {
     pub frames: usize,
     /// Renders made.
     pub renders: usize,
+    /// Per camera, when the cameras were refined ([`AlignSettings::refine_cameras`]): what
+    /// the frames say differs from the calibration. Empty otherwise.
+    #[serde(default)]
+    pub camera_corrections: Vec<CameraCorrection>,
+}
+
+/// A camera as the frames show it, against its calibration: turned about its own centre and
+/// with its focal lengths scaled (the principal point and distortion are kept).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraCorrection {
+    pub name: String,
+    /// The turn, applied in the camera's frame after its rig → camera transform (x_cam' =
+    /// R x_cam): quaternion (x, y, z, w).
+    pub turn: [f32; 4],
+    /// The turn as a rotation vector in the camera's frame (x right, y down, z forward),
+    /// degrees.
+    pub turn_deg: [f32; 3],
+    /// Its angle, degrees.
+    pub angle_deg: f32,
+    /// fx and fy are multiplied by this.
+    pub focal_scale: f32,
+}
+
+impl CameraCorrection {
+    /// `c` corrected.
+    pub fn apply(&self, c: &Camera) -> Camera {
+        let turn = Quat::from_array(self.turn).normalize();
+        let mut k = c.intrinsics;
+        k.fx *= self.focal_scale;
+        k.fy *= self.focal_scale;
+        Camera {
+            pose: Pose::from_quat(turn, Vec3::ZERO).compose(&c.pose),
+            intrinsics: k,
+            ..c.clone()
+        }
+    }
 }
 
 impl AlignReport {
+    /// `cams` with [`Self::camera_corrections`] applied (`cams` as it is when there are none).
+    pub fn refined_cameras(&self, cams: &CameraRig) -> CameraRig {
+        if self.camera_corrections.is_empty() {
+            return cams.clone();
+        }
+        CameraRig {
+            name: format!("{}-refined", cams.name),
+            cameras: cams
+                .cameras
+                .iter()
+                .zip(&self.camera_corrections)
+                .map(|(c, k)| k.apply(c))
+                .collect(),
+        }
+    }
+
+    /// The camera rig to train and track with: `cams` refined, then moved so that the pose
+    /// found is its nominal placement ([`aligned_rig`]).
+    pub fn refined_rig(&self, cams: &CameraRig) -> CameraRig {
+        aligned_rig(&self.refined_cameras(cams), &self.pose())
+    }
+
     /// The pose found (head → rig).
     pub fn pose(&self) -> Pose {
         Pose::from_quat(
@@ -300,13 +367,26 @@ fn level_camera(c: &Camera, level: u32) -> Camera {
     }
 }
 
-/// The optimisation variables: rotation about the face centre and its displacement.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// The optimisation variables: rotation about the face centre and its displacement, and,
+/// when the cameras are refined, each camera's turn and focal scale.
+#[derive(Clone, Debug, PartialEq)]
 struct Params {
     rotation: Quat,
     /// Displacement of the face centre, mm.
     offset: Vec3,
+    /// Per camera, its turn in its own frame (the first stays the identity); empty when the
+    /// cameras are not refined.
+    turns: Vec<Quat>,
+    /// Per camera, its focal scale; empty when the cameras are not refined.
+    focal: Vec<f64>,
 }
+
+/// Central-difference step and convergence threshold of each kind of variable, per unit of
+/// the level's scale (2^level / 4).
+const STEP_DEG: f64 = 0.1;
+const STEP_MM: f64 = 0.15;
+/// Focal steps are in percent.
+const STEP_FOCAL_PCT: f64 = 0.1;
 
 impl Params {
     fn pose(&self, c: Vec3) -> Pose {
@@ -314,13 +394,83 @@ impl Params {
         Pose::new(r, self.offset + c - r * c)
     }
 
-    /// Applies a step: `d[0..3]` a rotation vector in degrees (rig frame), `d[3..6]` mm.
-    fn step(&self, d: &[f64; 6]) -> Params {
-        let w = Vec3::new(d[0] as f32, d[1] as f32, d[2] as f32) * (std::f32::consts::PI / 180.0);
-        Params {
+    /// Variables: 6, plus 3 per camera after the first and 1 per camera when refining.
+    fn len(&self) -> usize {
+        6 + 3 * self.turns.len().saturating_sub(1) + self.focal.len()
+    }
+
+    /// The kind of variable `i` is: 0 a rotation (degrees), 1 a translation (mm), 2 a focal
+    /// scale (percent).
+    fn kind(&self, i: usize) -> usize {
+        if i < 3 {
+            0
+        } else if i < 6 {
+            1
+        } else if i < 6 + 3 * self.turns.len().saturating_sub(1) {
+            0
+        } else {
+            2
+        }
+    }
+
+    /// Applies a step: `d[0..3]` a rotation vector in degrees (rig frame), `d[3..6]` mm, then
+    /// (when refining, and `d` is that long) a rotation vector in degrees per camera after the
+    /// first (its own frame) and a focal change in percent per camera.
+    fn step(&self, d: &[f64]) -> Params {
+        let deg = std::f32::consts::PI / 180.0;
+        let w = Vec3::new(d[0] as f32, d[1] as f32, d[2] as f32) * deg;
+        let mut next = Params {
             rotation: (Quat::from_scaled_axis(w) * self.rotation).normalize(),
             offset: self.offset + Vec3::new(d[3] as f32, d[4] as f32, d[5] as f32),
+            turns: self.turns.clone(),
+            focal: self.focal.clone(),
+        };
+        if d.len() > 6 {
+            let extra = self.turns.len().saturating_sub(1);
+            for (k, t) in next.turns.iter_mut().skip(1).enumerate() {
+                let v = &d[6 + 3 * k..9 + 3 * k];
+                let w = Vec3::new(v[0] as f32, v[1] as f32, v[2] as f32) * deg;
+                *t = (Quat::from_scaled_axis(w) * *t).normalize();
+            }
+            for (k, f) in next.focal.iter_mut().enumerate() {
+                *f *= 1.0 + d[6 + 3 * extra + k] / 100.0;
+            }
         }
+        next
+    }
+
+    /// `cams` as these variables correct them.
+    fn cameras(&self, cams: &CameraRig) -> CameraRig {
+        if self.turns.is_empty() {
+            return cams.clone();
+        }
+        CameraRig {
+            name: cams.name.clone(),
+            cameras: self
+                .corrections(cams)
+                .iter()
+                .zip(&cams.cameras)
+                .map(|(k, c)| k.apply(c))
+                .collect(),
+        }
+    }
+
+    fn corrections(&self, cams: &CameraRig) -> Vec<CameraCorrection> {
+        self.turns
+            .iter()
+            .zip(&self.focal)
+            .zip(&cams.cameras)
+            .map(|((t, &f), c)| {
+                let v = t.to_scaled_axis();
+                CameraCorrection {
+                    name: c.name.clone(),
+                    turn: t.to_array(),
+                    turn_deg: (v * (180.0 / std::f32::consts::PI)).to_array(),
+                    angle_deg: t.angle_between(Quat::IDENTITY).to_degrees(),
+                    focal_scale: f as f32,
+                }
+            })
+            .collect()
     }
 }
 
@@ -330,8 +480,10 @@ struct Level<'a> {
     mesh: &'a DeformedMesh,
     lighting: &'a Lighting,
     settings: RenderSettings,
-    /// Cameras at the render level.
+    /// Cameras at full resolution, as calibrated.
     cams: CameraRig,
+    /// The pyramid level rendered at.
+    render_level: u32,
     supersample: u32,
     highpass: u32,
     observed: Vec<Plane>,
@@ -346,14 +498,23 @@ struct Rendered {
 
 impl Level<'_> {
     fn render(&self, p: &Params, renderer: &mut Renderer, buf: &mut Vec<u8>) -> Rendered {
-        let (w, h) = self.cams.view_size();
+        let corrected = p.cameras(&self.cams);
+        let cams = CameraRig {
+            name: corrected.name,
+            cameras: corrected
+                .cameras
+                .iter()
+                .map(|c| level_camera(c, self.render_level))
+                .collect(),
+        };
+        let (w, h) = cams.view_size();
         let n = (w * h) as usize;
-        buf.resize(n * self.cams.len(), 0);
+        buf.resize(n * cams.len(), 0);
         renderer.render(
             self.rig,
             self.mesh,
             &p.pose(self.face_center),
-            &self.cams,
+            &cams,
             self.lighting,
             &self.settings,
             0,
@@ -491,12 +652,6 @@ fn mean_views(frames: &[&[u8]], w: usize, h: usize, views: usize) -> Vec<Plane> 
         .collect()
 }
 
-/// Solves the 6×6 system `a x = b` ([`crate::linalg::solve`]).
-fn solve6(a: [[f64; 6]; 6], b: [f64; 6]) -> Option<[f64; 6]> {
-    let x = crate::linalg::solve(a.iter().flatten().copied().collect(), b.to_vec())?;
-    x.try_into().ok()
-}
-
 /// Estimates the head pose in `cams` from `frames` of a neutral face (stacked GRAY8 frames of
 /// the rig's views at full resolution), rendering `rig` under `lighting`. `start` is the
 /// initial guess (identity: the nominal placement).
@@ -549,10 +704,8 @@ pub fn align(
                 },
                 ..base
             },
-            cams: CameraRig {
-                name: cams.name.clone(),
-                cameras: cams.cameras.iter().map(|c| level_camera(c, rl)).collect(),
-            },
+            cams: cams.clone(),
+            render_level: rl,
             supersample: level - rl,
             highpass,
             observed: full
@@ -568,9 +721,16 @@ pub fn align(
         start.rotation.z_axis.normalize(),
     );
     let start_q = Quat::from_mat3(&start_r).normalize();
+    let (turns, focal) = if settings.refine_cameras {
+        (vec![Quat::IDENTITY; views], vec![1.0; views])
+    } else {
+        (Vec::new(), Vec::new())
+    };
     let mut p = Params {
         rotation: start_q,
         offset: start.apply(face_center) - face_center,
+        turns,
+        focal,
     };
     let mut renders = 0usize;
     let mut renderer = Renderer::new();
@@ -584,7 +744,7 @@ pub fn align(
     };
     let mut best = eval(&top, &p, &mut renders);
     let k = (settings.search_translation_mm / settings.grid_step_mm).round() as i32;
-    let centre = p;
+    let centre = p.clone();
     for i in -k..=k {
         for j in -k..=k {
             for l in -k..=k {
@@ -632,14 +792,15 @@ pub fn align(
     }
 
     // 4. Levenberg–Marquardt, coarse to fine.
+    let n = p.len();
     let mut r0 = Vec::new();
     let mut r1 = Vec::new();
-    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); 6];
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); n];
     for level in (settings.fine_level..=settings.coarse_level).rev() {
         let lv = make_level(level, settings.highpass_px);
         let scale = (1u32 << level) as f64 / 4.0;
         // Central-difference steps: a quarter of a level-2 pixel at 200 mm ≈ 0.35 mm.
-        let (hr, ht) = (0.1 * scale, 0.15 * scale);
+        let steps = [STEP_DEG * scale, STEP_MM * scale, STEP_FOCAL_PCT * scale];
         let mut lambda = 1e-3;
         for _ in 0..settings.iterations {
             renders += 1;
@@ -654,9 +815,10 @@ pub fn align(
             }
             let cost0: f64 = r0.iter().map(|v| v * v).sum();
             let mut ok = true;
+            let mut d = vec![0.0; n];
             for (axis, col) in cols.iter_mut().enumerate() {
-                let h = if axis < 3 { hr } else { ht };
-                let mut d = [0.0; 6];
+                let h = steps[p.kind(axis)];
+                d.fill(0.0);
                 d[axis] = h;
                 renders += 2;
                 let plus = lv.render(&p.step(&d), &mut renderer, &mut buf);
@@ -679,23 +841,23 @@ pub fn align(
             if !ok {
                 break;
             }
-            let mut jtj = [[0.0; 6]; 6];
-            let mut jtr = [0.0; 6];
-            for a in 0..6 {
-                for b in a..6 {
+            let mut jtj = vec![0.0; n * n];
+            let mut jtr = vec![0.0; n];
+            for a in 0..n {
+                for b in a..n {
                     let v: f64 = cols[a].iter().zip(&cols[b]).map(|(x, y)| x * y).sum();
-                    jtj[a][b] = v;
-                    jtj[b][a] = v;
+                    jtj[a * n + b] = v;
+                    jtj[b * n + a] = v;
                 }
-                jtr[a] = cols[a].iter().zip(&r0).map(|(x, y)| x * y).sum();
+                jtr[a] = -cols[a].iter().zip(&r0).map(|(x, y)| x * y).sum::<f64>();
             }
             let mut accepted = false;
             for _ in 0..6 {
-                let mut a = jtj;
-                for (i, row) in a.iter_mut().enumerate() {
-                    row[i] += lambda * jtj[i][i].max(1e-9);
+                let mut a = jtj.clone();
+                for i in 0..n {
+                    a[i * n + i] += lambda * jtj[i * n + i].max(1e-9);
                 }
-                let Some(d) = solve6(a, jtr.map(|v| -v)) else {
+                let Some(d) = crate::linalg::solve(a, jtr.clone()) else {
                     lambda *= 10.0;
                     continue;
                 };
@@ -711,9 +873,7 @@ pub fn align(
                     p = q;
                     lambda = (lambda / 3.0).max(1e-7);
                     accepted = true;
-                    let small = d[..3].iter().all(|v| v.abs() < 0.005 * scale)
-                        && d[3..].iter().all(|v| v.abs() < 0.005 * scale);
-                    if small {
+                    if d.iter().all(|v| v.abs() < 0.005 * scale) {
                         lambda = -1.0; // converged
                     }
                     break;
@@ -750,6 +910,7 @@ pub fn align(
         residual_dn: dn,
         frames: used.len(),
         renders,
+        camera_corrections: p.corrections(cams),
     })
 }
 
@@ -900,5 +1061,112 @@ mod recovery {
         // and a wrong frame size is refused with the sizes
         let e = align(&rig, &cams, &[&frames[0][1..]], &light, &s, &Pose::IDENTITY).unwrap_err();
         assert!(e.to_string().contains("320×180"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod camera_refinement {
+    use super::*;
+
+    /// How far (pixels, mean over the neutral sample region and the views) `a` images the
+    /// neutral head at its nominal placement from where `b` images it at `head`.
+    fn reprojection_px(rig: &Rig, a: &CameraRig, b: &CameraRig, head: &Pose) -> f32 {
+        let (mut sum, mut n) = (0.0, 0);
+        for (ca, cb) in a.cameras.iter().zip(&b.cameras) {
+            for &v in rig.sample_region().iter().step_by(7) {
+                let x = rig.neutral()[v as usize];
+                if let (Some(p), Some(q)) = (ca.project(x), cb.project(head.apply(x))) {
+                    sum += (p - q).length();
+                    n += 1;
+                }
+            }
+        }
+        sum / n.max(1) as f32
+    }
+
+    /// Neutral frames through cameras that differ from the calibration by `turn` (camera
+    /// `turned`, about its own centre) and a focal scale, with the head at `head` (helmet-wide
+    /// at 1280×720, one frame): the refined, aligned rig must image the neutral head within
+    /// 0.6 px of where those cameras do, and clearly closer than the calibration and the
+    /// plain alignment. The corrections themselves are not asserted: a focal scale trades
+    /// against the head's depth and the turns against its rotation (see
+    /// [`AlignSettings::refine_cameras`]); the rig as a whole is what the frames determine.
+    fn check(turned: usize, turn: Quat, focal: f32, head: Pose) {
+        let rig = Rig::default_actor();
+        let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
+        let mut taken = cams.clone();
+        for (i, c) in taken.cameras.iter_mut().enumerate() {
+            let k = CameraCorrection {
+                name: c.name.clone(),
+                turn: if i == turned { turn } else { Quat::IDENTITY }.to_array(),
+                turn_deg: [0.0; 3],
+                angle_deg: 0.0,
+                focal_scale: focal,
+            };
+            *c = k.apply(c);
+        }
+        let light = Lighting::load("studio").unwrap();
+        let mesh = rig.deformed(&vec![0.0; rig.blendshape_count()]);
+        let (w, h) = cams.view_size();
+        let mut f = vec![0u8; (w * h) as usize * cams.len()];
+        Renderer::new().render(
+            &rig,
+            &mesh,
+            &head,
+            &taken,
+            &light,
+            &RenderSettings::default(),
+            3,
+            &mut f,
+        );
+        let base = AlignSettings::default();
+        let plain = align(&rig, &cams, &[&f], &light, &base, &Pose::IDENTITY).unwrap();
+        assert!(plain.camera_corrections.is_empty());
+        let refine = AlignSettings {
+            refine_cameras: true,
+            ..base
+        };
+        let rep = align(&rig, &cams, &[&f], &light, &refine, &Pose::IDENTITY).unwrap();
+        let stale = reprojection_px(&rig, &cams, &taken, &head);
+        let before = reprojection_px(&rig, &plain.refined_rig(&cams), &taken, &head);
+        let after = reprojection_px(&rig, &rep.refined_rig(&cams), &taken, &head);
+        eprintln!(
+            "camera {turned} turned {:.2}°, focal ×{focal}: reprojection {stale:.3} px stale, {before:.3} px aligned, \
+             {after:.3} px refined; {:?}",
+            turn.angle_between(Quat::IDENTITY).to_degrees(),
+            rep.camera_corrections
+        );
+        assert!(after < 0.6, "refined rig off by {after} px");
+        assert!(
+            stale > 4.0 * after,
+            "{stale} px as calibrated, {after} refined"
+        );
+        assert!(
+            before > 1.5 * after,
+            "{before} px aligned only, {after} refined"
+        );
+    }
+
+    #[test]
+    fn a_second_camera_turned_and_longer_focal_lengths_are_explained() {
+        check(
+            1,
+            Quat::from_euler(EulerRot::XYZ, 0.2f32.to_radians(), 0.5f32.to_radians(), 0.0),
+            1.01,
+            Pose::from_quat(
+                Quat::from_rotation_y(1f32.to_radians()),
+                Vec3::new(1.0, -2.0, 2.0),
+            ),
+        );
+    }
+
+    #[test]
+    fn a_turn_of_the_first_camera_is_absorbed_by_the_head_pose() {
+        check(
+            0,
+            Quat::from_rotation_y(0.5f32.to_radians()),
+            1.0,
+            Pose::IDENTITY,
+        );
     }
 }

@@ -2,7 +2,7 @@
 
 use std::process::Command;
 
-use ferncap_core::align::rig_offset;
+use ferncap_core::align::{CameraCorrection, rig_offset};
 use ferncap_core::camera::CameraRig;
 use ferncap_core::rig::Rig;
 use ferncap_tests::*;
@@ -120,6 +120,97 @@ fn align_finds_the_head_and_writes_the_aligned_rig() {
     let o = c.output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("1280×1440"), "{err}");
+}
+
+#[test]
+fn align_refine_cameras_explains_a_knocked_camera() {
+    let dir = scratch("align-refine");
+    let cams = small_helmet(&dir);
+    let nominal =
+        CameraRig::from_json(&std::fs::read_to_string(&cams).unwrap(), "small", None).unwrap();
+    // the cameras that took the frames: the second turned 0.6° and both focal lengths 1 % longer
+    let mut taken = nominal.clone();
+    for (i, c) in taken.cameras.iter_mut().enumerate() {
+        let turn = if i == 1 {
+            Quat::from_euler(
+                EulerRot::XYZ,
+                0.2f32.to_radians(),
+                0.55f32.to_radians(),
+                0.0,
+            )
+        } else {
+            Quat::IDENTITY
+        };
+        *c = CameraCorrection {
+            name: c.name.clone(),
+            turn: turn.to_array(),
+            turn_deg: [0.0; 3],
+            angle_deg: 0.0,
+            focal_scale: 1.01,
+        }
+        .apply(c);
+    }
+    let taken_path = dir.join("taken.json");
+    std::fs::write(&taken_path, taken.to_json()).unwrap();
+    let frame = dir.join("neutral.png");
+    let mut c = Command::new(ferncap_bin());
+    c.args(["render", "--rig", "default", "--cameras"])
+        .arg(&taken_path)
+        .args(["--seed", "1", "--out"])
+        .arg(&frame);
+    run_ok(c, "ferncap render");
+    let align = |refine: bool, name: &str| {
+        let report = dir.join(format!("{name}.report.json"));
+        let out = dir.join(format!("{name}.json"));
+        let mut c = Command::new(ferncap_bin());
+        c.args(["align", "--rig", "default", "--cameras"])
+            .arg(&cams)
+            .arg("--frames")
+            .arg(&frame)
+            .args(["--coarse-level", "2", "--fine-level", "0", "--out"])
+            .arg(&out)
+            .arg("--json")
+            .arg(&report);
+        if refine {
+            c.arg("--refine-cameras");
+        }
+        let o = run_ok(c, "ferncap align");
+        let rep: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        let rig =
+            CameraRig::from_json(&std::fs::read_to_string(&out).unwrap(), name, None).unwrap();
+        (String::from_utf8_lossy(&o.stdout).into_owned(), rep, rig)
+    };
+    let (_, plain, _) = align(false, "plain");
+    let (text, refined, rig) = align(true, "refined");
+    assert_eq!(
+        plain["camera_corrections"].as_array().map(Vec::len),
+        Some(0)
+    );
+    let found = refined["camera_corrections"].as_array().unwrap();
+    assert_eq!(found.len(), 2, "{refined}");
+    assert!(text.contains("camera \"left\": turned"), "{text}");
+    assert!(text.contains("focal length ×"), "{text}");
+    // the refined cameras explain every view far better (about 3× lower residual)
+    let residual = |r: &serde_json::Value, v: usize| r["residual_dn"][v].as_f64().unwrap();
+    eprintln!(
+        "residual DN plain {:.3} / {:.3}, refined {:.3} / {:.3}; {found:?}",
+        residual(&plain, 0),
+        residual(&plain, 1),
+        residual(&refined, 0),
+        residual(&refined, 1)
+    );
+    for v in 0..2 {
+        assert!(
+            residual(&refined, v) < residual(&plain, v),
+            "{plain}\n{refined}"
+        );
+    }
+    // the written rig carries the focal lengths found
+    for (c, n) in rig.cameras.iter().zip(&nominal.cameras) {
+        let scale = c.intrinsics.fx / n.intrinsics.fx;
+        assert!((scale - 1.0).abs() > 1e-4, "focal ×{scale}");
+    }
 }
 
 /// Tracks a rendered performance with the small model; the range-edge messages posted.

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::{Args, Subcommand};
-use ferncap_core::align::{AlignSettings, align, aligned_rig, range_fraction, rig_offset};
+use ferncap_core::align::{AlignSettings, align, range_fraction, rig_offset};
 use ferncap_core::camera::{CameraRig, Pose};
 use ferncap_core::dataset::design::{Design, DesignKind};
 use ferncap_core::dataset::performance::{Performance, PerformanceFrame, PerformanceSpec};
@@ -64,6 +64,11 @@ pub struct AlignArgs {
     /// (mm), `rx,ry,rz,tx,ty,tz`, as `ferncap render --rotation-deg … --translation-mm …`.
     #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     truth: Option<Vec<f32>>,
+    /// Also refine the cameras from the frames, for a helmet whose cameras have moved since
+    /// calibration (a knock): every camera but the first turned about its own centre, every
+    /// focal length scaled. The aligned rig written has the refined cameras.
+    #[arg(long)]
+    refine_cameras: bool,
 }
 
 #[derive(Subcommand)]
@@ -238,6 +243,7 @@ pub fn run(a: AlignArgs) -> CliResult {
         fine_level: a.fine_level,
         coarse_level: a.coarse_level,
         highpass_px: a.highpass,
+        refine_cameras: a.refine_cameras,
         ..AlignSettings::default()
     };
     let t0 = Instant::now();
@@ -246,7 +252,7 @@ pub fn run(a: AlignArgs) -> CliResult {
     let rep = align(&rig, &cams, &refs, &light, &settings, &Pose::IDENTITY)?;
     let seconds = t0.elapsed().as_secs_f64();
     let pose = rep.pose();
-    let aligned = aligned_rig(&cams, &pose);
+    let aligned = rep.refined_rig(&cams);
     std::fs::write(&a.out, aligned.to_json()).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let shake = Design::new(DesignKind::Basic).shake();
     let range = range_fraction(&pose, &shake, cams.depth_axis());
@@ -281,6 +287,12 @@ pub fn run(a: AlignArgs) -> CliResult {
         rep.renders,
         seconds
     );
+    for k in &rep.camera_corrections {
+        println!(
+            "  camera {:?}: turned {:.3}° ({:.3}, {:.3}, {:.3} degrees about its x right, y down, z forward), focal length ×{:.4}",
+            k.name, k.angle_deg, k.turn_deg[0], k.turn_deg[1], k.turn_deg[2], k.focal_scale
+        );
+    }
     println!(
         "wrote {}: train on it (ferncap train --cameras {}) to centre the trained range on this placement",
         a.out.display(),
