@@ -18,7 +18,10 @@
 //! a ratio to the clean run's, the spurious weight, the mean confidence and the Spearman
 //! correlation between per-frame confidence and per-frame error ([`crate::eval::confidence`]).
 //! Calibration rows also report the geometric floor ([`crate::calibration_floor`]): the error
-//! of the state that best reprojects the truth through the model's cameras.
+//! of the state that best reprojects the truth through the model's cameras; and the error
+//! after the cameras are refined from a second of neutral face seen through the true cameras
+//! ([`crate::align`] with `refine_cameras`, as `ferncap align --refine-cameras` does on set),
+//! the performance tracked again with the refined, aligned rig.
 
 use std::sync::Arc;
 
@@ -368,8 +371,71 @@ pub struct SuiteRow {
     pub floor_mm: Option<f32>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub floor_depth_mm: Option<f32>,
+    /// Calibration rows: tracked again with the cameras refined from neutral frames
+    /// ([`refined_rig`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refined: Option<Refined>,
     /// The whole evaluation.
     pub report: EvalReport,
+}
+
+/// A calibration row tracked again with the cameras [`refined_rig`] found.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Refined {
+    pub mean_mm: f32,
+    pub depth_mm: f32,
+    pub weight_mae: f32,
+    pub spurious: f32,
+    /// What the refinement found, per camera.
+    pub corrections: Vec<crate::align::CameraCorrection>,
+}
+
+/// Frames of the neutral face the refinement sees: a second at 30 fps.
+pub const REFINE_FRAMES: u64 = 30;
+
+/// The camera rig `ferncap align --refine-cameras` finds from [`REFINE_FRAMES`] frames of the
+/// neutral face at its nominal placement, seen through `taken` (the true cameras) under
+/// `light` with `settings` (each frame with its own sensor noise), starting from `cams` (the
+/// calibration), and what it found per camera. The alignment's finest level compares at about
+/// 320 px wide, as `ferncap align`'s defaults do for 1280×720 views.
+pub fn refined_rig(
+    rig: &Rig,
+    cams: &CameraRig,
+    taken: &CameraRig,
+    light: &Lighting,
+    settings: &RenderSettings,
+) -> Result<(CameraRig, Vec<crate::align::CameraCorrection>)> {
+    let mesh = rig.deformed(&vec![0.0; rig.blendshape_count()]);
+    let (w, h) = taken.view_size();
+    let mut renderer = crate::render::Renderer::new();
+    let frames: Vec<Vec<u8>> = (0..REFINE_FRAMES)
+        .map(|seed| {
+            let mut f = vec![0u8; (w * h) as usize * taken.len()];
+            renderer.render(
+                rig,
+                &mesh,
+                &Pose::IDENTITY,
+                taken,
+                light,
+                settings,
+                seed,
+                &mut f,
+            );
+            f
+        })
+        .collect();
+    let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
+    // `ferncap align`'s levels compare at about 320 px wide (level 2 of 1280×720); smaller
+    // views start lower.
+    let fine_level = (w / 320).max(1).ilog2().min(4);
+    let s = crate::align::AlignSettings {
+        refine_cameras: true,
+        fine_level,
+        coarse_level: fine_level + 2,
+        ..Default::default()
+    };
+    let rep = crate::align::align(rig, cams, &refs, light, &s, &Pose::IDENTITY)?;
+    Ok((rep.refined_rig(cams), rep.camera_corrections))
 }
 
 /// Progress of a suite: (row, rows, frame, frames).
@@ -428,6 +494,27 @@ pub fn run(
             let f = crate::calibration_floor::over_performance(rig, &perf, &model.cameras, &cams);
             row.floor_mm = Some(f.mean_mm);
             row.floor_depth_mm = Some(f.depth_mm);
+            let (refined, corrections) =
+                refined_rig(rig, &model.cameras, &cams, &lights[0], &settings)?;
+            let mut m = (*model).clone();
+            m.cameras = refined;
+            let mut frames = RenderedFrames::new(rig, &perf, &cams, &lights, &settings)?;
+            let r = evaluate_frames(
+                Arc::new(m),
+                rig,
+                &perf,
+                &mut frames,
+                track,
+                filter,
+                &|f, total| progress(k, n, f, total),
+            )?;
+            row.refined = Some(Refined {
+                mean_mm: r.raw.mean_mm,
+                depth_mm: r.raw.depth_mm,
+                weight_mae: r.weights.mae,
+                spurious: r.weights.spurious,
+                corrections,
+            });
         }
         rows.push(row);
     }
@@ -464,6 +551,7 @@ impl SuiteRow {
             lost_frames: report.lost_frames,
             floor_mm: None,
             floor_depth_mm: None,
+            refined: None,
             report,
         }
     }
@@ -504,6 +592,29 @@ pub fn table(rows: &[SuiteRow]) -> String {
                 r.perturbation,
                 r.parameter,
                 if clean > 0.0 { f / clean } else { 0.0 }
+            ));
+        }
+        if let Some(x) = &r.refined {
+            let found: Vec<String> = x
+                .corrections
+                .iter()
+                .map(|k| {
+                    format!(
+                        "{} turned {:.2}°, focal ×{:.4}",
+                        k.name, k.angle_deg, k.focal_scale
+                    )
+                })
+                .collect();
+            s.push_str(&format!(
+                "\n{} {}: cameras refined from {REFINE_FRAMES} neutral frames ({}): {:.3} mm \
+                 ({:.2} × clean), depth {:.3} mm, weight MAE {:.4}",
+                r.perturbation,
+                r.parameter,
+                found.join("; "),
+                x.mean_mm,
+                if clean > 0.0 { x.mean_mm / clean } else { 0.0 },
+                x.depth_mm,
+                x.weight_mae
             ));
         }
     }

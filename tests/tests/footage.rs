@@ -271,6 +271,17 @@ fn the_robustness_suite_reports_every_perturbation_against_the_clean_run() {
     for r in &rows[4..7] {
         assert!(r["measured"].as_str().unwrap().contains("hides"), "{r}");
     }
+    // calibration rows are tracked again with the cameras refined from neutral frames
+    for r in &rows[7..] {
+        let x = &r["refined"];
+        assert!(x["mean_mm"].as_f64().unwrap() > 0.0, "{r}");
+        assert_eq!(x["corrections"].as_array().map(Vec::len), Some(2), "{r}");
+    }
+    assert!(rows[..7].iter().all(|r| r.get("refined").is_none()));
+    assert!(
+        out.contains("camera 0 yaw 0.5°: cameras refined from 30 neutral frames"),
+        "{out}"
+    );
     assert!(dir.join("robustness.md").is_file());
     let _ = std::fs::remove_dir_all(&dir);
 }
