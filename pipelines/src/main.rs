@@ -1,5 +1,24 @@
 //! `ferncap`: the command line of ferncap.
 
+/// `println!` that never panics: when standard output is a pipe that closed (`ferncap eval
+/// … | head`), the line is dropped and the command goes on, so its files are still written
+/// and a recording is not cut short by its reader.
+macro_rules! outln {
+    () => {
+        $crate::out_line(format_args!(""))
+    };
+    ($($t:tt)*) => {
+        $crate::out_line(format_args!($($t)*))
+    };
+}
+
+/// Writes one line to standard output, ignoring a closed pipe ([`outln!`]).
+pub(crate) fn out_line(args: std::fmt::Arguments) {
+    use std::io::Write;
+    let mut o = std::io::stdout().lock();
+    let _ = o.write_fmt(args).and_then(|()| o.write_all(b"\n"));
+}
+
 mod cmd;
 mod launch;
 

@@ -589,3 +589,31 @@ fn a_live_replay_keeps_the_recorded_timing_at_an_osc_receiver() {
         assert_eq!(*t, tc0.add_frames(i as u64).to_string(), "timecode");
     }
 }
+
+#[test]
+fn a_closed_stdout_pipe_drops_the_output_and_keeps_the_work() {
+    // `ferncap render … | head -0`: the reader is gone before the first line is written
+    let dir = scratch("closed-pipe");
+    let out = dir.join("views.png");
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = Command::new(ferncap_bin())
+        .args([
+            "render",
+            "--rig",
+            "default",
+            "--weights",
+            "jawOpen=0.5",
+            "--out",
+        ])
+        .arg(&out)
+        .stdout(writer)
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{:?}: {err}", o.status);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(std::fs::metadata(&out).unwrap().len() > 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -258,7 +258,7 @@ pub fn run(a: AlignArgs) -> CliResult {
     let range = range_fraction(&pose, &shake, cams.depth_axis());
     let r = rep.rotation_deg;
     let t = rep.translation_mm;
-    println!(
+    outln!(
         "head pose in {}: rotation {:.2}°, {:.2}°, {:.2}° (XYZ; {:.2}° in all), translation {:.2}, {:.2}, {:.2} mm ({:.2} mm)",
         cams.name,
         r[0],
@@ -270,7 +270,7 @@ pub fn run(a: AlignArgs) -> CliResult {
         t[2],
         Vec3::from_array(t).length()
     );
-    println!(
+    outln!(
         "  {:.1}× the default trained range (1 = its edge); residual {} DN RMS, NCC {} ({} frames, {} renders, {:.1} s)",
         range,
         rep.residual_dn
@@ -288,12 +288,17 @@ pub fn run(a: AlignArgs) -> CliResult {
         seconds
     );
     for k in &rep.camera_corrections {
-        println!(
+        outln!(
             "  camera {:?}: turned {:.3}° ({:.3}, {:.3}, {:.3} degrees about its x right, y down, z forward), focal length ×{:.4}",
-            k.name, k.angle_deg, k.turn_deg[0], k.turn_deg[1], k.turn_deg[2], k.focal_scale
+            k.name,
+            k.angle_deg,
+            k.turn_deg[0],
+            k.turn_deg[1],
+            k.turn_deg[2],
+            k.focal_scale
         );
     }
-    println!(
+    outln!(
         "wrote {}: train on it (ferncap train --cameras {}) to centre the trained range on this placement",
         a.out.display(),
         a.out.display()
@@ -319,7 +324,7 @@ pub fn run(a: AlignArgs) -> CliResult {
             })
             .sum::<f32>()
             / region.len().max(1) as f32;
-        println!(
+        outln!(
             "  against the truth: rotation error {dr:.3}°, translation error {dt:.3} mm, mean sample-region offset {dv:.3} mm"
         );
         report["truth_rotation_error_deg"] = serde_json::json!(dr);
@@ -390,7 +395,7 @@ fn performance(a: PerformanceArgs) -> CliResult {
             .join(",")
     );
     std::fs::write(&a.out, perf.to_json()).map_err(|e| format!("{}: {e}", a.out.display()))?;
-    println!(
+    outln!(
         "wrote {} ({} frames, {}; head offset {:.2}° and {:.2} mm from the model's nominal placement)",
         a.out.display(),
         perf.len(),

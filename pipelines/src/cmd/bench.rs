@@ -107,9 +107,9 @@ pub fn run(a: BenchArgs) -> CliResult {
         "fps_median": 1e3 / median,
     });
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!(
+        outln!(
             "{} views, {} threads, {} regressions: median {:.3} ms, p95 {:.3} ms, mean {:.3} ms per frame ({:.0} fps)",
             cams.len(),
             rayon::current_num_threads(),

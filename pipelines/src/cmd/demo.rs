@@ -192,13 +192,13 @@ pub fn run(a: DemoArgs) -> CliResult {
             };
             let model = match cached {
                 Some(m) => {
-                    println!("ferncap demo: using the cached model {}", p.display());
+                    outln!("ferncap demo: using the cached model {}", p.display());
                     m
                 }
                 None => {
                     std::fs::create_dir_all(cache_dir())
                         .map_err(|e| format!("{}: {e}", cache_dir().display()))?;
-                    println!(
+                    outln!(
                         "ferncap demo: training the built-in actor on {} (once; cached in {})",
                         a.cameras,
                         p.display()
@@ -239,7 +239,7 @@ pub fn run(a: DemoArgs) -> CliResult {
     let mut stats = Stats::default();
     let start = Instant::now();
     let mut last_print = Instant::now();
-    println!(
+    outln!(
         "ferncap demo: {} views of {}×{} live at {fps} fps for {:.0} s → OSC {} to {}:{}",
         model.cameras.len(),
         model.cameras.view_size().0,
@@ -327,9 +327,12 @@ pub fn run(a: DemoArgs) -> CliResult {
                 row.minute, row.rss_mb, row.fps, row.latency_ms, row.error_mm, row.lost
             );
             let _ = file.flush();
-            println!(
+            outln!(
                 "  soak {:6.1} min  RSS {:6.1} MB  {:5.1} fps  latency {:5.1} ms",
-                row.minute, row.rss_mb, row.fps, row.latency_ms
+                row.minute,
+                row.rss_mb,
+                row.fps,
+                row.latency_ms
             );
             rows.push(row);
             *frames_then = stats.frames;
@@ -343,7 +346,7 @@ pub fn run(a: DemoArgs) -> CliResult {
         if last_print.elapsed() > Duration::from_secs(1) {
             last_print = Instant::now();
             let secs = start.elapsed().as_secs_f64();
-            println!(
+            outln!(
                 "  {:5.1} s  {:5.1} fps  latency {:5.1} ms  error {:.2} mm (rest pose {:.2} mm)  confidence-lost frames {}",
                 secs,
                 stats.frames as f64 / secs,
@@ -364,7 +367,7 @@ pub fn run(a: DemoArgs) -> CliResult {
         let path = a.soak.as_ref().map(|p| p.display().to_string());
         let path = path.unwrap_or_default();
         match verdict {
-            Ok(v) => println!("ferncap demo soak: {v} ({} rows in {path})", rows.len()),
+            Ok(v) => outln!("ferncap demo soak: {v} ({} rows in {path})", rows.len()),
             Err(v) => return Err(format!("soak {v} ({} rows in {path})", rows.len()).into()),
         }
     }
@@ -399,21 +402,21 @@ impl Stats {
             }
         };
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-        println!("ferncap demo summary:");
-        println!(
+        outln!("ferncap demo summary:");
+        outln!(
             "  frames tracked   {} in {:.1} s ({:.1} fps), lost {}",
             self.frames,
             secs,
             self.frames as f64 / secs.max(1e-9),
             self.lost
         );
-        println!(
+        outln!(
             "  latency          median {:.1} ms, p95 {:.1} ms (capture to tracked state); pipeline reports {:.1} ms",
             pct(0.5),
             pct(0.95),
             reported
         );
-        println!(
+        outln!(
             "  accuracy         mean vertex error {:.3} mm vs rest pose {:.3} mm (ratio {:.3}), after the temporal filter",
             mean(&self.err),
             mean(&self.rest),

@@ -375,7 +375,7 @@ pub fn run(a: EvalArgs) -> CliResult {
     if let Some(p) = &a.csv {
         std::fs::write(p, r.csv()).map_err(|e| format!("{}: {e}", p.display()))?;
     }
-    println!(
+    outln!(
         "{} on {} ({} frames): mean {:.3} mm (rest {:.3} mm, ratio {:.3}), median {:.3}, p95 {:.3}; rotation {:.3}°, depth {:.3} mm, lateral {:.3} mm; jitter {:.3} mm",
         r.performance,
         r.cameras,
@@ -391,7 +391,7 @@ pub fn run(a: EvalArgs) -> CliResult {
         r.raw.jitter_mm
     );
     let lag = ferncap_core::filter::lag(filter);
-    println!(
+    outln!(
         "filtered ({}; lag in frames: step {:.1} / {:.1}, ramp {:.1} / {:.1} for weights / translation): mean {:.3} mm, jitter {:.3} mm; lost {} frames; tracking {:.2} ms/frame; weight error {:.3} (rest {:.3})",
         filter.method,
         lag.step_weight,
@@ -405,7 +405,7 @@ pub fn run(a: EvalArgs) -> CliResult {
         r.raw.weight_mae,
         r.rest.weight_mae
     );
-    println!(
+    outln!(
         "confidence: mean {:.3}; Spearman ρ with the per-frame error {} (−1: confidence falls as the error rises)",
         r.confidence.mean,
         opt(r.confidence.spearman_error, 3)
@@ -420,7 +420,7 @@ pub fn run(a: EvalArgs) -> CliResult {
             ),
             &r.weight_frames,
         )?;
-        println!("wrote {}", p.display());
+        outln!("wrote {}", p.display());
     }
     Ok(())
 }
@@ -432,7 +432,7 @@ fn opt(v: Option<f32>, digits: usize) -> String {
 /// The weight scores as an animator reads them: a summary line per kind, then a table.
 pub fn print_weights(r: &ferncap_core::eval::EvalReport, brief: bool) {
     let (w, f, rest) = (&r.weights, &r.filtered_weights, &r.rest_weights);
-    println!(
+    outln!(
         "weights: MAE {:.4} (rest {:.4}, ratio {:.2}), spurious {:.3}, neutral sum {}, lowest r {}; filtered: MAE {:.4}, spurious {:.3}",
         w.mae,
         rest.mae,
@@ -448,13 +448,17 @@ pub fn print_weights(r: &ferncap_core::eval::EvalReport, brief: bool) {
         f.spurious
     );
     if let Some(g) = &r.gaze_deg {
-        println!(
+        outln!(
             "gaze: mean error {:.2}° (filtered {:.2}°, rest {:.2}°); {:.2}° over the {} frames looking off centre",
-            g.raw, g.filtered, g.rest, g.raw_off_centre, g.off_centre_frames
+            g.raw,
+            g.filtered,
+            g.rest,
+            g.raw_off_centre,
+            g.off_centre_frames
         );
     }
     if let Some(h) = &w.holds {
-        println!(
+        outln!(
             "holds: held error {:.3}, spurious {:.3}, others' sum {:.3}, neutral sum {}",
             h.held_error,
             h.spurious,
@@ -466,24 +470,38 @@ pub fn print_weights(r: &ferncap_core::eval::EvalReport, brief: bool) {
         return;
     }
     if let Some(h) = &w.holds {
-        println!(
+        outln!(
             "{:<18} {:>6} {:>8} {:>9} {:<18} {:>7}",
-            "held", "value", "reading", "spurious", "(on)", "others"
+            "held",
+            "value",
+            "reading",
+            "spurious",
+            "(on)",
+            "others"
         );
         for x in &h.readings {
-            println!(
+            outln!(
                 "{:<18} {:>6.2} {:>8.3} {:>9.3} {:<18} {:>7.3}",
-                x.name, x.value, x.reading, x.spurious, x.spurious_name, x.others_sum
+                x.name,
+                x.value,
+                x.reading,
+                x.spurious,
+                x.spurious_name,
+                x.others_sum
             );
         }
         return;
     }
-    println!(
+    outln!(
         "{:<18} {:>7} {:>7} {:>6} {:>8}",
-        "blendshape", "MAE", "r", "peak", "reading"
+        "blendshape",
+        "MAE",
+        "r",
+        "peak",
+        "reading"
     );
     for s in &w.per_blendshape {
-        println!(
+        outln!(
             "{:<18} {:>7.4} {:>7} {:>6} {:>8}",
             s.name,
             s.mae,

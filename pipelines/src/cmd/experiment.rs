@@ -78,14 +78,14 @@ fn run_loss(a: &ExperimentArgs) -> CliResult {
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&r)?)
         .map_err(|e| format!("{}: {e}", dir.display()))?;
-    println!(
+    outln!(
         "loss detector (threshold {:.2}): ROC area {:.3}; false positives {:.1} % of no-face frames; {:.1} % of face frames tracked",
         r.threshold,
         r.roc_auc,
         100.0 * r.false_positive_rate,
         100.0 * r.true_positive_rate
     );
-    println!(
+    outln!(
         "{:<10} {:>6} {:>10} {:>40} {:>9} {:>7} {:>9}",
         "frames",
         "count",
@@ -98,7 +98,7 @@ fn run_loss(a: &ExperimentArgs) -> CliResult {
     let frame_no = |v: Option<usize>| v.map_or("-".to_string(), |v| v.to_string());
     for c in std::iter::once(&r.positives).chain(&r.negatives) {
         let q = c.appearance_quantiles;
-        println!(
+        outln!(
             "{:<10} {:>6} {:>10.3} {:>10.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>8.1}% {:>7} {:>9}",
             c.class,
             c.frames,
@@ -113,13 +113,13 @@ fn run_loss(a: &ExperimentArgs) -> CliResult {
             frame_no(c.recovered_after)
         );
     }
-    println!(
+    outln!(
         "lost at: the first frame of the {}-frame run reported lost (0-based; the first {} are not \
          scored); recovered: face frames after the run until tracking",
         ferncap_core::loss::NEGATIVE_FRAMES,
         ferncap_core::loss::SETTLE_FRAMES
     );
-    println!("wrote {}", dir.join("summary.json").display());
+    outln!("wrote {}", dir.join("summary.json").display());
     Ok(())
 }
 
@@ -216,7 +216,7 @@ pub fn run(a: ExperimentArgs) -> CliResult {
             &series,
         )?;
     }
-    println!(
+    outln!(
         "{:<10} {:<9} {:>8} {:>8} {:>7} {:>8} {:>8} {:>8} {:>9} {:>8} {:>8}",
         "variant",
         "perf",
@@ -231,7 +231,7 @@ pub fn run(a: ExperimentArgs) -> CliResult {
         "train s"
     );
     for s in &summary {
-        println!(
+        outln!(
             "{:<10} {:<9} {:>8.3} {:>8.3} {:>7.3} {:>8.3} {:>8.3} {:>8.3} {:>9.3} {:>8.3} {:>8.1}",
             s.variant,
             s.performance,
@@ -246,6 +246,6 @@ pub fn run(a: ExperimentArgs) -> CliResult {
             s.train_seconds
         );
     }
-    println!("wrote {}", dir.display());
+    outln!("wrote {}", dir.display());
     Ok(())
 }

@@ -134,7 +134,7 @@ pub fn run(a: ExportArgs) -> CliResult {
     };
     drop(w);
     std::fs::rename(&tmp, &a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
-    println!(
+    outln!(
         "{}: {summary} in {:.2} s",
         a.out.display(),
         t0.elapsed().as_secs_f64()
@@ -188,6 +188,6 @@ pub fn import_csv(a: ImportCsvArgs) -> CliResult {
         frame += 1;
     }
     w.flush()?;
-    println!("{}: {frame} states", a.out.display());
+    outln!("{}: {frame} states", a.out.display());
     Ok(())
 }

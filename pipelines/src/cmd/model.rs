@@ -43,19 +43,19 @@ pub fn run(cmd: ModelCommand) -> CliResult {
                     "observability": m.observability,
                     "unobserved": unobserved,
                 });
-                println!("{}", serde_json::to_string_pretty(&v)?);
+                outln!("{}", serde_json::to_string_pretty(&v)?);
                 return Ok(());
             }
             let s = &m.settings;
             let (w, h) = m.cameras.view_size();
-            println!("model         {}", file.display());
-            println!("rig           {} ({})", m.rig_name, m.rig_source);
-            println!(
+            outln!("model         {}", file.display());
+            outln!("rig           {} ({})", m.rig_name, m.rig_source);
+            outln!(
                 "cameras       {} ({} views of {w}×{h})",
                 m.cameras.name,
                 m.views()
             );
-            println!(
+            outln!(
                 "regressor     T = {}, F = {}, D = {}, U = {}, level {}, {:?} features, {:?} selection, {:?} split, β balance {}, {} intensity",
                 s.stages,
                 s.ferns,
@@ -68,21 +68,29 @@ pub fn run(cmd: ModelCommand) -> CliResult {
                 s.beta_balance,
                 s.intensity
             );
-            println!(
+            outln!(
                 "points        {:.0} % on the eyeballs, {:.0} % by blendshape motion, the rest by area",
                 100.0 * s.eye_fraction,
                 100.0 * s.motion_fraction
             );
             let a = &s.augmentation;
-            println!(
+            outln!(
                 "augmentation  me = {}, mr = {}, mt = {}, sr = {}°, st = {} mm, weight noise {} × ±{}",
-                a.me, a.mr, a.mt, a.sr_deg, a.st_mm, a.noise_shapes, a.noise_max
+                a.me,
+                a.mr,
+                a.mt,
+                a.sr_deg,
+                a.st_mm,
+                a.noise_shapes,
+                a.noise_max
             );
-            println!(
+            outln!(
                 "trained for   ±{}° rotation, ±{} mm lateral, ±{} mm depth",
-                m.shake.rotation_deg, m.shake.lateral_mm, m.shake.depth_mm
+                m.shake.rotation_deg,
+                m.shake.lateral_mm,
+                m.shake.depth_mm
             );
-            println!(
+            outln!(
                 "training      N = {} pairs, M = {} samples, {:.1} s; sparse-point error by stage (mm): {}",
                 m.report.pairs,
                 m.report.samples,
@@ -95,10 +103,10 @@ pub fn run(cmd: ModelCommand) -> CliResult {
                     .join(" ")
             );
             if m.observability.is_empty() {
-                println!("observability not measured: every blendshape is tracked");
+                outln!("observability not measured: every blendshape is tracked");
                 return Ok(());
             }
-            println!(
+            outln!(
                 "observability measured on {} held validation renders; {} of {} blendshapes observed{}",
                 2 + 2 * m.blendshapes.len(),
                 m.blendshapes.len() - unobserved.len(),
@@ -109,12 +117,15 @@ pub fn run(cmd: ModelCommand) -> CliResult {
                     format!("; unobserved (streamed as 0): {}", unobserved.join(", "))
                 }
             );
-            println!(
+            outln!(
                 "{:<18} {:>9} {:>8} {:>7}  observed",
-                "blendshape", "response", "r", "floor"
+                "blendshape",
+                "response",
+                "r",
+                "floor"
             );
             for o in &m.observability {
-                println!(
+                outln!(
                     "{:<18} {:>9.3} {:>8.3} {:>7.3}  {}",
                     o.name,
                     o.response,

@@ -137,7 +137,7 @@ pub fn run(c: PerformanceCommand) -> CliResult {
 fn export(a: ExportArgs) -> CliResult {
     let (rig, cams, perf) = a.source.load(&a.performance)?;
     perf.save_truth(&a.out)?;
-    println!(
+    outln!(
         "wrote {}: {} ({} frames at {} fps, {} blendshapes of {}, tracked as {} run(s); cameras {})",
         a.out.display(),
         perf.name,

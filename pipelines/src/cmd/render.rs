@@ -116,7 +116,7 @@ pub fn run(a: RenderArgs) -> CliResult {
     );
     image::save_buffer(&a.out, &out, w, h * cams.len() as u32, image::ColorType::L8)
         .map_err(|e| format!("{}: {e}", a.out.display()))?;
-    println!(
+    outln!(
         "wrote {} ({} views of {}×{})",
         a.out.display(),
         cams.len(),
@@ -178,7 +178,7 @@ fn render_performance(
         pb.set_position((start + n) as u64);
     }
     pb.finish();
-    println!(
+    outln!(
         "wrote {} frames of {} ({} views of {}×{}{}) and truth.jsonl to {}",
         perf.len(),
         perf.name,

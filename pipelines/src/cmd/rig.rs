@@ -43,12 +43,12 @@ pub fn run(cmd: RigCommand) -> CliResult {
                     },
                     "landmarks": rig.landmarks().map(|l| l.len()),
                 });
-                println!("{}", serde_json::to_string_pretty(&v)?);
+                outln!("{}", serde_json::to_string_pretty(&v)?);
                 return Ok(());
             }
-            println!("rig           {}", rig.name());
-            println!("vertices      {}", rig.vertex_count());
-            println!("triangles     {}", rig.triangle_count());
+            outln!("rig           {}", rig.name());
+            outln!("vertices      {}", rig.vertex_count());
+            outln!("triangles     {}", rig.triangle_count());
             for p in rig.primitives() {
                 let m = &rig.materials()[p.material as usize];
                 let tex = m
@@ -56,33 +56,46 @@ pub fn run(cmd: RigCommand) -> CliResult {
                     .as_ref()
                     .map(|t| format!(", texture {}×{}", t.width(), t.height()))
                     .unwrap_or_default();
-                println!(
+                outln!(
                     "  primitive   {:<16} {:>7} triangles  material {}{}",
-                    p.name, p.triangle_count, m.name, tex
+                    p.name,
+                    p.triangle_count,
+                    m.name,
+                    tex
                 );
             }
-            println!(
+            outln!(
                 "bounds (mm)   x {:.1} … {:.1}   y {:.1} … {:.1}   z {:.1} … {:.1}",
-                lo.x, hi.x, lo.y, hi.y, lo.z, hi.z
+                lo.x,
+                hi.x,
+                lo.y,
+                hi.y,
+                lo.z,
+                hi.z
             );
-            println!(
+            outln!(
                 "sample region {} vertices, {} triangles, {:.0} mm² ({})",
                 rig.sample_region().len(),
                 rig.sample_triangles().len(),
                 rig.sample_region_area(),
                 rig.sample_region_source().describe()
             );
-            println!(
+            outln!(
                 "  bounds (mm) x {:.1} … {:.1}   y {:.1} … {:.1}   z {:.1} … {:.1}",
-                flo.x, fhi.x, flo.y, fhi.y, flo.z, fhi.z
+                flo.x,
+                fhi.x,
+                flo.y,
+                fhi.y,
+                flo.z,
+                fhi.z
             );
             match rig.landmarks() {
-                Some(l) => println!("landmarks     {}", l.len()),
-                None => println!("landmarks     none"),
+                Some(l) => outln!("landmarks     {}", l.len()),
+                None => outln!("landmarks     none"),
             }
-            println!("blendshapes   {}", rig.blendshape_count());
+            outln!("blendshapes   {}", rig.blendshape_count());
             for chunk in rig.blendshape_names().chunks(6) {
-                println!("  {}", chunk.join(", "));
+                outln!("  {}", chunk.join(", "));
             }
             Ok(())
         }

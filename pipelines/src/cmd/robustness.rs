@@ -92,9 +92,7 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
             );
         }
         if !found {
-            println!(
-                "h264: left out, GStreamer has no x264enc (Debian: gstreamer1.0-plugins-ugly)"
-            );
+            outln!("h264: left out, GStreamer has no x264enc (Debian: gstreamer1.0-plugins-ugly)");
         }
         found
     };
@@ -146,7 +144,7 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
             }
         }
         pb.finish_and_clear();
-        println!(
+        outln!(
             "{} ({} on {}), {} frames of {} under {light}{}:",
             path.display(),
             rig.name(),
@@ -159,7 +157,7 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
                 format!(", clean render options {clean}")
             }
         );
-        println!("{}", robustness::table(&rows));
+        outln!("{}", robustness::table(&rows));
         all.push(ModelSuite {
             model: path.display().to_string(),
             rig: rig.name().to_string(),
@@ -187,7 +185,7 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
         dir.join("robustness.json"),
         serde_json::to_string_pretty(&all)?,
     )?;
-    println!("wrote {}", dir.join("robustness.json").display());
+    outln!("wrote {}", dir.join("robustness.json").display());
     Ok(())
 }
 

@@ -232,7 +232,7 @@ pub fn run(a: RunArgs) -> CliResult {
     let values = launch::parse_values(&a.values)?;
     let filled = launch::fill(&text, &values)?;
     if a.print {
-        println!("{filled}");
+        outln!("{filled}");
         return Ok(());
     }
     init_gst()?;

@@ -557,9 +557,9 @@ pub fn run(a: TrainArgs) -> CliResult {
         "bytes": size,
     });
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        println!(
+        outln!(
             "trained {} on {}: N = {} pairs, M = {} samples; {:.1} s in all ({:.1} s training); wrote {} ({:.1} MB)",
             a.rig,
             a.cameras,
@@ -669,9 +669,9 @@ fn run_direct(
         "bytes": size,
     });
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        println!(
+        outln!(
             "trained {} on {} ({} views): N = {} pairs, M = {} samples; render {:.1} s + train {:.1} s = {:.1} s; wrote {} ({:.1} MB)",
             rig.name(),
             cams.name,

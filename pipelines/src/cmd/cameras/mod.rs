@@ -123,7 +123,7 @@ fn describe_all(specs: &[String]) -> Result<Vec<DeviceInfo>, String> {
 }
 
 fn print_device(d: &DeviceInfo) {
-    println!(
+    outln!(
         "{}  {} ({}, {}) {}",
         d.path,
         d.card,
@@ -132,14 +132,14 @@ fn print_device(d: &DeviceInfo) {
         d.capabilities.join(", ")
     );
     for f in &d.formats {
-        println!("  {}  {}", f.fourcc, f.description);
+        outln!("  {}  {}", f.fourcc, f.description);
         for s in &f.sizes {
             let rates: Vec<String> = s.intervals.iter().map(|i| i.label()).collect();
-            println!("        {}×{}: {}", s.width, s.height, rates.join(", "));
+            outln!("        {}×{}: {}", s.width, s.height, rates.join(", "));
         }
     }
     if d.formats.is_empty() {
-        println!("  no capture formats (not a camera node)");
+        outln!("  no capture formats (not a camera node)");
     }
     // the controls a lock touches first, then the rest
     let lock_names: Vec<&str> = lock::LOCK_CONTROLS
@@ -154,7 +154,7 @@ fn print_device(d: &DeviceInfo) {
             .unwrap_or(usize::MAX)
     });
     if !controls.is_empty() {
-        println!("  controls:");
+        outln!("  controls:");
     }
     for c in controls {
         let menu = if c.menu.is_empty() {
@@ -168,7 +168,7 @@ fn print_device(d: &DeviceInfo) {
         } else {
             format!("  ({})", c.flags.join(", "))
         };
-        println!(
+        outln!(
             "        {:<30} {:<5} {}  range {}…{} step {} default {}{menu}{flags}",
             c.name,
             format!("{:?}", c.kind).to_ascii_lowercase(),
@@ -192,13 +192,11 @@ fn list(a: CamerasArgs) -> CliResult {
     };
     let devices = describe_all(&specs)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&devices)?);
+        outln!("{}", serde_json::to_string_pretty(&devices)?);
         return Ok(());
     }
     if devices.is_empty() {
-        println!(
-            "no V4L2 devices: /dev/video* is absent (connect the cameras, or check the driver)"
-        );
+        outln!("no V4L2 devices: /dev/video* is absent (connect the cameras, or check the driver)");
     }
     for d in &devices {
         print_device(d);
@@ -254,10 +252,10 @@ fn lock_cmd(a: LockArgs) -> CliResult {
             }
             None => lock::plan(&d, &req)?,
         };
-        println!("{}:", d.label());
+        outln!("{}:", d.label());
         if a.dry_run {
             for s in &plan {
-                println!("    would set {} = {}", s.name, s.value);
+                outln!("    would set {} = {}", s.name, s.value);
             }
             continue;
         }
@@ -272,9 +270,9 @@ fn lock_cmd(a: LockArgs) -> CliResult {
         for o in &outcomes {
             let got = o.got.map_or("unreadable".into(), |v| v.to_string());
             match (&o.error, o.accepted()) {
-                (Some(e), _) => println!("    {} = {}: refused ({e}); now {got}", o.name, o.wanted),
-                (None, true) => println!("    {} = {}", o.name, o.wanted),
-                (None, false) => println!("    {} = {}: the driver set {got}", o.name, o.wanted),
+                (Some(e), _) => outln!("    {} = {}: refused ({e}); now {got}", o.name, o.wanted),
+                (None, true) => outln!("    {} = {}", o.name, o.wanted),
+                (None, false) => outln!("    {} = {}: the driver set {got}", o.name, o.wanted),
             }
             if !o.accepted() {
                 refused += 1;
@@ -307,10 +305,10 @@ fn lock_cmd(a: LockArgs) -> CliResult {
         };
         std::fs::write(p, serde_json::to_string_pretty(&s)?)
             .map_err(|e| format!("{}: {e}", p.display()))?;
-        println!("saved the setup to {}", p.display());
+        outln!("saved the setup to {}", p.display());
     }
     if refused > 0 {
-        println!("{refused} setting(s) were not accepted as asked: see above");
+        outln!("{refused} setting(s) were not accepted as asked: see above");
     }
     Ok(())
 }
@@ -355,7 +353,7 @@ fn stage_cmd(a: StageArgs) -> CliResult {
     let text = stage::launch(&modes, &a.calibration);
     std::fs::write(&a.out, &text).map_err(|e| format!("{}: {e}", a.out.display()))?;
     for (m, d) in modes.iter().zip(&devices) {
-        println!(
+        outln!(
             "{}: {} {}×{} at {}{}",
             d.label(),
             m.fourcc,
@@ -369,7 +367,7 @@ fn stage_cmd(a: StageArgs) -> CliResult {
             }
         );
     }
-    println!(
+    outln!(
         "multicamsync timeout {} ms (1.5 frame periods); wrote {}: run it with `ferncap run {} model=actor.ferns`",
         stage::timeout_ns(modes[0].interval) as f64 / 1e6,
         a.out.display(),
