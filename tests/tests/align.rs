@@ -206,6 +206,15 @@ fn align_refine_cameras_explains_a_knocked_camera() {
             "{plain}\n{refined}"
         );
     }
+    // the report holds the calibrated cameras' fit, as the plain alignment found it
+    for v in 0..2 {
+        let c = refined["calibrated_residual_dn"][v].as_f64().unwrap();
+        assert!((c - residual(&plain, v)).abs() < 1e-6, "{refined}");
+    }
+    assert!(
+        text.contains("refining lowered the worst view's residual"),
+        "{text}"
+    );
     // the written rig carries the focal lengths found
     for (c, n) in rig.cameras.iter().zip(&nominal.cameras) {
         let scale = c.intrinsics.fx / n.intrinsics.fx;

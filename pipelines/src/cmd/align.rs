@@ -66,7 +66,8 @@ pub struct AlignArgs {
     truth: Option<Vec<f32>>,
     /// Also refine the cameras from the frames, for a helmet whose cameras have moved since
     /// calibration (a knock): every camera but the first turned about its own centre, every
-    /// focal length scaled. The aligned rig written has the refined cameras.
+    /// focal length scaled. The aligned rig written has the refined cameras. The calibrated
+    /// cameras are aligned too, and their residual printed beside the refined one.
     #[arg(long)]
     refine_cameras: bool,
 }
@@ -250,6 +251,17 @@ pub fn run(a: AlignArgs) -> CliResult {
     let frames = read_frames(frames_path, w, h * cams.len() as u32, a.max_frames)?;
     let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
     let rep = align(&rig, &cams, &refs, &light, &settings, &Pose::IDENTITY)?;
+    // with --refine-cameras, the calibrated cameras' own fit, so the operator sees how much
+    // the refinement explains
+    let calibrated = if a.refine_cameras {
+        let s = AlignSettings {
+            refine_cameras: false,
+            ..settings.clone()
+        };
+        Some(align(&rig, &cams, &refs, &light, &s, &Pose::IDENTITY)?)
+    } else {
+        None
+    };
     let seconds = t0.elapsed().as_secs_f64();
     let pose = rep.pose();
     let aligned = rep.refined_rig(&cams);
@@ -298,6 +310,23 @@ pub fn run(a: AlignArgs) -> CliResult {
             k.focal_scale
         );
     }
+    if let Some(c) = &calibrated {
+        let worst = |r: &[f32]| r.iter().copied().fold(0f32, f32::max);
+        outln!(
+            "  the calibrated cameras fit these frames with residual {} DN RMS, NCC {}: refining lowered the worst view's residual {:.1}×",
+            c.residual_dn
+                .iter()
+                .map(|v| format!("{v:.2}"))
+                .collect::<Vec<_>>()
+                .join(" / "),
+            c.ncc
+                .iter()
+                .map(|v| format!("{v:.4}"))
+                .collect::<Vec<_>>()
+                .join(" / "),
+            worst(&c.residual_dn) / worst(&rep.residual_dn).max(1e-6)
+        );
+    }
     outln!(
         "wrote {}: train on it (ferncap train --cameras {}) to centre the trained range on this placement",
         a.out.display(),
@@ -308,6 +337,10 @@ pub fn run(a: AlignArgs) -> CliResult {
     report["range_fraction"] = serde_json::json!(range);
     report["cameras"] = serde_json::json!(cameras);
     report["out"] = serde_json::json!(a.out.display().to_string());
+    if let Some(c) = &calibrated {
+        report["calibrated_residual_dn"] = serde_json::json!(c.residual_dn);
+        report["calibrated_ncc"] = serde_json::json!(c.ncc);
+    }
     if let Some(tv) = &a.truth {
         let truth = pose_from(tv)?;
         let dr = Quat::from_mat3(&pose.rotation)
