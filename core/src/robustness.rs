@@ -475,17 +475,15 @@ pub fn run(
                 .collect();
             format!("hides {} of the face", parts.join(", "))
         });
-        let mut frames = RenderedFrames::new(rig, &perf, &cams, &lights, &settings)?;
         let n = suite.len();
-        let report = evaluate_frames(
-            model.clone(),
-            rig,
-            &perf,
-            &mut frames,
-            track,
-            filter,
-            &|f, total| progress(k, n, f, total),
-        )?;
+        // renders the perturbed performance and tracks it with `m`
+        let tracked = |m: Arc<Model>| -> Result<EvalReport> {
+            let mut frames = RenderedFrames::new(rig, &perf, &cams, &lights, &settings)?;
+            evaluate_frames(m, rig, &perf, &mut frames, track, filter, &|f, total| {
+                progress(k, n, f, total)
+            })
+        };
+        let report = tracked(model.clone())?;
         let mut row = SuiteRow::new(pert, measured, report, rows.first());
         if matches!(
             pert.change,
@@ -498,16 +496,7 @@ pub fn run(
                 refined_rig(rig, &model.cameras, &cams, &lights[0], &settings)?;
             let mut m = (*model).clone();
             m.cameras = refined;
-            let mut frames = RenderedFrames::new(rig, &perf, &cams, &lights, &settings)?;
-            let r = evaluate_frames(
-                Arc::new(m),
-                rig,
-                &perf,
-                &mut frames,
-                track,
-                filter,
-                &|f, total| progress(k, n, f, total),
-            )?;
+            let r = tracked(Arc::new(m))?;
             row.refined = Some(Refined {
                 mean_mm: r.raw.mean_mm,
                 depth_mm: r.raw.depth_mm,

@@ -228,6 +228,14 @@ fn read_frames(path: &Path, w: u32, h: u32, max: usize) -> Result<Vec<Vec<u8>>, 
     read_video(path, w, h, max)
 }
 
+/// Per-view figures as `a / b`, with `digits` decimals.
+fn per_view(v: &[f32], digits: usize) -> String {
+    v.iter()
+        .map(|x| format!("{x:.digits$}"))
+        .collect::<Vec<_>>()
+        .join(" / ")
+}
+
 pub fn run(a: AlignArgs) -> CliResult {
     if let Some(AlignCommand::Performance(p)) = a.command {
         return performance(p);
@@ -285,16 +293,8 @@ pub fn run(a: AlignArgs) -> CliResult {
     outln!(
         "  {:.1}× the default trained range (1 = its edge); residual {} DN RMS, NCC {} ({} frames, {} renders, {:.1} s)",
         range,
-        rep.residual_dn
-            .iter()
-            .map(|v| format!("{v:.2}"))
-            .collect::<Vec<_>>()
-            .join(" / "),
-        rep.ncc
-            .iter()
-            .map(|v| format!("{v:.4}"))
-            .collect::<Vec<_>>()
-            .join(" / "),
+        per_view(&rep.residual_dn, 2),
+        per_view(&rep.ncc, 4),
         rep.frames,
         rep.renders,
         seconds
@@ -314,16 +314,8 @@ pub fn run(a: AlignArgs) -> CliResult {
         let worst = |r: &[f32]| r.iter().copied().fold(0f32, f32::max);
         outln!(
             "  the calibrated cameras fit these frames with residual {} DN RMS, NCC {}: refining lowered the worst view's residual {:.1}×",
-            c.residual_dn
-                .iter()
-                .map(|v| format!("{v:.2}"))
-                .collect::<Vec<_>>()
-                .join(" / "),
-            c.ncc
-                .iter()
-                .map(|v| format!("{v:.4}"))
-                .collect::<Vec<_>>()
-                .join(" / "),
+            per_view(&c.residual_dn, 2),
+            per_view(&c.ncc, 4),
             worst(&c.residual_dn) / worst(&rep.residual_dn).max(1e-6)
         );
     }
