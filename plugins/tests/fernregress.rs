@@ -194,6 +194,7 @@ fn defaults_and_descriptions() {
     init();
     let el = gst::ElementFactory::make("fernregress").build().unwrap();
     assert_eq!(el.property::<Option<String>>("model"), None);
+    assert_eq!(el.property::<Option<String>>("cameras"), None);
     // tracking's defaults, from core
     let seeds = ferncap_core::track::DEFAULT_SEEDS as u32;
     assert_eq!(el.property::<u32>("expression-seeds"), seeds);
@@ -994,4 +995,62 @@ fn timecode_take_labels_frames_by_timestamp_and_bad_takes_fail_the_start() {
     assert!(e.contains("/nonexistent/live.jsonl"), "{e}");
     let _ = std::fs::remove_file(&take);
     let _ = std::fs::remove_file(&bare);
+}
+
+#[test]
+fn the_cameras_property_tracks_with_another_camera_rig() {
+    use ferncap_core::camera::Pose;
+    use glam::{Quat, Vec3};
+    let fx = fixture();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    let write = |name: &str, cams: &CameraRig| {
+        let p = dir.join(name);
+        std::fs::write(&p, cams.to_json()).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let same = write("fernregress-same-cameras.json", &fx.model.cameras);
+    let mut turned = fx.model.cameras.clone();
+    turned.cameras[1].pose = Pose::from_quat(Quat::from_rotation_y(1f32.to_radians()), Vec3::ZERO)
+        .compose(&turned.cameras[1].pose);
+    let turned = write("fernregress-turned-cameras.json", &turned);
+    let mut mono = fx.model.cameras.clone();
+    mono.cameras.truncate(1);
+    let mono = write("fernregress-mono-cameras.json", &mono);
+
+    let track = |props: &[(&str, &str)]| -> StateRecord {
+        let (mut h, bus) = negotiated(props);
+        h.push(frame_buffer(&frames()[1], 0)).unwrap();
+        let (_, rec) = pull_record(&mut h);
+        assert!(errors(&bus).is_empty());
+        rec
+    };
+    let diff = |a: &StateRecord, b: &StateRecord| {
+        a.weights
+            .iter()
+            .zip(&b.weights)
+            .map(|((_, x), (_, y))| (x - y).abs())
+            .fold(0.0, f32::max)
+    };
+    let own = track(&[]);
+    assert!(diff(&own, &track(&[("cameras", &same)])) < 1e-6);
+    assert!(diff(&own, &track(&[("cameras", &turned)])) > 1e-4);
+
+    let refused = |cameras: &str| -> String {
+        let (el, bus) = element(&[("cameras", cameras)]);
+        assert_eq!(
+            el.property::<Option<String>>("cameras").as_deref(),
+            Some(cameras)
+        );
+        assert!(el.set_state(gst::State::Paused).is_err());
+        el.set_state(gst::State::Null).unwrap();
+        let errs = errors(&bus);
+        assert_eq!(errs.len(), 1, "{errs:?}");
+        errs[0].clone()
+    };
+    let e = refused(&mono);
+    assert!(e.contains("views 1280×720, but the model"), "{e}");
+    let e = refused("helmet-wide");
+    assert!(e.contains("a preset"), "{e}");
+    let e = refused("/no/such/cameras.json");
+    assert!(e.contains("/no/such/cameras.json"), "{e}");
 }

@@ -68,6 +68,7 @@ const RANGE_EDGE_TIME: Duration = Duration::from_secs(1);
 #[derive(Debug, Clone)]
 struct Settings {
     model: Option<PathBuf>,
+    cameras: Option<PathBuf>,
     expression_seeds: u32,
     transform_seeds: u32,
     min_confidence: f32,
@@ -86,6 +87,7 @@ impl Default for Settings {
     fn default() -> Self {
         Settings {
             model: None,
+            cameras: None,
             expression_seeds: DEFAULT_SEEDS,
             transform_seeds: DEFAULT_SEEDS,
             min_confidence: DEFAULT_MIN_CONFIDENCE,
@@ -268,6 +270,17 @@ impl ObjectImpl for FernRegress {
                          foreign or corrupt file fails the start. The model fixes the camera \
                          rig: frames must hold its views, stacked top to bottom in camera \
                          order, each at its view size",
+                    )
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecString::builder("cameras")
+                    .nick("Camera rig")
+                    .blurb(
+                        "A camera-rig JSON to track with instead of the cameras the model was \
+                         trained on: the rig `ferncap align --refine-cameras` writes for a \
+                         helmet whose cameras moved after training (no retraining). It must \
+                         have the model's views, in order, at their view sizes; presets are \
+                         refused. Empty (default): the model's own cameras",
                     )
                     .mutable_ready()
                     .build(),
@@ -491,6 +504,15 @@ impl ObjectImpl for FernRegress {
                 settings.closed_eyes = value.get().unwrap_or(DEFAULT_CLOSED_EYES);
                 gst::info!(CAT, imp = self, "closed-eyes: {}", settings.closed_eyes);
             }
+            "cameras" => {
+                settings.cameras = value
+                    .get::<Option<String>>()
+                    .ok()
+                    .flatten()
+                    .filter(|s| !s.is_empty())
+                    .map(PathBuf::from);
+                gst::info!(CAT, imp = self, "cameras: {:?}", settings.cameras);
+            }
             "undistorted" => {
                 settings.undistorted = value.get().unwrap_or(false);
                 gst::info!(CAT, imp = self, "undistorted: {}", settings.undistorted);
@@ -571,6 +593,11 @@ impl ObjectImpl for FernRegress {
         match pspec.name() {
             "model" => settings
                 .model
+                .as_ref()
+                .map(|p| p.to_string_lossy().into_owned())
+                .to_value(),
+            "cameras" => settings
+                .cameras
                 .as_ref()
                 .map(|p| p.to_string_lossy().into_owned())
                 .to_value(),
@@ -725,7 +752,17 @@ impl FernRegress {
             ));
         };
         let t0 = Instant::now();
-        let model = Arc::new(model_file::load(&path).map_err(|e| load_error(&path, e))?);
+        let mut model = model_file::load(&path).map_err(|e| load_error(&path, e))?;
+        if let Some(c) = &settings.cameras {
+            model.cameras = replacement_cameras(c, &model)?;
+            gst::info!(
+                CAT,
+                imp = self,
+                "tracking with the cameras of {} instead of the model's",
+                c.display()
+            );
+        }
+        let model = Arc::new(model);
         let tracker = Tracker::new(model.clone(), settings.track_settings()).map_err(|e| {
             gst::error_msg!(
                 gst::ResourceError::Settings,
@@ -1549,4 +1586,53 @@ fn pack_pixels<'a>(
         return Err((msg, gst::FlowError::Error));
     }
     Ok(pixels)
+}
+
+/// The camera rig of the `cameras` property, checked against the model it replaces the
+/// cameras of: a camera-rig file with the model's number of views and their view sizes.
+fn replacement_cameras(
+    path: &Path,
+    model: &Model,
+) -> Result<ferncap_core::camera::CameraRig, gst::ErrorMessage> {
+    let spec = path.to_string_lossy();
+    let bad = |why: String| {
+        gst::error_msg!(
+            gst::ResourceError::Settings,
+            ("cameras {}: {}", path.display(), why)
+        )
+    };
+    if ferncap_core::camera::PRESETS
+        .iter()
+        .any(|(n, _)| *n == spec)
+    {
+        return Err(bad(
+            "a preset; give a camera-rig JSON file (leave the property empty for the model's \
+             own cameras)"
+                .into(),
+        ));
+    }
+    let cams = ferncap_core::camera::CameraRig::load(&spec, glam::Vec3::ZERO)
+        .and_then(|c| c.validate().map(|()| c))
+        .map_err(|e| bad(e.to_string()))?;
+    let size = |r: &ferncap_core::camera::CameraRig| {
+        r.cameras
+            .iter()
+            .map(|c| (c.intrinsics.width, c.intrinsics.height))
+            .collect::<Vec<_>>()
+    };
+    if size(&cams) != size(&model.cameras) {
+        let list = |v: Vec<(u32, u32)>| {
+            v.iter()
+                .map(|(w, h)| format!("{w}×{h}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        return Err(bad(format!(
+            "views {}, but the model {:?} has {}",
+            list(size(&cams)),
+            model.cameras.name,
+            list(size(&model.cameras))
+        )));
+    }
+    Ok(cams)
 }
