@@ -13,6 +13,6 @@ rigrender rig={rig=default} cameras={cameras=helmet-wide} performance={performan
 t. ! queue max-size-buffers=120 max-size-bytes=0 max-size-time=0
   ! matroskamux ! filesink location={out=take.mkv}
 t. ! queue max-size-buffers=8 max-size-bytes=0 max-size-time=0
-  ! fernregress model={model} leaky=block
+  ! fernregress model={model} leaky=block cameras={tracking_cameras=}
   ! queue max-size-buffers=0 max-size-bytes=67108864 max-size-time=0
   ! facefilter sigma-t={sigma_t=3.5} sigma-v={sigma_v=0.05} ! filesink location={take=live.jsonl}

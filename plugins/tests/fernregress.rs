@@ -1052,5 +1052,8 @@ fn the_cameras_property_tracks_with_another_camera_rig() {
     let e = refused("helmet-wide");
     assert!(e.contains("a preset"), "{e}");
     let e = refused("/no/such/cameras.json");
-    assert!(e.contains("/no/such/cameras.json"), "{e}");
+    assert!(
+        e.contains("/no/such/cameras.json") && e.contains("no such file"),
+        "{e}"
+    );
 }

@@ -361,6 +361,33 @@ fn recording_then_retracking_gives_the_live_states() {
             assert!((x.translation_mm[k] - y.translation_mm[k]).abs() < 1e-3);
         }
     }
+    // tracking_cameras reaches fernregress: the model's own rig as a file retracks the same,
+    // a preset is refused by name
+    let own = dir.join("own-cameras.json");
+    let cams = model_file::load(&model).unwrap().cameras;
+    std::fs::write(&own, cams.to_json()).unwrap();
+    let re2 = dir.join("retrack-own-cameras.jsonl");
+    let mut c = Command::new(ferncap_bin());
+    c.args(["run", "retrack"])
+        .arg(format!("model={}", model.display()))
+        .arg(format!("in={}", mkv.display()))
+        .arg(format!("out={}", re2.display()))
+        .arg(format!("tracking_cameras={}", own.display()));
+    run_ok(c, "ferncap run retrack tracking_cameras=…");
+    let c2 = read(&re2);
+    assert_eq!(c2.len(), 60);
+    for (x, y) in b.iter().zip(&c2) {
+        assert_eq!(x.weights, y.weights, "frame {}", x.frame);
+    }
+    let o = Command::new(ferncap_bin())
+        .args(["run", "retrack", "tracking_cameras=helmet-wide"])
+        .arg(format!("model={}", model.display()))
+        .arg(format!("in={}", mkv.display()))
+        .arg(format!("out={}", dir.join("refused.jsonl").display()))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("a preset"), "{err}");
 }
 
 /// The record template with its source stamped like a camera that sends SMPTE timecode

@@ -1611,6 +1611,9 @@ fn replacement_cameras(
                 .into(),
         ));
     }
+    if !path.is_file() {
+        return Err(bad("no such file".into()));
+    }
     let cams = ferncap_core::camera::CameraRig::load(&spec, glam::Vec3::ZERO)
         .and_then(|c| c.validate().map(|()| c))
         .map_err(|e| bad(e.to_string()))?;
