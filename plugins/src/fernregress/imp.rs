@@ -268,8 +268,9 @@ impl ObjectImpl for FernRegress {
                         "Path of the actor's regressor model (.ferns, written by ferntrain or \
                          `ferncap train`); required. Loaded when the element starts: a missing, \
                          foreign or corrupt file fails the start. The model fixes the camera \
-                         rig: frames must hold its views, stacked top to bottom in camera \
-                         order, each at its view size",
+                         rig (the cameras property can replace its cameras, not their number \
+                         or sizes): frames must hold its views, stacked top to bottom in \
+                         camera order, each at its view size",
                     )
                     .mutable_ready()
                     .build(),
