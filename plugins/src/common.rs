@@ -4,10 +4,27 @@
 use ferncap_core::camera::CameraRig;
 use ferncap_core::regress::ShakeRange;
 use ferncap_core::state::{MAX_LINE_BYTES, StateRecord};
+use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard};
 
 use gst::glib;
 use gst::prelude::*;
+
+/// A file-path string property's value as set: `None` for null or an empty string (GObject
+/// has already checked that it is a string).
+pub fn path_from_value(value: &glib::Value) -> Option<PathBuf> {
+    value
+        .get::<Option<String>>()
+        .ok()
+        .flatten()
+        .filter(|s| !s.is_empty())
+        .map(PathBuf::from)
+}
+
+/// A file-path string property's value to read back: null when unset.
+pub fn path_to_value(path: Option<&Path>) -> glib::Value {
+    path.map(|p| p.to_string_lossy().into_owned()).to_value()
+}
 
 /// Locks a mutex, recovering the data if a panicking thread poisoned it (an element keeps
 /// working after a panic elsewhere instead of panicking in turn).

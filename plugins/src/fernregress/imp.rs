@@ -489,12 +489,7 @@ impl ObjectImpl for FernRegress {
         // The values are type-checked by GObject before they reach here.
         match pspec.name() {
             "model" => {
-                settings.model = value
-                    .get::<Option<String>>()
-                    .ok()
-                    .flatten()
-                    .filter(|s| !s.is_empty())
-                    .map(PathBuf::from);
+                settings.model = common::path_from_value(value);
                 gst::info!(CAT, imp = self, "model: {:?}", settings.model);
             }
             "noise-floor" => {
@@ -506,12 +501,7 @@ impl ObjectImpl for FernRegress {
                 gst::info!(CAT, imp = self, "closed-eyes: {}", settings.closed_eyes);
             }
             "cameras" => {
-                settings.cameras = value
-                    .get::<Option<String>>()
-                    .ok()
-                    .flatten()
-                    .filter(|s| !s.is_empty())
-                    .map(PathBuf::from);
+                settings.cameras = common::path_from_value(value);
                 gst::info!(CAT, imp = self, "cameras: {:?}", settings.cameras);
             }
             "undistorted" => {
@@ -566,11 +556,7 @@ impl ObjectImpl for FernRegress {
                     .unwrap_or_else(|| DEFAULT_TIMECODE_START.to_string());
             }
             "timecode-take" => {
-                settings.timecode_take = value
-                    .get::<Option<String>>()
-                    .expect("type checked upstream")
-                    .filter(|s| !s.is_empty())
-                    .map(PathBuf::from);
+                settings.timecode_take = common::path_from_value(value);
             }
             "queue-size" => {
                 settings.queue_size = value.get().unwrap_or(DEFAULT_QUEUE_SIZE);
@@ -592,16 +578,8 @@ impl ObjectImpl for FernRegress {
         }
         let settings = lock(&self.settings);
         match pspec.name() {
-            "model" => settings
-                .model
-                .as_ref()
-                .map(|p| p.to_string_lossy().into_owned())
-                .to_value(),
-            "cameras" => settings
-                .cameras
-                .as_ref()
-                .map(|p| p.to_string_lossy().into_owned())
-                .to_value(),
+            "model" => common::path_to_value(settings.model.as_deref()),
+            "cameras" => common::path_to_value(settings.cameras.as_deref()),
             "undistorted" => settings.undistorted.to_value(),
             "noise-floor" => settings.noise_floor.to_value(),
             "closed-eyes" => settings.closed_eyes.to_value(),
@@ -613,11 +591,7 @@ impl ObjectImpl for FernRegress {
             "queue-size" => settings.queue_size.to_value(),
             "timecode-rate" => settings.timecode_rate.to_value(),
             "timecode-start" => settings.timecode_start.to_value(),
-            "timecode-take" => settings
-                .timecode_take
-                .as_ref()
-                .map(|p| p.to_string_lossy().into_owned())
-                .to_value(),
+            "timecode-take" => common::path_to_value(settings.timecode_take.as_deref()),
             other => {
                 gst::warning!(CAT, imp = self, "no readable property {other:?}");
                 pspec.default_value().clone()

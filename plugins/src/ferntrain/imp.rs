@@ -544,11 +544,7 @@ impl ObjectImpl for FernTrain {
         }
         let s = lock(&self.settings);
         match pspec.name() {
-            "location" => s
-                .location
-                .as_ref()
-                .map(|p| p.to_string_lossy().into_owned())
-                .to_value(),
+            "location" => common::path_to_value(s.location.as_deref()),
             "stages" => s.stages.to_value(),
             "ferns" => s.ferns.to_value(),
             "depth" => s.depth.to_value(),

@@ -308,12 +308,7 @@ impl ObjectImpl for OscSink {
                 gst::info!(CAT, imp = self, "protocol: {:?}", settings.protocol);
             }
             "mapping" => {
-                settings.mapping = value
-                    .get::<Option<String>>()
-                    .ok()
-                    .flatten()
-                    .filter(|s| !s.is_empty())
-                    .map(PathBuf::from);
+                settings.mapping = common::path_from_value(value);
                 gst::info!(CAT, imp = self, "mapping: {:?}", settings.mapping);
             }
             "bundle-size" => {
@@ -350,11 +345,7 @@ impl ObjectImpl for OscSink {
             "host" => settings.host.to_value(),
             "port" => settings.port.to_value(),
             "protocol" => settings.protocol.to_value(),
-            "mapping" => settings
-                .mapping
-                .as_ref()
-                .map(|p| p.to_string_lossy().into_owned())
-                .to_value(),
+            "mapping" => common::path_to_value(settings.mapping.as_deref()),
             "bundle-size" => settings.bundle_size.to_value(),
             "send-pose" => settings.send_pose.to_value(),
             "send-eyes" => settings.send_eyes.to_value(),

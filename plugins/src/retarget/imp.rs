@@ -99,11 +99,7 @@ impl ObjectImpl for Retarget {
         let mut settings = lock(&self.settings);
         match pspec.name() {
             "plugin" => {
-                settings.plugin = value
-                    .get::<Option<String>>()
-                    .expect("type checked upstream")
-                    .filter(|s| !s.is_empty())
-                    .map(PathBuf::from);
+                settings.plugin = common::path_from_value(value);
                 gst::info!(CAT, imp = self, "plugin: {:?}", settings.plugin);
             }
             "config" => {

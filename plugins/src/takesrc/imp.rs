@@ -14,7 +14,7 @@ use gst_base::prelude::*;
 use gst_base::subclass::base_src::CreateSuccess;
 use gst_base::subclass::prelude::*;
 
-use crate::common::{STATE_CAPS, lock};
+use crate::common::{self, STATE_CAPS, lock};
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     gst::DebugCategory::new(
@@ -116,11 +116,7 @@ impl ObjectImpl for TakeSrc {
     fn set_property(&self, _id: usize, value: &glib::Value, pspec: &glib::ParamSpec) {
         match pspec.name() {
             "location" => {
-                let loc = value
-                    .get::<Option<String>>()
-                    .expect("type checked upstream")
-                    .filter(|s| !s.is_empty())
-                    .map(PathBuf::from);
+                let loc = common::path_from_value(value);
                 gst::info!(CAT, imp = self, "location: {:?}", loc);
                 lock(&self.settings).location = loc;
             }
@@ -134,11 +130,7 @@ impl ObjectImpl for TakeSrc {
 
     fn property(&self, _id: usize, pspec: &glib::ParamSpec) -> glib::Value {
         match pspec.name() {
-            "location" => lock(&self.settings)
-                .location
-                .as_ref()
-                .map(|p| p.to_string_lossy().into_owned())
-                .to_value(),
+            "location" => common::path_to_value(lock(&self.settings).location.as_deref()),
             "is-live" => self.obj().is_live().to_value(),
             other => {
                 gst::warning!(CAT, imp = self, "no readable property {other:?}");
