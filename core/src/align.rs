@@ -182,15 +182,11 @@ impl AlignReport {
         if self.camera_corrections.is_empty() {
             return cams.clone();
         }
-        CameraRig {
-            name: format!("{}-refined", cams.name),
-            cameras: cams
-                .cameras
-                .iter()
-                .zip(&self.camera_corrections)
-                .map(|(c, k)| k.apply(c))
-                .collect(),
-        }
+        corrected(
+            cams,
+            &self.camera_corrections,
+            format!("{}-refined", cams.name),
+        )
     }
 
     /// The camera rig to train and track with: `cams` refined, then moved so that the pose
@@ -367,6 +363,31 @@ fn level_camera(c: &Camera, level: u32) -> Camera {
     }
 }
 
+/// `cams` scaled to pyramid level `level` ([`level_camera`]).
+fn rig_at_level(cams: &CameraRig, level: u32) -> CameraRig {
+    CameraRig {
+        name: cams.name.clone(),
+        cameras: cams
+            .cameras
+            .iter()
+            .map(|c| level_camera(c, level))
+            .collect(),
+    }
+}
+
+/// `cams` with `corrections` applied, camera by camera, named `name`.
+fn corrected(cams: &CameraRig, corrections: &[CameraCorrection], name: String) -> CameraRig {
+    CameraRig {
+        name,
+        cameras: cams
+            .cameras
+            .iter()
+            .zip(corrections)
+            .map(|(c, k)| k.apply(c))
+            .collect(),
+    }
+}
+
 /// The optimisation variables: rotation about the face centre and its displacement, and,
 /// when the cameras are refined, each camera's turn and focal scale.
 #[derive(Clone, Debug, PartialEq)]
@@ -439,22 +460,6 @@ impl Params {
         next
     }
 
-    /// `cams` as these variables correct them.
-    fn cameras(&self, cams: &CameraRig) -> CameraRig {
-        if self.turns.is_empty() {
-            return cams.clone();
-        }
-        CameraRig {
-            name: cams.name.clone(),
-            cameras: self
-                .corrections(cams)
-                .iter()
-                .zip(&cams.cameras)
-                .map(|(k, c)| k.apply(c))
-                .collect(),
-        }
-    }
-
     fn corrections(&self, cams: &CameraRig) -> Vec<CameraCorrection> {
         self.turns
             .iter()
@@ -484,6 +489,8 @@ struct Level<'a> {
     cams: CameraRig,
     /// The pyramid level rendered at.
     render_level: u32,
+    /// `cams` at the render level: what is rendered through when the cameras are not refined.
+    level_cams: CameraRig,
     supersample: u32,
     highpass: u32,
     observed: Vec<Plane>,
@@ -498,14 +505,15 @@ struct Rendered {
 
 impl Level<'_> {
     fn render(&self, p: &Params, renderer: &mut Renderer, buf: &mut Vec<u8>) -> Rendered {
-        let corrected = p.cameras(&self.cams);
-        let cams = CameraRig {
-            name: corrected.name,
-            cameras: corrected
-                .cameras
-                .iter()
-                .map(|c| level_camera(c, self.render_level))
-                .collect(),
+        let refined;
+        let cams = if p.turns.is_empty() {
+            &self.level_cams
+        } else {
+            refined = rig_at_level(
+                &corrected(&self.cams, &p.corrections(&self.cams), String::new()),
+                self.render_level,
+            );
+            &refined
         };
         let (w, h) = cams.view_size();
         let n = (w * h) as usize;
@@ -514,7 +522,7 @@ impl Level<'_> {
             self.rig,
             self.mesh,
             &p.pose(self.face_center),
-            &cams,
+            cams,
             self.lighting,
             &self.settings,
             0,
@@ -706,6 +714,7 @@ pub fn align(
             },
             cams: cams.clone(),
             render_level: rl,
+            level_cams: rig_at_level(cams, rl),
             supersample: level - rl,
             highpass,
             observed: full
@@ -995,7 +1004,7 @@ mod recovery {
         let full = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
         let cams = CameraRig {
             name: "small".into(),
-            cameras: full.cameras.iter().map(|c| level_camera(c, 2)).collect(),
+            ..rig_at_level(&full, 2)
         };
         let truth = Pose::from_quat(
             Quat::from_euler(
