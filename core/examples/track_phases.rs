@@ -21,7 +21,7 @@ fn main() {
             w as usize,
             h as usize,
             c,
-            model.settings.sample_level,
+            model.settings.sampling(),
             &mut scratch,
         );
     }

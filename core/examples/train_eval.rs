@@ -37,7 +37,7 @@ fn main() {
         &cams,
         &design,
         &RenderSettings::default(),
-        s.sample_level,
+        s.sampling(),
         &|_, _| {},
     )
     .unwrap();

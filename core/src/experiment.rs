@@ -168,7 +168,7 @@ pub fn run(
                 &cams,
                 &design,
                 &render,
-                settings.sample_level,
+                settings.sampling(),
                 &|_, _| {},
             )?;
             let render_seconds = t0.elapsed().as_secs_f64();

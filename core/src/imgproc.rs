@@ -1,7 +1,8 @@
 //! Image helpers for the regressor: GRAY8 pyramids and bilinear sampling.
 //!
 //! The regressor samples pixel intensities at a pyramid level L (each level a 2×2 box
-//! average of the one below), where features are stable. A full-resolution pixel
+//! average of the one below), where features are stable, optionally smoothed there by a
+//! binomial kernel ([`Sampling`]). A full-resolution pixel
 //! coordinate p (OpenCV convention, centres at integers) lies at `(p + 0.5) / 2^L − 0.5`
 //! in level L.
 
@@ -29,18 +30,19 @@ impl Views {
         &self.data[c * n..(c + 1) * n]
     }
 
-    /// Builds level `level` of every view of a stacked full-resolution frame (`width × height`
-    /// per view, `count` views) into `self`, reusing its allocation. `scratch` holds the
-    /// intermediate level.
+    /// Builds every view of a stacked full-resolution frame (`width × height` per view,
+    /// `count` views) at `sampling`'s level, smoothed as it says, into `self`, reusing its
+    /// allocation. `scratch` holds the intermediate levels (and the smoothing's pass).
     pub fn downsample_from(
         &mut self,
         frame: &[u8],
         width: usize,
         height: usize,
         count: usize,
-        level: u32,
+        sampling: Sampling,
         scratch: &mut Vec<u8>,
     ) {
+        let level = sampling.level;
         let (mut w, mut h) = (width, height);
         for _ in 0..level {
             w = (w / 2).max(1);
@@ -50,22 +52,137 @@ impl Views {
         self.height = h;
         self.count = count;
         self.data.resize(w * h * count, 0);
-        if level == 0 {
-            self.data.copy_from_slice(&frame[..w * h * count]);
-            return;
-        }
-        // Views in parallel, each with its own part of the scratch space.
+        // Views in parallel, each with its own part of the scratch space: the pyramid's
+        // intermediate levels, then the smoothing's horizontal pass (a level-sized part).
         let (w1, h1) = ((width / 2).max(1), (height / 2).max(1));
-        let part = w1 * h1 + (w1 / 2).max(1) * (h1 / 2).max(1);
+        let part = if level == 0 {
+            w * h
+        } else {
+            w1 * h1 + (w1 / 2).max(1) * (h1 / 2).max(1)
+        };
         if scratch.len() < part * count {
             scratch.resize(part * count, 0);
         }
         use rayon::prelude::*;
+        let radius = sampling.smoothing;
         self.data
             .par_chunks_mut(w * h)
             .zip(frame.par_chunks(width * height))
             .zip(scratch.par_chunks_mut(part))
-            .for_each(|((dst, src), scr)| pyramid_level_in(src, width, height, level, dst, scr));
+            .for_each(|((dst, src), scr)| {
+                if level == 0 {
+                    dst.copy_from_slice(&src[..w * h]);
+                } else {
+                    pyramid_level_in(src, width, height, level, dst, scr);
+                }
+                if radius > 0 {
+                    binomial_smooth(dst, &mut scr[..w * h], w, h, radius);
+                }
+            });
+    }
+}
+
+/// Where the regressor reads intensities: a pyramid level, smoothed there by a binomial
+/// kernel of radius `smoothing` (0: none; 1, 2, 3: the 3-, 5- and 7-tap binomials, σ = 0.71,
+/// 1.0 and 1.22 level pixels, in both directions). Smoothing makes the features' response to
+/// sub-pixel motion smooth, and blunts blur, noise and compression, at the cost of detail;
+/// the model stores it, so training and tracking read the same images.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Sampling {
+    pub level: u32,
+    pub smoothing: u32,
+}
+
+impl Sampling {
+    /// The largest smoothing radius.
+    pub const MAX_SMOOTHING: u32 = 3;
+
+    /// A level without smoothing.
+    pub const fn level(level: u32) -> Self {
+        Sampling {
+            level,
+            smoothing: 0,
+        }
+    }
+}
+
+/// Separable binomial smoothing of one GRAY8 view (`w × h`) in place, by
+/// [`Sampling::smoothing`]'s kernel of `radius` (1 to 3; larger radii use 3), borders
+/// clamped. `tmp` (`w · h` bytes) holds the horizontal pass, rounded to 8 bits, which the
+/// vertical pass reads back into `view`. The taps are constants and the inner loops run over
+/// fixed blocks of 64 pixels, so both passes vectorise.
+pub fn binomial_smooth(view: &mut [u8], tmp: &mut [u8], w: usize, h: usize, radius: u32) {
+    match radius {
+        0 => {}
+        1 => smooth_with(view, tmp, w, h, &[1, 2, 1]),
+        2 => smooth_with(view, tmp, w, h, &[1, 4, 6, 4, 1]),
+        _ => smooth_with(view, tmp, w, h, &[1, 6, 15, 20, 15, 6, 1]),
+    }
+}
+
+/// Pixels per block of the smoothing's inner loops.
+const BLOCK: usize = 64;
+
+fn smooth_with<const N: usize>(view: &mut [u8], tmp: &mut [u8], w: usize, h: usize, k: &[u16; N]) {
+    let r = N / 2;
+    // the taps sum to 2^(2r): 255 · 2^(2r) plus the rounding term fits u16 for r ≤ 3
+    let shift = 2 * r as u32;
+    let round = 1u16 << (shift - 1);
+    let (view, tmp) = (&mut view[..w * h], &mut tmp[..w * h]);
+    let clamped = |src: &[u8], x: usize| -> u8 {
+        let mut acc = round;
+        for (t, &c) in k.iter().enumerate() {
+            acc += c * src[(x + t).saturating_sub(r).min(w - 1)] as u16;
+        }
+        (acc >> shift) as u8
+    };
+    // horizontal, row by row: the interior in blocks, the r pixels at each border clamped
+    for (src, dst) in view.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
+        let mut x = 0;
+        while x < w {
+            if x >= r && x + BLOCK + r <= w {
+                let mut acc = [round; BLOCK];
+                for (t, &c) in k.iter().enumerate() {
+                    let s: &[u8; BLOCK] = src[x + t - r..x + t - r + BLOCK].try_into().unwrap();
+                    for i in 0..BLOCK {
+                        acc[i] += c * s[i] as u16;
+                    }
+                }
+                for (o, a) in dst[x..x + BLOCK].iter_mut().zip(acc) {
+                    *o = (a >> shift) as u8;
+                }
+                x += BLOCK;
+            } else {
+                dst[x] = clamped(src, x);
+                x += 1;
+            }
+        }
+    }
+    // vertical: output row y from rows y − r … y + r (clamped), in blocks across the row
+    for y in 0..h {
+        let rows: [usize; N] = std::array::from_fn(|t| (y + t).saturating_sub(r).min(h - 1) * w);
+        let out = &mut view[y * w..(y + 1) * w];
+        let mut x = 0;
+        while x + BLOCK <= w {
+            let mut acc = [round; BLOCK];
+            for (t, &c) in k.iter().enumerate() {
+                let s: &[u8; BLOCK] = tmp[rows[t] + x..rows[t] + x + BLOCK].try_into().unwrap();
+                for i in 0..BLOCK {
+                    acc[i] += c * s[i] as u16;
+                }
+            }
+            for (o, a) in out[x..x + BLOCK].iter_mut().zip(acc) {
+                *o = (a >> shift) as u8;
+            }
+            x += BLOCK;
+        }
+        for (xi, o) in out.iter_mut().enumerate().skip(x) {
+            let mut acc = round;
+            for (t, &c) in k.iter().enumerate() {
+                acc += c * tmp[rows[t] + xi] as u16;
+            }
+            *o = (acc >> shift) as u8;
+        }
     }
 }
 
@@ -343,16 +460,126 @@ mod tests {
         );
     }
 
+    /// The binomial smoothing written plainly: every tap clamped, each pass rounded.
+    fn smooth_reference(img: &[u8], w: usize, h: usize, radius: u32) -> Vec<u8> {
+        let taps: Vec<u32> = match radius {
+            1 => vec![1, 2, 1],
+            2 => vec![1, 4, 6, 4, 1],
+            _ => vec![1, 6, 15, 20, 15, 6, 1],
+        };
+        let r = taps.len() / 2;
+        let shift = 2 * r as u32;
+        let pass = |src: &[u8], dx: usize, dy: usize| -> Vec<u8> {
+            let mut out = vec![0u8; w * h];
+            for y in 0..h {
+                for x in 0..w {
+                    let mut s = 1u32 << (shift - 1);
+                    for (k, t) in taps.iter().enumerate() {
+                        let xx = (x + k * dx).saturating_sub(r * dx).min(w - 1);
+                        let yy = (y + k * dy).saturating_sub(r * dy).min(h - 1);
+                        s += t * src[yy * w + xx] as u32;
+                    }
+                    out[y * w + x] = (s >> shift) as u8;
+                }
+            }
+            out
+        };
+        pass(&pass(img, 1, 0), 0, 1)
+    }
+
+    #[test]
+    fn binomial_smoothing_is_the_binomial_kernel() {
+        // an impulse spreads into the outer product of the binomial taps
+        let (w, h) = (9, 9);
+        let mut img = vec![0u8; w * h];
+        img[4 * w + 4] = 255;
+        let mut tmp = vec![0u8; w * h];
+        let mut v = img.clone();
+        binomial_smooth(&mut v, &mut tmp, w, h, 1);
+        // [1 2 1]/4 ⊗ [1 2 1]/4 of 255, each pass rounded: 64, 128, 64 then 16, 32, 64…
+        assert_eq!(v[4 * w + 4], 64);
+        assert_eq!(v[4 * w + 3], 32);
+        assert_eq!(v[3 * w + 3], 16);
+        assert_eq!(v[4 * w + 6], 0);
+        // a flat view is unchanged at every radius, and radius 0 changes nothing
+        for radius in 0..=3 {
+            let mut flat = vec![97u8; 70 * 5];
+            binomial_smooth(&mut flat, &mut vec![0; 70 * 5], 70, 5, radius);
+            assert!(flat.iter().all(|&p| p == 97), "radius {radius}");
+        }
+        // the blocked, vectorisable passes equal the plain clamped definition, on widths
+        // that are not a multiple of the block and views thinner than the kernel
+        for (w, h) in [(150usize, 37usize), (64, 2), (3, 70), (1, 1)] {
+            let img: Vec<u8> = (0..w * h)
+                .map(|i| ((i * 7919 + i / w * 13) % 256) as u8)
+                .collect();
+            for radius in 1..=3 {
+                let mut v = img.clone();
+                binomial_smooth(&mut v, &mut vec![0; w * h], w, h, radius);
+                assert_eq!(v, smooth_reference(&img, w, h, radius), "{w}×{h} r{radius}");
+            }
+        }
+        // its spread is the kernel's: σ² = r/2 per axis, measured on an impulse at radius 3
+        let (w, h) = (31, 31);
+        let mut imp = vec![0u8; w * h];
+        imp[15 * w + 15] = 255;
+        binomial_smooth(&mut imp, &mut vec![0; w * h], w, h, 3);
+        let (mut m, mut v2) = (0.0f64, 0.0f64);
+        for y in 0..h {
+            for x in 0..w {
+                let p = imp[y * w + x] as f64;
+                m += p;
+                v2 += p * ((x as f64 - 15.0).powi(2));
+            }
+        }
+        let sigma2 = v2 / m;
+        assert!((sigma2 - 1.5).abs() < 0.15, "σ² {sigma2}");
+    }
+
+    #[test]
+    fn smoothed_sampling_smooths_the_level() {
+        let (w, h) = (64, 32);
+        let img: Vec<u8> = (0..w * h).map(|i| ((i * 37) % 251) as u8).collect();
+        let (mut plain, mut smooth) = (Views::default(), Views::default());
+        let mut scratch = Vec::new();
+        plain.downsample_from(&img, w, h, 1, Sampling::level(1), &mut scratch);
+        let sampling = Sampling {
+            level: 1,
+            smoothing: 2,
+        };
+        // two stacked copies of img: each view is smoothed on its own
+        let img2: Vec<u8> = img.iter().chain(img.iter()).copied().collect();
+        smooth.downsample_from(&img2, w, h, 2, sampling, &mut scratch);
+        assert_eq!((smooth.width, smooth.height, smooth.count), (32, 16, 2));
+        let expect = smooth_reference(&plain.data[..32 * 16], 32, 16, 2);
+        assert_eq!(smooth.view(0), &expect[..]);
+        assert_eq!(smooth.view(1), &expect[..]);
+        // level 0 smooths the frame itself
+        let mut full = Views::default();
+        full.downsample_from(
+            &img,
+            w,
+            h,
+            1,
+            Sampling {
+                level: 0,
+                smoothing: 1,
+            },
+            &mut scratch,
+        );
+        assert_eq!(full.data, smooth_reference(&img, w, h, 1));
+    }
+
     #[test]
     fn pyramid_and_sampling() {
         let (w, h) = (8, 4);
         let img: Vec<u8> = (0..w * h).map(|i| ((i % w) * 10) as u8).collect();
         let mut v = Views::default();
         let mut scratch = Vec::new();
-        v.downsample_from(&img, w, h, 1, 1, &mut scratch);
+        v.downsample_from(&img, w, h, 1, Sampling::level(1), &mut scratch);
         assert_eq!((v.width, v.height), (4, 2));
         assert_eq!(v.data[0], 5); // (0 + 10 + 0 + 10) / 4
-        v.downsample_from(&img, w, h, 1, 2, &mut scratch);
+        v.downsample_from(&img, w, h, 1, Sampling::level(2), &mut scratch);
         assert_eq!((v.width, v.height), (2, 1));
         assert_eq!(v.data[0], 15);
         // deeper levels agree with repeated halving
@@ -366,7 +593,7 @@ mod tests {
             chain = next;
             cw /= 2;
             ch /= 2;
-            v.downsample_from(&big, bw, bh, 1, level, &mut scratch);
+            v.downsample_from(&big, bw, bh, 1, Sampling::level(level), &mut scratch);
             assert_eq!(v.data, chain, "level {level}");
         }
         // bilinear halfway between columns 1 and 2 of the original

@@ -30,7 +30,7 @@ pub fn train_small(
         cams,
         design,
         &RenderSettings::default(),
-        settings.sample_level,
+        settings.sampling(),
         &|_, _| {},
     )?;
     let model = train(rig, cams, &set, settings, design.shake(), &|_| {})?;

@@ -51,7 +51,7 @@ use glam::{Quat, Vec3};
 use rayon::prelude::*;
 
 use crate::closed_eyes::ClosedEyes;
-use crate::imgproc::Views;
+use crate::imgproc::{Sampling, Views};
 use crate::regress::Model;
 use crate::regress::cascade::normalize_quat;
 use crate::regress::runtime::{FastModel, Work};
@@ -200,7 +200,9 @@ pub struct TrackResult {
 pub struct Tracker {
     model: Arc<Model>,
     fast: FastModel,
+    /// The model's sampling level and smoothing ([`crate::imgproc::Sampling`]).
     level: u32,
+    smoothing: u32,
     settings: TrackSettings,
     /// The previous solution; meaningful only while `has_prev`.
     prev: FaceState,
@@ -448,6 +450,7 @@ impl Tracker {
                 .collect(),
             fast,
             level: model.settings.sample_level,
+            smoothing: model.settings.smoothing,
             settings,
             prev: FaceState::neutral(model.blendshapes.len()),
             has_prev: false,
@@ -536,13 +539,18 @@ impl Tracker {
             .update(frame, w * h, self.settings.frozen_tolerance_dn);
         let frozen = self.settings.frozen_frames > 0 && repeats >= self.settings.frozen_frames;
         let mut views = std::mem::take(&mut self.views);
-        views.downsample_from(frame, w, h, c, self.level, &mut self.pyr_scratch);
+        let sampling = Sampling {
+            level: self.level,
+            smoothing: self.smoothing,
+        };
+        views.downsample_from(frame, w, h, c, sampling, &mut self.pyr_scratch);
         self.track(&views, frozen);
         self.views = views;
         Ok(&self.result)
     }
 
-    /// Tracks a frame already at the model's sampling level (see [`Self::track_frame`]).
+    /// Tracks a frame already at the model's sampling level and smoothed as the model says
+    /// ([`crate::regress::TrainSettings::sampling`]; see [`Self::track_frame`]).
     /// Views given this way are not checked for freezing (that needs the full-resolution
     /// frames, with their sensor noise).
     pub fn track_views(&mut self, views: &Views) -> &TrackResult {

@@ -151,7 +151,7 @@ fn fast_runtime_matches_the_reference_cascade() {
         w as usize,
         h as usize,
         cams.len(),
-        m.settings.sample_level,
+        m.settings.sampling(),
         &mut Vec::new(),
     );
     let comp = Compiled::new(&m);

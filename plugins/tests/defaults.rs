@@ -78,6 +78,7 @@ fn ferntrain_defaults_are_cores() {
         ("depth", n(t.depth as u32)),
         ("points", n(t.points as u32)),
         ("level", n(t.sample_level)),
+        ("smoothing", n(t.smoothing)),
         ("features", t.features.to_string()),
         ("selection", t.selection.to_string()),
         ("split", t.split.to_string()),

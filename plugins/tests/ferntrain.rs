@@ -143,7 +143,7 @@ fn a_rendered_design_trains_a_model() {
         &cams,
         &design,
         &RenderSettings::default(),
-        settings.sample_level,
+        settings.sampling(),
         &|_, _| {},
     )
     .unwrap();
@@ -367,6 +367,7 @@ fn properties_have_the_paper_defaults() {
     assert_eq!(el.property::<u32>("points"), 1200);
     // not the paper's: ferncap samples at level 2 (README, "Sampling level")
     assert_eq!(el.property::<u32>("level"), 2);
+    assert_eq!(el.property::<u32>("smoothing"), 0);
     assert_eq!(el.property::<u32>("me"), 20);
     assert_eq!(el.property::<u32>("mr"), 2);
     assert_eq!(el.property::<u32>("mt"), 2);

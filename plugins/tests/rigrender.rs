@@ -272,7 +272,7 @@ fn training_set(design: &Design, cams: &CameraRig) -> ferncap_core::dataset::des
         cams,
         design,
         &RenderSettings::default(),
-        0,
+        ferncap_core::imgproc::Sampling::level(0),
         &|_, _| {},
     )
     .unwrap()

@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::camera::CameraRig;
-use crate::imgproc::Views;
+use crate::imgproc::{Sampling, Views};
 use crate::render::{Lighting, RenderSettings, Renderer};
 use crate::rig::Rig;
 use crate::rng::Rng;
@@ -384,20 +384,20 @@ impl Design {
 pub struct TrainingSet {
     /// The true state of each pair, rotations of unit length.
     pub states: Vec<FaceState>,
-    /// One stacked set of views per pair, at pyramid `level`.
+    /// One stacked set of views per pair, at `sampling`'s level and smoothing.
     pub images: Vec<Views>,
-    pub level: u32,
+    pub sampling: Sampling,
     /// Full-resolution view size, pixels.
     pub full_width: usize,
     pub full_height: usize,
 }
 
 impl TrainingSet {
-    pub fn new(level: u32, full_width: usize, full_height: usize) -> Self {
+    pub fn new(sampling: Sampling, full_width: usize, full_height: usize) -> Self {
         TrainingSet {
             states: vec![],
             images: vec![],
-            level,
+            sampling,
             full_width,
             full_height,
         }
@@ -419,7 +419,7 @@ impl TrainingSet {
             self.full_width,
             self.full_height,
             views,
-            self.level,
+            self.sampling,
             &mut scratch,
         );
         self.images.push(v);
@@ -435,14 +435,14 @@ impl TrainingSet {
     }
 }
 
-/// Renders a design's pairs through `cams` (in parallel) and keeps them at `level`.
+/// Renders a design's pairs through `cams` (in parallel) and keeps them as `sampling` reads them.
 /// `progress(done, total)` is called as pairs finish.
 pub fn render_training_set(
     rig: &Rig,
     cams: &CameraRig,
     design: &Design,
     settings: &RenderSettings,
-    level: u32,
+    sampling: Sampling,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<TrainingSet> {
     let pairs = design.pairs(rig, cams)?;
@@ -454,14 +454,14 @@ pub fn render_training_set(
         &pairs,
         &lightings,
         |i| design.pair_settings(settings, i, pairs[i].1),
-        level,
+        sampling,
         |i| training_seed(design.seed, i),
         progress,
     );
     Ok(TrainingSet {
         states: truth_states(pairs),
         images,
-        level,
+        sampling,
         full_width: w as usize,
         full_height: h as usize,
     })
@@ -489,7 +489,7 @@ pub fn render_validation_set(
     cams: &CameraRig,
     design: &Design,
     settings: &RenderSettings,
-    level: u32,
+    sampling: Sampling,
 ) -> Result<TrainingSet> {
     let states = crate::regress::observe::validation_states(
         rig.blendshape_count(),
@@ -505,14 +505,14 @@ pub fn render_validation_set(
         &pairs,
         &stage,
         |_| *settings,
-        level,
+        sampling,
         |i| validation_seed(design.seed, i),
         &|_, _| {},
     );
     Ok(TrainingSet {
         states: truth_states(pairs),
         images,
-        level,
+        sampling,
         full_width: w as usize,
         full_height: h as usize,
     })
@@ -532,7 +532,7 @@ pub fn validation_seed(design_seed: u64, i: usize) -> u64 {
         .wrapping_add(0x7A11_0000 + i as u64 * 37)
 }
 
-/// Renders `(state, lighting index)` pairs in parallel into views at `level`; `seed(i)` is
+/// Renders `(state, lighting index)` pairs in parallel into views as `sampling` reads them; `seed(i)` is
 /// frame i's sensor-noise seed, `appearance(i)` its render settings.
 #[allow(clippy::too_many_arguments)]
 fn render_views(
@@ -541,7 +541,7 @@ fn render_views(
     pairs: &[(FaceState, usize)],
     lightings: &[Lighting],
     appearance: impl Fn(usize) -> RenderSettings + Sync,
-    level: u32,
+    sampling: Sampling,
     seed: impl Fn(usize) -> u64 + Sync,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Vec<Views> {
@@ -574,7 +574,7 @@ fn render_views(
                     frame,
                 );
                 let mut v = Views::default();
-                v.downsample_from(frame, w as usize, h as usize, cams.len(), level, scratch);
+                v.downsample_from(frame, w as usize, h as usize, cams.len(), sampling, scratch);
                 progress(
                     done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
                     total,

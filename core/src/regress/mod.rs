@@ -139,6 +139,12 @@ pub struct TrainSettings {
     /// 0.031 against 0.057, `seed=1` 0.224 against 0.380 mm on ict-actor-b). Coarser levels
     /// are smoother and suit small training sets (`basic` with few viewpoints).
     pub sample_level: u32,
+    /// Binomial smoothing radius at the sampling level ([`crate::imgproc::Sampling`]; 0 to
+    /// 3, 0 none). The default, level 1 smoothed at radius 2 (σ = 1 level pixel, 2 full-size
+    /// pixels), took the production design's clean `seed=1` error on ict-actor-b from 0.221
+    /// mm (level 2, unsmoothed) to 0.168 mm, and 0.195 to 0.145 mm at training seed 2
+    /// (README, "Training that transfers"); unsmoothed, level 1 reads blur and noise badly.
+    pub smoothing: u32,
     pub features: FeatureKind,
     /// ω = shrinkage · M / 2^D (Eq. 6 uses 1).
     pub shrinkage: f32,
@@ -190,6 +196,7 @@ impl TrainSettings {
         pair_radius_mm: 10.0,
         augmentation: Augmentation::DEFAULT,
         sample_level: 2,
+        smoothing: 0,
         features: FeatureKind::Multiview,
         shrinkage: 1.0,
         min_foreshortening: 0.1,
@@ -205,6 +212,14 @@ impl TrainSettings {
 }
 
 impl TrainSettings {
+    /// Where the regressor reads intensities: the sampling level and its smoothing.
+    pub fn sampling(&self) -> crate::imgproc::Sampling {
+        crate::imgproc::Sampling {
+            level: self.sample_level,
+            smoothing: self.smoothing,
+        }
+    }
+
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::invalid("training settings", m));
         if self.stages == 0 || self.stages > 64 {
@@ -232,6 +247,13 @@ impl TrainSettings {
             return bad(format!(
                 "sample level must be 0..=6, got {}",
                 self.sample_level
+            ));
+        }
+        if self.smoothing > crate::imgproc::Sampling::MAX_SMOOTHING {
+            return bad(format!(
+                "smoothing must be 0..={}, got {}",
+                crate::imgproc::Sampling::MAX_SMOOTHING,
+                self.smoothing
             ));
         }
         if !(0.0..=1.0).contains(&self.beta_balance) {

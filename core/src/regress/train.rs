@@ -325,12 +325,15 @@ fn validate_set(
     if set.is_empty() {
         return Err(Error::invalid("training set", "is empty"));
     }
-    if set.level != settings.sample_level {
+    if set.sampling != settings.sampling() {
         return Err(Error::invalid(
             "training set",
             format!(
-                "is at level {} but the settings sample level {}",
-                set.level, settings.sample_level
+                "is at level {} smoothed at radius {}, but the settings sample level {} with smoothing {}",
+                set.sampling.level,
+                set.sampling.smoothing,
+                settings.sample_level,
+                settings.smoothing
             ),
         ));
     }

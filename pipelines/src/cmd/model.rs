@@ -56,12 +56,13 @@ pub fn run(cmd: ModelCommand) -> CliResult {
                 m.views()
             );
             outln!(
-                "regressor     T = {}, F = {}, D = {}, U = {}, level {}, {:?} features, {:?} selection, {:?} split, β balance {}, {} intensity",
+                "regressor     T = {}, F = {}, D = {}, U = {}, level {} (smoothing {}), {:?} features, {:?} selection, {:?} split, β balance {}, {} intensity",
                 s.stages,
                 s.ferns,
                 s.depth,
                 s.points,
                 s.sample_level,
+                s.smoothing,
                 s.features,
                 s.selection,
                 s.split,

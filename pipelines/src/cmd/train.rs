@@ -129,6 +129,10 @@ pub struct RegressorArgs {
     /// Pyramid level at which intensities are sampled (0 = full resolution; 0 to 6).
     #[arg(long, default_value_t = TrainSettings::DEFAULT.sample_level, allow_negative_numbers = true, value_parser = args::count(0u32, 6))]
     pub level: u32,
+    /// Binomial smoothing radius at the sampling level (0 none; 1, 2, 3: σ = 0.71, 1.0, 1.22
+    /// level pixels); stored in the model, so tracking smooths alike.
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.smoothing, allow_negative_numbers = true, value_parser = args::count(0u32, 3))]
+    pub smoothing: u32,
     /// Features: multiview (the paper's) or stacked (the 1-D baseline).
     #[arg(long, default_value_t = TrainSettings::DEFAULT.features)]
     pub features: FeatureKind,
@@ -193,6 +197,7 @@ impl RegressorArgs {
             depth: self.depth,
             points: self.points,
             sample_level: self.level,
+            smoothing: self.smoothing,
             features: self.features,
             pair_radius_mm: self.pair_radius_mm,
             selection: self.selection,
@@ -390,6 +395,7 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
         ("depth", s.depth.to_string()),
         ("points", s.points.to_string()),
         ("level", s.sample_level.to_string()),
+        ("smoothing", s.smoothing.to_string()),
         ("features", s.features.to_string()),
         ("selection", s.selection.to_string()),
         ("split", s.split.to_string()),
@@ -599,7 +605,7 @@ fn run_direct(
         &cams,
         &design,
         &render,
-        settings.sample_level,
+        settings.sampling(),
         &|d, _| pb.set_position(d as u64),
     )?;
     pb.finish();
@@ -637,7 +643,7 @@ fn run_direct(
     pb.finish();
     let train_s = t1.elapsed().as_secs_f64();
     let mut model = model;
-    let val = render_validation_set(&rig, &cams, &design, &render, settings.sample_level)?;
+    let val = render_validation_set(&rig, &cams, &design, &render, settings.sampling())?;
     model.observability = ferncap_core::regress::observe::measure(
         &model,
         &val.states,
@@ -747,6 +753,7 @@ mod tests {
             ("--beta-balance", "ferntrain", "beta-balance", false),
             ("--eye-fraction", "ferntrain", "eye-fraction", false),
             ("--motion-fraction", "ferntrain", "motion-fraction", false),
+            ("--smoothing", "ferntrain", "smoothing", true),
             ("--viewpoints", "rigrender", "viewpoints", true),
             ("--rotation-deg", "rigrender", "rotation-deg", false),
             ("--lateral-mm", "rigrender", "lateral-mm", false),

@@ -39,6 +39,7 @@ const DEFAULT_FERNS: u32 = CORE.ferns as u32;
 const DEFAULT_DEPTH: u32 = CORE.depth as u32;
 const DEFAULT_POINTS: u32 = CORE.points as u32;
 const DEFAULT_LEVEL: u32 = CORE.sample_level;
+const DEFAULT_SMOOTHING: u32 = CORE.smoothing;
 const DEFAULT_FEATURES: Features = Features::of(CORE.features);
 const DEFAULT_SELECTION: FeatureSelection = FeatureSelection::of(CORE.selection);
 const DEFAULT_SPLIT: FeatureSplit = FeatureSplit::of(CORE.split);
@@ -70,6 +71,7 @@ struct Settings {
     depth: u32,
     points: u32,
     level: u32,
+    smoothing: u32,
     features: Features,
     selection: FeatureSelection,
     split: FeatureSplit,
@@ -103,6 +105,7 @@ impl Default for Settings {
             depth: DEFAULT_DEPTH,
             points: DEFAULT_POINTS,
             level: DEFAULT_LEVEL,
+            smoothing: DEFAULT_SMOOTHING,
             features: DEFAULT_FEATURES,
             selection: DEFAULT_SELECTION,
             split: DEFAULT_SPLIT,
@@ -138,6 +141,7 @@ impl Settings {
             depth: self.depth as usize,
             points: self.points as usize,
             sample_level: self.level,
+            smoothing: self.smoothing,
             features: self.features.into(),
             selection: self.selection.into(),
             split: self.split.into(),
@@ -290,6 +294,16 @@ impl ObjectImpl for FernTrain {
                     0,
                     6,
                     DEFAULT_LEVEL,
+                ),
+                uint(
+                    "smoothing",
+                    "Smoothing",
+                    "Binomial smoothing radius at the sampling level (0: none; 1, 2, 3: the 3-, \
+                     5- and 7-tap binomials, σ = 0.71, 1.0 and 1.22 level pixels); frames are \
+                     stored smoothed, and the model tells the tracker to smooth alike",
+                    0,
+                    ferncap_core::imgproc::Sampling::MAX_SMOOTHING,
+                    DEFAULT_SMOOTHING,
                 ),
                 glib::ParamSpecEnum::builder_with_default("features", DEFAULT_FEATURES)
                     .nick("Features")
@@ -508,6 +522,7 @@ impl ObjectImpl for FernTrain {
             "depth" => s.depth = value.get().unwrap_or(DEFAULT_DEPTH),
             "points" => s.points = value.get().unwrap_or(DEFAULT_POINTS),
             "level" => s.level = value.get().unwrap_or(DEFAULT_LEVEL),
+            "smoothing" => s.smoothing = value.get().unwrap_or(DEFAULT_SMOOTHING),
             "features" => s.features = value.get().unwrap_or(DEFAULT_FEATURES),
             "selection" => s.selection = value.get().unwrap_or(DEFAULT_SELECTION),
             "split" => s.split = value.get().unwrap_or(DEFAULT_SPLIT),
@@ -550,6 +565,7 @@ impl ObjectImpl for FernTrain {
             "depth" => s.depth.to_value(),
             "points" => s.points.to_value(),
             "level" => s.level.to_value(),
+            "smoothing" => s.smoothing.to_value(),
             "features" => s.features.to_value(),
             "selection" => s.selection.to_value(),
             "split" => s.split.to_value(),
@@ -741,8 +757,8 @@ impl FernTrain {
             shake.depth_mm
         );
         Ok(Collect {
-            set: TrainingSet::new(st.train.sample_level, w as usize, h as usize),
-            validation: TrainingSet::new(st.train.sample_level, w as usize, h as usize),
+            set: TrainingSet::new(st.train.sampling(), w as usize, h as usize),
+            validation: TrainingSet::new(st.train.sampling(), w as usize, h as usize),
             rig,
             cams,
             names,
@@ -988,13 +1004,14 @@ impl FernTrain {
         gst::info!(
             CAT,
             imp = self,
-            "training on {} pairs: T = {}, F = {}, D = {}, U = {}, level {}",
+            "training on {} pairs: T = {}, F = {}, D = {}, U = {}, level {} (smoothing {})",
             c.set.len(),
             settings.stages,
             settings.ferns,
             settings.depth,
             settings.points,
-            settings.sample_level
+            settings.sample_level,
+            settings.smoothing
         );
         let t0 = Instant::now();
         let last = Mutex::new(None::<(Instant, f64)>);
