@@ -365,9 +365,10 @@ fn properties_have_the_paper_defaults() {
     assert_eq!(el.property::<u32>("ferns"), 200);
     assert_eq!(el.property::<u32>("depth"), 5);
     assert_eq!(el.property::<u32>("points"), 1200);
-    // not the paper's: ferncap samples at level 2 (README, "Sampling level")
-    assert_eq!(el.property::<u32>("level"), 2);
-    assert_eq!(el.property::<u32>("smoothing"), 0);
+    // not the paper's: ferncap samples at level 1, smoothed at radius 2 (README, "Sampling
+    // level")
+    assert_eq!(el.property::<u32>("level"), 1);
+    assert_eq!(el.property::<u32>("smoothing"), 2);
     assert_eq!(el.property::<u32>("me"), 20);
     assert_eq!(el.property::<u32>("mr"), 2);
     assert_eq!(el.property::<u32>("mt"), 2);

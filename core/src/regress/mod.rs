@@ -134,10 +134,11 @@ pub struct TrainSettings {
     pub pair_radius_mm: f32,
     pub augmentation: Augmentation,
     /// Pyramid level at which intensities are sampled (0 = full resolution; each level halves
-    /// it). The default is 2: on the production design eyelids and lip edges are only a few
-    /// pixels wide at level 3, and level 2 reads them (README, "Sampling level": held weights
-    /// 0.031 against 0.057, `seed=1` 0.224 against 0.380 mm on ict-actor-b). Coarser levels
-    /// are smoother and suit small training sets (`basic` with few viewpoints).
+    /// it). The default is 1, smoothed there ([`Self::smoothing`]). Level 2 (the default until
+    /// stop 22) read eyelids and lip edges that are only a few pixels wide at level 3 (README,
+    /// "Sampling level": held weights 0.031 against 0.057, `seed=1` 0.224 against 0.380 mm on
+    /// ict-actor-b). Coarser levels are smoother and suit small training sets (`basic` with
+    /// few viewpoints).
     pub sample_level: u32,
     /// Binomial smoothing radius at the sampling level ([`crate::imgproc::Sampling`]; 0 to
     /// 3, 0 none). The default, level 1 smoothed at radius 2 (σ = 1 level pixel, 2 full-size
@@ -195,8 +196,8 @@ impl TrainSettings {
         points: 1200,
         pair_radius_mm: 10.0,
         augmentation: Augmentation::DEFAULT,
-        sample_level: 2,
-        smoothing: 0,
+        sample_level: 1,
+        smoothing: 2,
         features: FeatureKind::Multiview,
         shrinkage: 1.0,
         min_foreshortening: 0.1,
