@@ -357,6 +357,41 @@ fn lit_design_renders_each_expression_under_each_illumination() {
     assert!(differing > a.len() / 20, "{differing} pixels differ");
 }
 
+/// The validation renders of a lit design: rigrender's (the element graph's) are
+/// `render_validation_set`'s (`ferncap train --direct`'s), the stage-light half and the
+/// drawn-light half alike, and the two halves differ.
+#[test]
+fn lit_validation_renders_are_what_ferncap_train_renders() {
+    let r = run("design=lit illuminations=2 viewpoints=0 cameras=mono-front").ok();
+    let rig = rig();
+    let cams = CameraRig::load("mono-front", rig.face_center()).unwrap();
+    let mut design = Design::new(DesignKind::Lit);
+    design.illuminations = 2;
+    design.viewpoints = 0;
+    let val = ferncap_core::dataset::design::render_validation_set(
+        rig,
+        &cams,
+        &design,
+        &RenderSettings::default(),
+        ferncap_core::imgproc::Sampling::level(0),
+    )
+    .unwrap();
+    let first = r.buffers().len() - val.images.len();
+    assert_eq!(first, 2 * 75, "the pairs, then the validation renders");
+    for (v, img) in val.images.iter().enumerate() {
+        assert!(
+            r.data(first + v) == img.data,
+            "validation render {v} differs"
+        );
+    }
+    let n = val.images.len() / 2;
+    assert_eq!(val.states[0], val.states[n]);
+    assert!(
+        val.images[0].data != val.images[n].data,
+        "the same light twice"
+    );
+}
+
 #[test]
 fn lit_design_renders_its_first_block_under_the_stage_light() {
     let props = "design=lit illuminations=2 viewpoints=0 validation=false cameras=mono-front \

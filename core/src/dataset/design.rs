@@ -483,7 +483,9 @@ fn truth_states(pairs: Vec<(FaceState, usize)>) -> Vec<FaceState> {
 }
 
 /// Renders the validation states of a design ([`crate::regress::observe::validation_states`])
-/// under its stage light (the first lighting), with sensor noise seeds the training set does not use.
+/// under the lights [`validation_lighting`] gives them (the stage light; for a design with
+/// drawn lights, its second half under those), with sensor noise seeds the training set does
+/// not use.
 pub fn render_validation_set(
     rig: &Rig,
     cams: &CameraRig,
@@ -496,14 +498,23 @@ pub fn render_validation_set(
         design,
         cams.depth_axis(),
     );
-    let stage = [design.stage_lighting()?];
-    let pairs: Vec<(FaceState, usize)> = states.into_iter().map(|s| (s, 0)).collect();
+    let lightings = if design.illuminations > 1 {
+        design.lightings(rig)?
+    } else {
+        vec![design.stage_lighting()?]
+    };
+    let n = states.len();
+    let pairs: Vec<(FaceState, usize)> = states
+        .into_iter()
+        .enumerate()
+        .map(|(v, s)| (s, validation_lighting(v, n, lightings.len())))
+        .collect();
     let (w, h) = cams.view_size();
     let images = render_views(
         rig,
         cams,
         &pairs,
-        &stage,
+        &lightings,
         |_| *settings,
         sampling,
         |i| validation_seed(design.seed, i),
@@ -516,6 +527,18 @@ pub fn render_validation_set(
         full_width: w as usize,
         full_height: h as usize,
     })
+}
+
+/// The lighting (an index into [`Design::lightings`], `lightings` of them) validation render
+/// `v` of `count` is drawn under: the first half of a design with drawn lights, and every
+/// render of one without, under the stage light (0); the second half under the drawn lights
+/// in turn.
+pub fn validation_lighting(v: usize, count: usize, lightings: usize) -> usize {
+    if lightings <= 1 || v < count / 2 {
+        0
+    } else {
+        1 + (v - count / 2) % (lightings - 1)
+    }
 }
 
 /// The sensor-noise seed of training pair `i` of a design seeded `design_seed`.

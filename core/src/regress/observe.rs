@@ -3,7 +3,10 @@
 //!
 //! The validation states ([`validation_states`]) hold every blendshape alone at 0.5 and at 1.0
 //! under a rig transform drawn within half the trained shake range, plus two neutral
-//! faces; the renderer draws them with sensor noise seeds the training set never used. Each
+//! faces; the renderer draws them with sensor noise seeds the training set never used, under
+//! the stage light and, for a design with drawn lights, once more under those
+//! ([`crate::dataset::design::validation_lighting`]), so that the noise floors hold the noise
+//! of other lights as well as the stage's. Each
 //! one is tracked as a static hold from a fresh start (neutral at identity), as
 //! `rigrender weights=…` would stream it, over [`SETTLE_FRAMES`] frames, and the last estimate
 //! is kept. For blendshape j:
@@ -87,6 +90,13 @@ pub fn validation_states(blendshapes: usize, design: &Design, depth_axis: Vec3) 
             w[j] = v;
             push(w, &mut rng);
         }
+    }
+    // A design with drawn lights validates every state twice: under the stage light, then
+    // under the drawn lights in turn ([`crate::dataset::design::validation_lighting`]), so
+    // the noise floors hold the noise of other lights too.
+    if design.illuminations > 1 {
+        let again = out.clone();
+        out.extend(again);
     }
     out
 }
@@ -196,6 +206,26 @@ mod tests {
             assert!(st.rotation.angle_between(glam::Quat::IDENTITY).to_degrees() <= 1.5 * 3.0);
             assert!(st.translation.length() <= 0.5 * (2.0 * 16.0f32 + 64.0).sqrt() + 1e-3);
         }
+    }
+
+    #[test]
+    fn a_lit_design_validates_each_state_under_the_stage_light_and_a_drawn_one() {
+        use crate::dataset::design::validation_lighting;
+        let d = Design::new(DesignKind::Lit);
+        assert!(d.illuminations > 1);
+        let s = validation_states(4, &d, Vec3::NEG_Z);
+        let n = 2 + 4 * 2;
+        assert_eq!(s.len(), 2 * n);
+        assert_eq!(s[..n], s[n..], "the second half repeats the states");
+        // first half under the stage light, the second under drawn lights in turn
+        let lights: Vec<usize> = (0..2 * n)
+            .map(|v| validation_lighting(v, 2 * n, 30))
+            .collect();
+        assert!(lights[..n].iter().all(|&l| l == 0));
+        assert_eq!(lights[n..].to_vec(), (1..=n).collect::<Vec<_>>());
+        assert_eq!(validation_lighting(n + 40, 2 * n, 30), 1 + 40 % 29);
+        // one lighting (basic): every render under it
+        assert!((0..n).all(|v| validation_lighting(v, n, 1) == 0));
     }
 
     #[test]

@@ -117,8 +117,10 @@ enum Source {
         lightings: Vec<Lighting>,
         /// The design: its seed and each pair's appearance variation.
         design: Box<Design>,
-        /// Held-out validation states, rendered after the pairs under the first lighting
-        /// (see `ferncap_core::regress::observe`).
+        /// Held-out validation states, rendered after the pairs: under the first lighting,
+        /// and for a design with drawn lights a second time under those in turn
+        /// (`ferncap_core::dataset::design::validation_lighting`; see
+        /// `ferncap_core::regress::observe`).
         validation: Vec<FaceState>,
     },
     Performance {
@@ -171,7 +173,12 @@ impl Scene {
                     // As `render_validation_set` renders validation state v.
                     let state = validation.get(v)?;
                     let noise = ferncap_core::dataset::design::validation_seed(design.seed, v);
-                    return Some((Cow::Borrowed(state), lightings.first()?, noise));
+                    let li = ferncap_core::dataset::design::validation_lighting(
+                        v,
+                        validation.len(),
+                        lightings.len(),
+                    );
+                    return Some((Cow::Borrowed(state), lightings.get(li)?, noise));
                 }
                 let (state, li) = pairs.get(k)?;
                 // As `render_training_set` seeds the sensor noise of pair k.
