@@ -256,11 +256,22 @@ fn mismatched_sizes_fail_negotiation() {
     for part in ["sink_0", "sink_1", "8x4", "16x4"] {
         assert!(text.contains(part), "error {text:?} does not name {part}");
     }
-    // The views stay refused and nothing comes out.
-    // (NotNegotiated once the failure has reached the pad; Flushing or Error if the
-    // aggregator is already shutting down: never Ok.)
-    let r = f.inputs[0].push(frame(8, 4, 1, FRAME));
-    assert!(r.is_err(), "a refused view accepted a buffer: {r:?}");
+    // The views stay refused and nothing comes out. The error message is posted before the
+    // aggregator hands the failed flow to its sink pads, so a push right after it can still
+    // be queued (Ok); from then on every push is refused (NotNegotiated once the failure has
+    // reached the pad; Flushing or Error if the aggregator is already shutting down).
+    let t0 = std::time::Instant::now();
+    let mut k = 1;
+    let mut r = f.inputs[0].push(frame(8, 4, 1, FRAME));
+    while r.is_ok() && t0.elapsed() < Duration::from_secs(5) {
+        thread::sleep(Duration::from_millis(20));
+        k += 1;
+        r = f.inputs[0].push(frame(8, 4, 1, k * FRAME));
+    }
+    assert!(
+        r.is_err(),
+        "a refused view accepted {k} buffers in 5 s: {r:?}"
+    );
     assert!(f.out.try_pull().is_none());
 }
 
