@@ -200,9 +200,8 @@ pub struct TrackResult {
 pub struct Tracker {
     model: Arc<Model>,
     fast: FastModel,
-    /// The model's sampling level and smoothing ([`crate::imgproc::Sampling`]).
-    level: u32,
-    smoothing: u32,
+    /// The model's sampling level and smoothing ([`crate::regress::TrainSettings::sampling`]).
+    sampling: Sampling,
     settings: TrackSettings,
     /// The previous solution; meaningful only while `has_prev`.
     prev: FaceState,
@@ -449,8 +448,7 @@ impl Tracker {
                 .map(|_| fast.work_for(n.div_ceil(threads)))
                 .collect(),
             fast,
-            level: model.settings.sample_level,
-            smoothing: model.settings.smoothing,
+            sampling: model.settings.sampling(),
             settings,
             prev: FaceState::neutral(model.blendshapes.len()),
             has_prev: false,
@@ -539,11 +537,7 @@ impl Tracker {
             .update(frame, w * h, self.settings.frozen_tolerance_dn);
         let frozen = self.settings.frozen_frames > 0 && repeats >= self.settings.frozen_frames;
         let mut views = std::mem::take(&mut self.views);
-        let sampling = Sampling {
-            level: self.level,
-            smoothing: self.smoothing,
-        };
-        views.downsample_from(frame, w, h, c, sampling, &mut self.pyr_scratch);
+        views.downsample_from(frame, w, h, c, self.sampling, &mut self.pyr_scratch);
         self.track(&views, frozen);
         self.views = views;
         Ok(&self.result)
@@ -742,7 +736,7 @@ impl Tracker {
             .map_or(0, |(_, e)| e);
         let appearance = model.check.check(
             &self.check_cams,
-            self.level,
+            self.sampling.level,
             model.settings.intensity,
             &self.mean,
             views,

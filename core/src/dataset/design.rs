@@ -498,11 +498,8 @@ pub fn render_validation_set(
         design,
         cams.depth_axis(),
     );
-    let lightings = if design.illuminations > 1 {
-        design.lightings(rig)?
-    } else {
-        vec![design.stage_lighting()?]
-    };
+    // the stage light alone for a design without drawn lights
+    let lightings = design.lightings(rig)?;
     let n = states.len();
     let pairs: Vec<(FaceState, usize)> = states
         .into_iter()

@@ -131,7 +131,7 @@ pub struct RegressorArgs {
     pub level: u32,
     /// Binomial smoothing radius at the sampling level (0 none; 1, 2, 3: σ = 0.71, 1.0, 1.22
     /// level pixels); stored in the model, so tracking smooths alike.
-    #[arg(long, default_value_t = TrainSettings::DEFAULT.smoothing, allow_negative_numbers = true, value_parser = args::count(0u32, 3))]
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.smoothing, allow_negative_numbers = true, value_parser = args::count(0u32, ferncap_core::imgproc::Sampling::MAX_SMOOTHING))]
     pub smoothing: u32,
     /// Features: multiview (the paper's) or stacked (the 1-D baseline).
     #[arg(long, default_value_t = TrainSettings::DEFAULT.features)]
