@@ -29,6 +29,26 @@ fn main() {
         "pyramid {:.3} ms",
         t.elapsed().as_secs_f64() * 1e3 / n as f64
     );
+    // the pyramid's two parts, one view on one thread
+    let (vw, vh) = (w as usize, h as usize);
+    let radius = model.settings.sampling().smoothing;
+    let mut half = vec![0u8; (vw / 2) * (vh / 2)];
+    let mut tmp = half.clone();
+    let t = Instant::now();
+    for _ in 0..n {
+        ferncap_core::imgproc::half(&frame[..vw * vh], vw, vh, &mut half);
+        std::hint::black_box(&half);
+    }
+    let th = t.elapsed().as_secs_f64() * 1e3 / n as f64;
+    let t = Instant::now();
+    for _ in 0..n {
+        ferncap_core::imgproc::binomial_smooth(&mut half, &mut tmp, vw / 2, vh / 2, radius);
+        std::hint::black_box(&half);
+    }
+    let ts = t.elapsed().as_secs_f64() * 1e3 / n as f64;
+    println!(
+        "one view, one thread: 2×2 half {th:.3} ms, smoothing (radius {radius}) at half size {ts:.3} ms"
+    );
     let fast = FastModel::new(&model);
     println!("points per stage {:?}", fast.points_per_stage());
     let mut states: Vec<Vec<f32>> = (0..10)

@@ -136,34 +136,56 @@ fn smooth_with<const N: usize>(view: &mut [u8], tmp: &mut [u8], w: usize, h: usi
         }
         (acc >> shift) as u8
     };
-    // horizontal, row by row: the interior in blocks, the r pixels at each border clamped
+    // horizontal, row by row: the r pixels at each border clamped, the interior in blocks,
+    // the last block overlapping the one before it so that no interior pixel is left to
+    // the clamped path (views narrower than a block plus both borders take it throughout)
     for (src, dst) in view.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
-        let mut x = 0;
-        while x < w {
-            if x >= r && x + BLOCK + r <= w {
-                let mut acc = [round; BLOCK];
-                for (t, &c) in k.iter().enumerate() {
-                    let s: &[u8; BLOCK] = src[x + t - r..x + t - r + BLOCK].try_into().unwrap();
-                    for i in 0..BLOCK {
-                        acc[i] += c * s[i] as u16;
-                    }
-                }
-                for (o, a) in dst[x..x + BLOCK].iter_mut().zip(acc) {
-                    *o = (a >> shift) as u8;
-                }
-                x += BLOCK;
-            } else {
-                dst[x] = clamped(src, x);
-                x += 1;
+        if w < BLOCK + 2 * r {
+            for (x, o) in dst.iter_mut().enumerate() {
+                *o = clamped(src, x);
             }
+            continue;
+        }
+        for x in (0..r).chain(w - r..w) {
+            dst[x] = clamped(src, x);
+        }
+        let last = w - r - BLOCK;
+        let mut x = r;
+        loop {
+            let mut acc = [round; BLOCK];
+            for (t, &c) in k.iter().enumerate() {
+                let s: &[u8; BLOCK] = src[x + t - r..x + t - r + BLOCK].try_into().unwrap();
+                for i in 0..BLOCK {
+                    acc[i] += c * s[i] as u16;
+                }
+            }
+            for (o, a) in dst[x..x + BLOCK].iter_mut().zip(acc) {
+                *o = (a >> shift) as u8;
+            }
+            if x == last {
+                break;
+            }
+            x = (x + BLOCK).min(last);
         }
     }
-    // vertical: output row y from rows y − r … y + r (clamped), in blocks across the row
+    // vertical: output row y from rows y − r … y + r (clamped), in blocks across the row,
+    // the last block overlapping the one before it (rows narrower than a block pixel by pixel)
     for y in 0..h {
         let rows: [usize; N] = std::array::from_fn(|t| (y + t).saturating_sub(r).min(h - 1) * w);
         let out = &mut view[y * w..(y + 1) * w];
+        if w < BLOCK {
+            for (xi, o) in out.iter_mut().enumerate() {
+                let mut acc = round;
+                for (t, &c) in k.iter().enumerate() {
+                    acc += c * tmp[rows[t] + xi] as u16;
+                }
+                *o = (acc >> shift) as u8;
+            }
+            continue;
+        }
+        let last = w - BLOCK;
         let mut x = 0;
-        while x + BLOCK <= w {
+        loop {
             let mut acc = [round; BLOCK];
             for (t, &c) in k.iter().enumerate() {
                 let s: &[u8; BLOCK] = tmp[rows[t] + x..rows[t] + x + BLOCK].try_into().unwrap();
@@ -174,14 +196,10 @@ fn smooth_with<const N: usize>(view: &mut [u8], tmp: &mut [u8], w: usize, h: usi
             for (o, a) in out[x..x + BLOCK].iter_mut().zip(acc) {
                 *o = (a >> shift) as u8;
             }
-            x += BLOCK;
-        }
-        for (xi, o) in out.iter_mut().enumerate().skip(x) {
-            let mut acc = round;
-            for (t, &c) in k.iter().enumerate() {
-                acc += c * tmp[rows[t] + xi] as u16;
+            if x == last {
+                break;
             }
-            *o = (acc >> shift) as u8;
+            x = (x + BLOCK).min(last);
         }
     }
 }
@@ -508,8 +526,19 @@ mod tests {
             assert!(flat.iter().all(|&p| p == 97), "radius {radius}");
         }
         // the blocked, vectorisable passes equal the plain clamped definition, on widths
-        // that are not a multiple of the block and views thinner than the kernel
-        for (w, h) in [(150usize, 37usize), (64, 2), (3, 70), (1, 1)] {
+        // that are not a multiple of the block, widths where the last block overlaps its
+        // neighbour by one pixel or by all but one (a block plus both borders, ± 1), and
+        // views thinner than the kernel
+        let sizes = [
+            (150usize, 37usize),
+            (64, 2),
+            (3, 70),
+            (1, 1),
+            (63, 9),
+            (65, 9),
+        ];
+        let edges = (64..=71).chain([127, 128, 129, 200, 640]).map(|w| (w, 7));
+        for (w, h) in sizes.into_iter().chain(edges) {
             let img: Vec<u8> = (0..w * h)
                 .map(|i| ((i * 7919 + i / w * 13) % 256) as u8)
                 .collect();
