@@ -12,7 +12,7 @@ fn main() {
         .map(|i| ((i * 7919) % 251) as u8)
         .collect();
     let mut views = Views::default();
-    let mut scratch = Vec::new();
+    let mut scratch = ferncap_core::imgproc::PyramidScratch::default();
     let n = 200;
     let t = Instant::now();
     for _ in 0..n {
@@ -46,8 +46,16 @@ fn main() {
         std::hint::black_box(&half);
     }
     let ts = t.elapsed().as_secs_f64() * 1e3 / n as f64;
+    let norm = model.settings.sampling().local_norm.max(4) as usize;
+    let (mut normed, mut sums) = (half.clone(), ferncap_core::imgproc::NormScratch::default());
+    let t = Instant::now();
+    for _ in 0..n {
+        ferncap_core::imgproc::local_normalise(&half, &mut normed, vw / 2, vh / 2, norm, &mut sums);
+        std::hint::black_box(&normed);
+    }
+    let tn = t.elapsed().as_secs_f64() * 1e3 / n as f64;
     println!(
-        "one view, one thread: 2×2 half {th:.3} ms, smoothing (radius {radius}) at half size {ts:.3} ms"
+        "one view, one thread: 2×2 half {th:.3} ms, smoothing (radius {radius}) at half size {ts:.3} ms, local normalisation (radius {norm}) {tn:.3} ms"
     );
     let fast = FastModel::new(&model);
     println!("points per stage {:?}", fast.points_per_stage());

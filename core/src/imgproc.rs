@@ -2,7 +2,7 @@
 //!
 //! The regressor samples pixel intensities at a pyramid level L (each level a 2×2 box
 //! average of the one below), where features are stable, optionally smoothed there by a
-//! binomial kernel ([`Sampling`]). A full-resolution pixel
+//! binomial kernel and divided by their local mean ([`Sampling`]). A full-resolution pixel
 //! coordinate p (OpenCV convention, centres at integers) lies at `(p + 0.5) / 2^L − 0.5`
 //! in level L.
 
@@ -12,7 +12,32 @@ pub struct Views {
     pub width: usize,
     pub height: usize,
     pub count: usize,
+    /// What the ferns read: the views at the sampling level, smoothed and locally normalised
+    /// as the [`Sampling`] says.
     pub data: Vec<u8>,
+    /// The same views before local normalisation, which the appearance check reads (its
+    /// relit templates model the shading that normalisation removes); empty when the
+    /// sampling does not normalise, and the check then reads `data`.
+    pub plain: Vec<u8>,
+}
+
+/// Which of a [`Views`]' images to read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Plane {
+    /// What the ferns read ([`Views::data`]).
+    Features,
+    /// The views before local normalisation ([`Views::plain`]), which the appearance check
+    /// reads.
+    Plain,
+}
+
+/// Scratch space of [`Views::downsample_from`], reused from frame to frame.
+#[derive(Clone, Debug, Default)]
+pub struct PyramidScratch {
+    /// The intermediate pyramid levels and the smoothing's horizontal pass.
+    levels: Vec<u8>,
+    /// The local normalisation's, one per view.
+    norm: Vec<NormScratch>,
 }
 
 impl Views {
@@ -22,17 +47,30 @@ impl Views {
             height,
             count,
             data: vec![0; width * height * count],
+            plain: Vec::new(),
         }
     }
 
+    /// View `c` as the ferns read it.
     pub fn view(&self, c: usize) -> &[u8] {
         let n = self.width * self.height;
         &self.data[c * n..(c + 1) * n]
     }
 
+    /// View `c` of `plane`: [`Plane::Plain`] is [`Self::plain`], or [`Self::view`] when the
+    /// views are not normalised.
+    pub fn plane(&self, c: usize, plane: Plane) -> &[u8] {
+        let n = self.width * self.height;
+        match plane {
+            Plane::Plain if self.plain.len() >= (c + 1) * n => &self.plain[c * n..(c + 1) * n],
+            _ => self.view(c),
+        }
+    }
+
     /// Builds every view of a stacked full-resolution frame (`width × height` per view,
-    /// `count` views) at `sampling`'s level, smoothed as it says, into `self`, reusing its
-    /// allocation. `scratch` holds the intermediate levels (and the smoothing's pass).
+    /// `count` views) at `sampling`'s level, smoothed and locally normalised as it says, into
+    /// `self` (the normalised views in `data`, the views before normalisation in `plain`),
+    /// reusing its allocations and `scratch`'s.
     pub fn downsample_from(
         &mut self,
         frame: &[u8],
@@ -40,7 +78,7 @@ impl Views {
         height: usize,
         count: usize,
         sampling: Sampling,
-        scratch: &mut Vec<u8>,
+        scratch: &mut PyramidScratch,
     ) {
         let level = sampling.level;
         let (mut w, mut h) = (width, height);
@@ -52,6 +90,12 @@ impl Views {
         self.height = h;
         self.count = count;
         self.data.resize(w * h * count, 0);
+        let norm = sampling.local_norm as usize;
+        if norm > 0 {
+            self.plain.resize(w * h * count, 0);
+        } else {
+            self.plain.clear();
+        }
         // Views in parallel, each with its own part of the scratch space: the pyramid's
         // intermediate levels, then the smoothing's horizontal pass (a level-sized part).
         let (w1, h1) = ((width / 2).max(1), (height / 2).max(1));
@@ -60,16 +104,16 @@ impl Views {
         } else {
             w1 * h1 + (w1 / 2).max(1) * (h1 / 2).max(1)
         };
-        if scratch.len() < part * count {
-            scratch.resize(part * count, 0);
+        if scratch.levels.len() < part * count {
+            scratch.levels.resize(part * count, 0);
+        }
+        if scratch.norm.len() < count {
+            scratch.norm.resize_with(count, NormScratch::default);
         }
         use rayon::prelude::*;
         let radius = sampling.smoothing;
-        self.data
-            .par_chunks_mut(w * h)
-            .zip(frame.par_chunks(width * height))
-            .zip(scratch.par_chunks_mut(part))
-            .for_each(|((dst, src), scr)| {
+        let one =
+            |dst: &mut [u8], src: &[u8], scr: &mut [u8], ns: &mut NormScratch, plain: &mut [u8]| {
                 if level == 0 {
                     dst.copy_from_slice(&src[..w * h]);
                 } else {
@@ -78,30 +122,274 @@ impl Views {
                 if radius > 0 {
                     binomial_smooth(dst, &mut scr[..w * h], w, h, radius);
                 }
-            });
+                if norm > 0 {
+                    plain.copy_from_slice(dst);
+                    local_normalise(plain, dst, w, h, norm, ns);
+                }
+            };
+        let views = self
+            .data
+            .par_chunks_mut(w * h)
+            .zip(frame.par_chunks(width * height))
+            .zip(scratch.levels.par_chunks_mut(part))
+            .zip(scratch.norm.par_iter_mut());
+        if norm > 0 {
+            views
+                .zip(self.plain.par_chunks_mut(w * h))
+                .for_each(|((((dst, src), scr), ns), plain)| one(dst, src, scr, ns, plain));
+        } else {
+            views.for_each(|(((dst, src), scr), ns)| one(dst, src, scr, ns, &mut []));
+        }
+    }
+}
+
+/// The least local mean [`local_normalise`] divides by, DN: darker neighbourhoods (a
+/// shadow, the background) are divided by this instead, so that their noise is not
+/// amplified without bound.
+pub const LOCAL_NORM_MIN_MEAN: f32 = 8.0;
+
+/// The value [`local_normalise`] maps a pixel equal to its local mean to.
+pub const LOCAL_NORM_UNIT: f32 = 128.0;
+
+/// The side, in pixels, of the blocks over which [`local_normalise`] takes its local means;
+/// its radius is a whole number of blocks.
+pub const LOCAL_NORM_BLOCK: usize = 4;
+
+/// Scratch space of [`local_normalise`], reused from frame to frame.
+#[derive(Clone, Debug, Default)]
+pub struct NormScratch {
+    /// Column sums of one block row.
+    acc: Vec<u16>,
+    /// Pixel sums per block.
+    sums: Vec<u32>,
+    /// Per block column: the pixel width of its box.
+    widths: Vec<f32>,
+    /// The current block row's box sums down each block column, their prefix sums, and the
+    /// box sums.
+    column: Vec<u32>,
+    prefix: Vec<u32>,
+    boxes: Vec<f32>,
+    /// The gain (unit / local mean, in 1/256) per block, then per block row upsampled to
+    /// the full width.
+    gain: Vec<u16>,
+    up: Vec<u16>,
+}
+
+use wide::f32x8;
+
+/// Fractional bits of [`local_normalise`]'s gains.
+const GAIN_BITS: u32 = 8;
+
+/// Local normalisation of one GRAY8 view (`w × h`): each pixel of `src` divided by its local
+/// mean, scaled so that a pixel equal to its mean reads [`LOCAL_NORM_UNIT`], rounded and
+/// clamped to 8 bits, into `dst`. A gain of the whole view, and shading that varies little
+/// across the neighbourhood, cancel; texture and edges finer than it remain, as contrast.
+///
+/// The local mean: the view is cut into blocks of [`LOCAL_NORM_BLOCK`]² pixels (the last
+/// row and column of blocks may be partial); each block's is the mean of the pixels of the
+/// blocks within `r / LOCAL_NORM_BLOCK` blocks of it in each direction that lie in the view
+/// (a box of side 2r + 4 pixels, cut at the borders). The gains, unit / mean,
+/// are interpolated bilinearly between block centres (clamped beyond the outer ones) and
+/// multiply the pixels. `r` is a multiple of the block side ([`TrainSettings::validate`]
+/// refuses others; here it is rounded down).
+///
+/// The division is done once per block; the gains are fixed-point (1/256), so the per-pixel
+/// work is an integer blend and multiply in loops that vectorise. Against exact arithmetic
+/// an output is at most 2 steps off.
+///
+/// [`TrainSettings::validate`]: crate::regress::TrainSettings::validate
+pub fn local_normalise(
+    src: &[u8],
+    dst: &mut [u8],
+    w: usize,
+    h: usize,
+    r: usize,
+    s: &mut NormScratch,
+) {
+    if w == 0 || h == 0 {
+        return;
+    }
+    let b = LOCAL_NORM_BLOCK;
+    let (src, dst) = (&src[..w * h], &mut dst[..w * h]);
+    let (cw, ch) = (w.div_ceil(b), h.div_ceil(b));
+    let k = r / b;
+    // block sums
+    s.acc.resize(w, 0);
+    s.sums.resize(cw * ch, 0);
+    let whole = w / b;
+    for yc in 0..ch {
+        let (y0, y1) = (yc * b, (yc * b + b).min(h));
+        s.acc.fill(0);
+        for row in src[y0 * w..y1 * w].chunks_exact(w) {
+            for (a, &v) in s.acc.iter_mut().zip(row) {
+                *a += v as u16;
+            }
+        }
+        let sums = &mut s.sums[yc * cw..(yc + 1) * cw];
+        for (m, c) in sums.iter_mut().zip(s.acc.chunks_exact(b)) {
+            *m = c.iter().map(|&a| a as u32).sum();
+        }
+        // the last block of a row can be narrower
+        if whole < cw {
+            sums[whole] = s.acc[whole * b..].iter().map(|&a| a as u32).sum();
+        }
+    }
+    // The box around each block: blocks [c − k, c + k] inside the view. Its pixel count
+    // factorises into a width and a height (only the last block of a row or column is
+    // partial).
+    let extent = |c: usize, n: usize| (c.saturating_sub(k), (c + k + 1).min(n));
+    let pixels = |from: usize, to: usize, size: usize| (to * b).min(size) - from * b;
+    s.widths.clear();
+    s.widths.extend((0..cw).map(|xc| {
+        let (xa, xb) = extent(xc, cw);
+        pixels(xa, xb, w) as f32
+    }));
+    // Sums over the box: the rows' sums slide down the view (vectorised across it), then
+    // each row's sums over columns come from its prefix sums. Integers throughout: exact.
+    s.column.clear();
+    s.column.resize(cw, 0);
+    for yr in 0..k.min(ch) {
+        for (c, &v) in s.column.iter_mut().zip(&s.sums[yr * cw..(yr + 1) * cw]) {
+            *c += v;
+        }
+    }
+    s.prefix.resize(cw + 1, 0);
+    s.boxes.resize(cw, 0.0);
+    let scale = LOCAL_NORM_UNIT * (1 << GAIN_BITS) as f32;
+    s.gain.resize(cw * ch, 0);
+    for yc in 0..ch {
+        if yc + k < ch {
+            let add = &s.sums[(yc + k) * cw..(yc + k + 1) * cw];
+            for (c, &v) in s.column.iter_mut().zip(add) {
+                *c += v;
+            }
+        }
+        if yc > k {
+            let sub = &s.sums[(yc - k - 1) * cw..(yc - k) * cw];
+            for (c, &v) in s.column.iter_mut().zip(sub) {
+                *c -= v;
+            }
+        }
+        let mut run = 0u32;
+        for (p, &c) in s.prefix[1..].iter_mut().zip(&s.column) {
+            run += c;
+            *p = run;
+        }
+        // the box sums along the row: the interior's columns at a fixed offset (vectorised),
+        // the k at each end cut at the border
+        let boxes = &mut s.boxes[..cw];
+        // interior columns [k, cw − k), when there are any
+        let (lo, hi) = if cw > 2 * k { (k, cw - k) } else { (cw, cw) };
+        for xc in (0..lo).chain(hi..cw) {
+            let (xa, xb) = extent(xc, cw);
+            boxes[xc] = (s.prefix[xb] - s.prefix[xa]) as f32;
+        }
+        if lo < hi {
+            let (tops, bottoms) = (&s.prefix[lo + k + 1..=hi + k], &s.prefix[lo - k..hi - k]);
+            for ((o, &top), &bottom) in boxes[lo..hi].iter_mut().zip(tops).zip(bottoms) {
+                *o = (top - bottom) as f32;
+            }
+        }
+        // gains, unit / mean in 1/256 (at most unit / min mean = 16: 4096), eight at a time
+        let (ya, yb) = extent(yc, ch);
+        let height = f32x8::splat(pixels(ya, yb, h) as f32);
+        let (scale8, floor8) = (f32x8::splat(scale), f32x8::splat(LOCAL_NORM_MIN_MEAN));
+        let gains = &mut s.gain[yc * cw..(yc + 1) * cw];
+        for ((g, bx), wd) in gains
+            .chunks_mut(8)
+            .zip(boxes.chunks(8))
+            .zip(s.widths.chunks(8))
+        {
+            let load =
+                |v: &[f32]| f32x8::from(std::array::from_fn(|i| v.get(i).copied().unwrap_or(1.0)));
+            let mean = load(bx) / (load(wd) * height);
+            let q = (scale8 / mean.max(floor8)).round_int().to_array();
+            for (o, q) in g.iter_mut().zip(q) {
+                *o = q as u16;
+            }
+        }
+    }
+    // Bilinear weights in eighths: pixel p lies at block coordinate (p + ½)/b − ½, so pixels
+    // 4i + 2 … 4i + 5 lie between the centres of blocks i and i + 1, at 1/8, 3/8, 5/8 and
+    // 7/8 of the way; those before the first centre and after the last take the end blocks.
+    let tap = |p: usize, n: usize| -> (usize, usize, u16) {
+        let f8 = (2 * p + 1).saturating_sub(b) as isize; // 8 × block coordinate, ≥ 0
+        let i = ((f8 / 8) as usize).min(n - 1);
+        let t8 = if i + 1 < n {
+            (f8 - 8 * i as isize) as u16
+        } else {
+            0
+        };
+        (i, (i + 1).min(n - 1), t8)
+    };
+    const EIGHTHS: [u16; LOCAL_NORM_BLOCK] = [1, 3, 5, 7];
+    const _: () = assert!(LOCAL_NORM_BLOCK == 4, "the taps above are for blocks of 4");
+    // every block row upsampled to the full width
+    s.up.resize(ch * w, 0);
+    for yc in 0..ch {
+        let gr = &s.gain[yc * cw..(yc + 1) * cw];
+        let up = &mut s.up[yc * w..(yc + 1) * w];
+        let half = b / 2;
+        up[..half.min(w)].fill(gr[0]);
+        let mut x = half;
+        for i in 0..cw - 1 {
+            if x + b > w {
+                break;
+            }
+            let (a, c) = (gr[i], gr[i + 1]);
+            for (o, t) in up[x..x + b].iter_mut().zip(EIGHTHS) {
+                *o = (a * (8 - t) + c * t + 4) >> 3;
+            }
+            x += b;
+        }
+        // the rest: a partial interval, then the last block
+        for (xi, o) in up.iter_mut().enumerate().skip(x) {
+            let (i, j, t) = tap(xi, cw);
+            *o = (gr[i] * (8 - t) + gr[j] * t + 4) >> 3;
+        }
+    }
+    // per row: the blend of the two block rows around it, times the pixels
+    for y in 0..h {
+        let (i, j, t) = tap(y, ch);
+        let (ua, ub) = (&s.up[i * w..(i + 1) * w], &s.up[j * w..(j + 1) * w]);
+        let (v, out) = (&src[y * w..(y + 1) * w], &mut dst[y * w..(y + 1) * w]);
+        let (ta, tb) = (8 - t, t);
+        for (((o, &p), &a), &c) in out.iter_mut().zip(v).zip(ua).zip(ub) {
+            // ≤ 8 · 4096: fits 16 bits
+            let g = (a * ta + c * tb + 4) >> 3;
+            let q = (p as u32 * g as u32 + (1 << (GAIN_BITS - 1))) >> GAIN_BITS;
+            *o = q.min(255) as u8;
+        }
     }
 }
 
 /// Where the regressor reads intensities: a pyramid level, smoothed there by a binomial
 /// kernel of radius `smoothing` (0: none; 1, 2, 3: the 3-, 5- and 7-tap binomials, σ = 0.71,
-/// 1.0 and 1.22 level pixels, in both directions). Smoothing makes the features' response to
-/// sub-pixel motion smooth, and blunts blur, noise and compression, at the cost of detail;
-/// the model stores it, so training and tracking read the same images.
+/// 1.0 and 1.22 level pixels, in both directions), then divided by its local mean over a
+/// box of radius `local_norm` level pixels (0: not normalised; [`local_normalise`]).
+/// Smoothing makes the features' response to sub-pixel motion smooth, and blunts blur, noise
+/// and compression, at the cost of detail; local normalisation removes the shading a change
+/// of light brings, at the cost of the coarse intensity structure. The model stores both, so
+/// training and tracking read the same images.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Sampling {
     pub level: u32,
     pub smoothing: u32,
+    pub local_norm: u32,
 }
 
 impl Sampling {
     /// The largest smoothing radius.
     pub const MAX_SMOOTHING: u32 = 3;
+    /// The largest local normalisation radius, level pixels.
+    pub const MAX_LOCAL_NORM: u32 = 64;
 
-    /// A level without smoothing.
+    /// A level without smoothing or normalisation.
     pub const fn level(level: u32) -> Self {
         Sampling {
             level,
             smoothing: 0,
+            local_norm: 0,
         }
     }
 }
@@ -570,11 +858,12 @@ mod tests {
         let (w, h) = (64, 32);
         let img: Vec<u8> = (0..w * h).map(|i| ((i * 37) % 251) as u8).collect();
         let (mut plain, mut smooth) = (Views::default(), Views::default());
-        let mut scratch = Vec::new();
+        let mut scratch = PyramidScratch::default();
         plain.downsample_from(&img, w, h, 1, Sampling::level(1), &mut scratch);
         let sampling = Sampling {
             level: 1,
             smoothing: 2,
+            local_norm: 0,
         };
         // two stacked copies of img: each view is smoothed on its own
         let img2: Vec<u8> = img.iter().chain(img.iter()).copied().collect();
@@ -593,10 +882,165 @@ mod tests {
             Sampling {
                 level: 0,
                 smoothing: 1,
+                local_norm: 0,
             },
             &mut scratch,
         );
         assert_eq!(full.data, smooth_reference(&img, w, h, 1));
+    }
+
+    /// The plain definition of [`local_normalise`], in f64: the mean of the pixels of the
+    /// blocks within r / 4 inside the view, its reciprocal interpolated between block
+    /// centres.
+    fn local_normalise_reference(img: &[u8], w: usize, h: usize, r: usize) -> Vec<u8> {
+        let b = LOCAL_NORM_BLOCK;
+        let (cw, ch, k) = (w.div_ceil(b), h.div_ceil(b), (r / b) as isize);
+        // the mean of the pixels of the blocks within k of block (xc, yc)
+        let recip = |xc: usize, yc: usize| {
+            let (mut sum, mut n) = (0.0, 0.0);
+            let (xa, ya) = (
+                (xc as isize - k).max(0) as usize,
+                (yc as isize - k).max(0) as usize,
+            );
+            let (xb, yb) = ((xc + k as usize + 1).min(cw), (yc + k as usize + 1).min(ch));
+            for y in ya * b..(yb * b).min(h) {
+                for x in xa * b..(xb * b).min(w) {
+                    sum += img[y * w + x] as f64;
+                    n += 1.0;
+                }
+            }
+            LOCAL_NORM_UNIT as f64 / (sum / n).max(LOCAL_NORM_MIN_MEAN as f64)
+        };
+        let tap = |p: usize, n: usize| {
+            let f = ((p as f64 + 0.5) / b as f64 - 0.5).max(0.0);
+            let i = (f as usize).min(n - 1);
+            (i, (i + 1).min(n - 1), f - i as f64)
+        };
+        let mut out = vec![0u8; w * h];
+        for y in 0..h {
+            let (y0, y1, ty) = tap(y, ch);
+            for x in 0..w {
+                let (x0, x1, tx) = tap(x, cw);
+                let top = recip(x0, y0) * (1.0 - tx) + recip(x1, y0) * tx;
+                let bottom = recip(x0, y1) * (1.0 - tx) + recip(x1, y1) * tx;
+                let g = top * (1.0 - ty) + bottom * ty;
+                out[y * w + x] = (img[y * w + x] as f64 * g).round().min(255.0) as u8;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn local_normalisation_divides_by_the_local_mean() {
+        // the blocked, vectorised form equals the plain definition, on views whose size is
+        // not a multiple of the block, and smaller than the neighbourhood or one block
+        let mut ns = NormScratch::default();
+        for (w, h, r) in [
+            (40usize, 23usize, 8usize),
+            (17, 9, 16),
+            (5, 3, 4),
+            (1, 1, 4),
+            (64, 36, 0),
+        ] {
+            let img: Vec<u8> = (0..w * h)
+                .map(|i| (20 + (i * 7919 + i / w * 31) % 200) as u8)
+                .collect();
+            let mut out = vec![0u8; w * h];
+            local_normalise(&img, &mut out, w, h, r, &mut ns);
+            let expect = local_normalise_reference(&img, w, h, r);
+            // fixed-point gains against f64: at most two steps apart
+            for (i, (&a, &b)) in out.iter().zip(&expect).enumerate() {
+                assert!(a.abs_diff(b) <= 2, "{w}×{h} r{r} at {i}: {a} against {b}");
+            }
+        }
+        // a flat view reads the unit, whatever its level (above the floor)
+        let (w, h) = (30, 20);
+        for level in [20u8, 90, 250] {
+            let mut out = vec![0u8; w * h];
+            local_normalise(&vec![level; w * h], &mut out, w, h, 4, &mut ns);
+            assert!(
+                out.iter().all(|&v| v == LOCAL_NORM_UNIT as u8),
+                "level {level}"
+            );
+        }
+        // texture under a gain and under a smooth shading ramp reads nearly as it does
+        // unshaded: the shading cancels where it varies little across the neighbourhood
+        let (w, h) = (96, 64);
+        let tex: Vec<f32> = (0..w * h)
+            .map(|i| 100.0 + 30.0 * (((i * 7919) % 97) as f32 / 96.0 - 0.5))
+            .collect();
+        let mut norm = |shade: &dyn Fn(usize) -> f32| {
+            let img: Vec<u8> = (0..w * h)
+                .map(|i| (tex[i] * shade(i)).round().clamp(0.0, 255.0) as u8)
+                .collect();
+            let mut out = vec![0u8; w * h];
+            local_normalise(&img, &mut out, w, h, 8, &mut ns);
+            out
+        };
+        let plain = norm(&|_| 1.0);
+        let gained = norm(&|_| 1.6);
+        // a ramp from 0.6 to 1.8 across the view (a light from the side)
+        let ramp = norm(&|i| 0.6 + 1.2 * (i % w) as f32 / (w - 1) as f32);
+        let inner = |x: usize, y: usize| (12..w - 12).contains(&x) && (12..h - 12).contains(&y);
+        let (mut d_gain, mut d_ramp, mut d_raw) = (0u32, 0u32, 0f32);
+        for y in 0..h {
+            for x in 0..w {
+                if inner(x, y) {
+                    let i = y * w + x;
+                    d_gain = d_gain.max(plain[i].abs_diff(gained[i]) as u32);
+                    d_ramp = d_ramp.max(plain[i].abs_diff(ramp[i]) as u32);
+                    let shaded = tex[i] * (0.6 + 1.2 * x as f32 / (w - 1) as f32);
+                    d_raw = d_raw.max((shaded - tex[i]).abs());
+                }
+            }
+        }
+        assert!(d_gain <= 1, "a gain moves normalised values by {d_gain}");
+        // unnormalised, the ramp moves intensities by up to ~90 DN
+        assert!(d_raw > 60.0, "{d_raw}");
+        assert!(
+            d_ramp <= 4,
+            "a shading ramp moves normalised values by {d_ramp}"
+        );
+    }
+
+    #[test]
+    fn normalised_sampling_keeps_the_plain_views() {
+        let (w, h) = (64, 32);
+        let img: Vec<u8> = (0..w * h).map(|i| (30 + (i * 37) % 200) as u8).collect();
+        let img2: Vec<u8> = img.iter().chain(img.iter()).copied().collect();
+        let mut scratch = PyramidScratch::default();
+        let smoothed = Sampling {
+            level: 1,
+            smoothing: 2,
+            local_norm: 0,
+        };
+        let mut plain = Views::default();
+        plain.downsample_from(&img2, w, h, 2, smoothed, &mut scratch);
+        assert!(plain.plain.is_empty());
+        assert_eq!(plain.plane(1, Plane::Plain), plain.view(1));
+        let mut v = Views::default();
+        let normalised = Sampling {
+            local_norm: 4,
+            ..smoothed
+        };
+        v.downsample_from(&img2, w, h, 2, normalised, &mut scratch);
+        // the plain plane is the smoothed level; the features are it normalised, view by view
+        assert_eq!(v.plain, plain.data);
+        let expect = local_normalise_reference(plain.view(0), 32, 16, 4);
+        for c in 0..2 {
+            assert_eq!(v.plane(c, Plane::Plain), plain.view(c));
+            let d = v
+                .view(c)
+                .iter()
+                .zip(&expect)
+                .map(|(a, b)| a.abs_diff(*b))
+                .max();
+            assert!(d <= Some(2), "view {c}: {d:?}");
+        }
+        // and back: a sampling without normalisation empties the plain plane
+        v.downsample_from(&img2, w, h, 2, smoothed, &mut scratch);
+        assert!(v.plain.is_empty());
+        assert_eq!(v.data, plain.data);
     }
 
     #[test]
@@ -604,7 +1048,7 @@ mod tests {
         let (w, h) = (8, 4);
         let img: Vec<u8> = (0..w * h).map(|i| ((i % w) * 10) as u8).collect();
         let mut v = Views::default();
-        let mut scratch = Vec::new();
+        let mut scratch = PyramidScratch::default();
         v.downsample_from(&img, w, h, 1, Sampling::level(1), &mut scratch);
         assert_eq!((v.width, v.height), (4, 2));
         assert_eq!(v.data[0], 5); // (0 + 10 + 0 + 10) / 4

@@ -51,7 +51,7 @@ use glam::{Quat, Vec3};
 use rayon::prelude::*;
 
 use crate::closed_eyes::ClosedEyes;
-use crate::imgproc::{Sampling, Views};
+use crate::imgproc::{PyramidScratch, Sampling, Views};
 use crate::regress::Model;
 use crate::regress::cascade::normalize_quat;
 use crate::regress::runtime::{FastModel, Work};
@@ -211,7 +211,7 @@ pub struct Tracker {
     /// The latest frame's result, overwritten in place by every frame.
     result: TrackResult,
     views: Views,
-    pyr_scratch: Vec<u8>,
+    pyr_scratch: PyramidScratch,
     states: Vec<Vec<f32>>,
     work: Vec<Work>,
     order: Vec<(f32, usize)>,
@@ -462,7 +462,7 @@ impl Tracker {
                 frozen: false,
             },
             views: Views::default(),
-            pyr_scratch: Vec::new(),
+            pyr_scratch: PyramidScratch::default(),
             seeds: SeedTables::new(&model, n.max(1)),
             states: vec![vec![0.0; dim]; n.max(1)],
             order: Vec::new(),

@@ -46,6 +46,22 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn tracking_allocates_nothing_per_frame() {
+    allocates_nothing_per_frame(0);
+}
+
+/// The same with local normalisation, whose views keep a second, plain copy.
+#[test]
+fn tracking_a_locally_normalised_model_allocates_nothing_per_frame() {
+    allocates_nothing_per_frame(16);
+}
+
+// The two tests share the counter: they run one after the other (`ARMED` is raised only
+// inside one tracking loop at a time).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn allocates_nothing_per_frame(local_norm: u32) {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    ALLOCATIONS.store(0, Ordering::SeqCst);
     let rig = Rig::default_actor();
     let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
     let design = basic_design(12);
@@ -53,6 +69,7 @@ fn tracking_allocates_nothing_per_frame() {
         stages: 3,
         ferns: 30,
         points: 400,
+        local_norm,
         ..TrainSettings::default()
     };
     let model = Arc::new(train_small(&rig, &cams, &design, &settings).unwrap().1);

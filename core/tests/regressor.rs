@@ -152,7 +152,7 @@ fn fast_runtime_matches_the_reference_cascade() {
         h as usize,
         cams.len(),
         m.settings.sampling(),
-        &mut Vec::new(),
+        &mut ferncap_core::imgproc::PyramidScratch::default(),
     );
     let comp = Compiled::new(&m);
     let fast = FastModel::new(&m);
@@ -337,4 +337,57 @@ fn regressor_beats_the_rest_pose_on_a_test_performance() {
     );
     assert_eq!(r.lost_frames, 0);
     assert_eq!(r.per_frame.len(), 150);
+}
+
+/// Local normalisation (`ferncap train --local-norm`): a model trained with it tracks as the
+/// plain model does, and its appearance check reads the views before normalisation, so
+/// clean frames score as high as the plain model's and none is lost.
+#[test]
+fn a_locally_normalised_model_tracks_and_keeps_its_appearance_check() {
+    let rig = rig();
+    let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
+    let s = TrainSettings {
+        local_norm: 16,
+        ..small_settings()
+    };
+    let normed = Arc::new(train_small(rig, &cams, &small_design(), &s).unwrap().1);
+    assert_eq!(normed.settings.sampling().local_norm, 16);
+    let mut spec = PerformanceSpec::parse("seed=7").unwrap();
+    spec.frames = 150;
+    let perf = Performance::generate(
+        &spec,
+        &rig.blendshape_names(),
+        &small_design(),
+        normed.cameras.depth_axis(),
+    );
+    let run = |m: &Arc<Model>| {
+        evaluate(
+            m.clone(),
+            rig,
+            &perf,
+            &Lighting::load("studio").unwrap(),
+            &RenderSettings::default(),
+            TrackSettings::default(),
+            FilterSettings::default(),
+            &|_, _| {},
+        )
+        .unwrap()
+    };
+    let mean_appearance = |r: &ferncap_core::eval::EvalReport| {
+        r.per_frame.iter().map(|f| f.appearance).sum::<f32>() / r.per_frame.len() as f32
+    };
+    let (normed, plain) = (run(&normed), run(&model()));
+    println!(
+        "normalised: {:.3} mm (ratio {:.3}), appearance {:.3}, lost {}; plain: {:.3} mm, \
+         appearance {:.3}",
+        normed.raw.mean_mm,
+        normed.ratio_to_rest,
+        mean_appearance(&normed),
+        normed.lost_frames,
+        plain.raw.mean_mm,
+        mean_appearance(&plain),
+    );
+    assert!(normed.ratio_to_rest < 0.6, "ratio {}", normed.ratio_to_rest);
+    assert_eq!(normed.lost_frames, 0);
+    assert!(mean_appearance(&normed) > mean_appearance(&plain) - 0.05);
 }

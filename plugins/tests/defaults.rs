@@ -79,6 +79,7 @@ fn ferntrain_defaults_are_cores() {
         ("points", n(t.points as u32)),
         ("level", n(t.sample_level)),
         ("smoothing", n(t.smoothing)),
+        ("local-norm", n(t.local_norm)),
         ("features", t.features.to_string()),
         ("selection", t.selection.to_string()),
         ("split", t.split.to_string()),

@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::camera::CameraRig;
-use crate::imgproc::{Sampling, Views};
+use crate::imgproc::{PyramidScratch, Sampling, Views};
 use crate::render::{Lighting, RenderSettings, Renderer};
 use crate::rig::Rig;
 use crate::rng::Rng;
@@ -384,7 +384,8 @@ impl Design {
 pub struct TrainingSet {
     /// The true state of each pair, rotations of unit length.
     pub states: Vec<FaceState>,
-    /// One stacked set of views per pair, at `sampling`'s level and smoothing.
+    /// One stacked set of views per pair, at `sampling`'s level, smoothed and normalised as
+    /// it says.
     pub images: Vec<Views>,
     pub sampling: Sampling,
     /// Full-resolution view size, pixels.
@@ -413,7 +414,7 @@ impl TrainingSet {
             ));
         }
         let mut v = Views::default();
-        let mut scratch = Vec::new();
+        let mut scratch = PyramidScratch::default();
         v.downsample_from(
             frame,
             self.full_width,
@@ -577,7 +578,7 @@ fn render_views(
                     Renderer::new(),
                     crate::rig::DeformedMesh::default(),
                     vec![0u8; (w * h) as usize * cams.len()],
-                    Vec::new(),
+                    PyramidScratch::default(),
                 )
             },
             |(renderer, mesh, frame, scratch), (i, (state, li))| {

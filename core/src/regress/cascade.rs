@@ -9,7 +9,7 @@ use glam::{Mat3, Quat, Vec2, Vec3};
 
 use super::{Model, Stage};
 use crate::camera::Camera;
-use crate::imgproc::{Intensity, Views, sample, to_level};
+use crate::imgproc::{Intensity, Plane, Views, sample, to_level};
 use crate::state::{Flat, flat_quat_mut};
 
 /// A stage's ferns, flattened.
@@ -89,7 +89,8 @@ pub fn deform_points(stage: &Stage, a: &[f32], pos: &mut Vec<f32>) {
 }
 
 /// The appearance vector g (`[u][c]`, 0 where a point is not visible in a camera) of `stage`
-/// under the flat state `state`, sampled from `views` at pyramid level `level`.
+/// under the flat state `state`, sampled from `views` at pyramid level `level`, as the ferns
+/// read them.
 #[allow(clippy::too_many_arguments)]
 pub fn appearance(
     stage: &Stage,
@@ -98,6 +99,33 @@ pub fn appearance(
     intensity: Intensity,
     state: &[f32],
     views: &Views,
+    pos: &mut Vec<f32>,
+    g: &mut [f32],
+) {
+    appearance_in(
+        stage,
+        cams,
+        level,
+        intensity,
+        state,
+        views,
+        Plane::Features,
+        pos,
+        g,
+    )
+}
+
+/// [`appearance`] sampled from `plane` of `views`: the appearance check reads
+/// [`Plane::Plain`], the views before local normalisation.
+#[allow(clippy::too_many_arguments)]
+pub fn appearance_in(
+    stage: &Stage,
+    cams: &[Camera],
+    level: u32,
+    intensity: Intensity,
+    state: &[f32],
+    views: &Views,
+    plane: Plane,
     pos: &mut Vec<f32>,
     g: &mut [f32],
 ) {
@@ -114,7 +142,7 @@ pub fn appearance(
             &(cam.pose.rotation * r),
             &(cam.pose.rotation * t + cam.pose.translation),
         );
-        let img = views.view(c);
+        let img = views.plane(c, plane);
         let (mul, add) = crate::imgproc::view_affine(intensity, img, w, h);
         let k = &cam.intrinsics;
         for u in 0..u_count {

@@ -5,6 +5,10 @@
 //! regressions barely moves. The check compares what the cameras see at the tracked state
 //! with what the training images showed there.
 //!
+//! The check reads the views before local normalisation ([`crate::imgproc::Plane::Plain`]):
+//! its relit templates model the shading that normalisation removes, and a normalised view
+//! keeps too little of it for an occluder or a misplaced face to stand out.
+//!
 //! At training, [`CHECK_POINTS`] points are drawn on the rig's surface like a stage's
 //! sample points (visible on the neutral). For every distinct training expression, each
 //! point's feature value (intensity, after the model's [`crate::imgproc::Intensity`] map)
@@ -40,9 +44,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::Stage;
-use super::cascade::appearance;
+use super::cascade::appearance_in;
 use crate::camera::Camera;
-use crate::imgproc::{Intensity, Views};
+use crate::imgproc::{Intensity, Plane, Views};
 
 /// Points the appearance check samples.
 pub const CHECK_POINTS: usize = 256;
@@ -82,8 +86,16 @@ impl AppearanceCheck {
             if e >= expressions {
                 continue;
             }
-            appearance(
-                &points, cams, level, intensity, state, views, &mut pos, &mut g,
+            appearance_in(
+                &points,
+                cams,
+                level,
+                intensity,
+                state,
+                views,
+                Plane::Plain,
+                &mut pos,
+                &mut g,
             );
             for (s, &v) in sum[e * width..(e + 1) * width].iter_mut().zip(&g) {
                 *s += v as f64;
@@ -180,7 +192,17 @@ impl AppearanceCheck {
         g: &mut Vec<f32>,
     ) -> f32 {
         g.resize(self.points.points * cams.len(), 0.0);
-        appearance(&self.points, cams, level, intensity, state, views, pos, g);
+        appearance_in(
+            &self.points,
+            cams,
+            level,
+            intensity,
+            state,
+            views,
+            Plane::Plain,
+            pos,
+            g,
+        );
         self.score(g, e, cams.len())
     }
 }

@@ -146,6 +146,15 @@ pub struct TrainSettings {
     /// mm (level 2, unsmoothed) to 0.168 mm, and 0.195 to 0.145 mm at training seed 2
     /// (README, "Training that transfers"); unsmoothed, level 1 reads blur and noise badly.
     pub smoothing: u32,
+    /// Local normalisation radius at the sampling level, level pixels, a multiple of
+    /// [`crate::imgproc::LOCAL_NORM_BLOCK`] ([`crate::imgproc::local_normalise`]; 0: none):
+    /// every intensity divided by its local mean over a box of side 2r + 4, so that the
+    /// shading a stage light the training never saw brings cancels. Off by default: on the
+    /// production design at radius 16 it lowered the light rows of the robustness suite
+    /// (training seeds 1 / 2: a mean of 0.182 / 0.184 mm against 0.212 / 0.199) but raised
+    /// albedo contrast 0.5 (0.374 / 0.301 against 0.309 / 0.228 mm; README, "Training that
+    /// transfers").
+    pub local_norm: u32,
     pub features: FeatureKind,
     /// ω = shrinkage · M / 2^D (Eq. 6 uses 1).
     pub shrinkage: f32,
@@ -198,6 +207,7 @@ impl TrainSettings {
         augmentation: Augmentation::DEFAULT,
         sample_level: 1,
         smoothing: 2,
+        local_norm: 0,
         features: FeatureKind::Multiview,
         shrinkage: 1.0,
         min_foreshortening: 0.1,
@@ -213,11 +223,13 @@ impl TrainSettings {
 }
 
 impl TrainSettings {
-    /// Where the regressor reads intensities: the sampling level and its smoothing.
+    /// Where the regressor reads intensities: the sampling level, its smoothing and its
+    /// local normalisation.
     pub fn sampling(&self) -> crate::imgproc::Sampling {
         crate::imgproc::Sampling {
             level: self.sample_level,
             smoothing: self.smoothing,
+            local_norm: self.local_norm,
         }
     }
 
@@ -255,6 +267,17 @@ impl TrainSettings {
                 "smoothing must be 0..={}, got {}",
                 crate::imgproc::Sampling::MAX_SMOOTHING,
                 self.smoothing
+            ));
+        }
+        let block = crate::imgproc::LOCAL_NORM_BLOCK as u32;
+        if self.local_norm > crate::imgproc::Sampling::MAX_LOCAL_NORM
+            || !self.local_norm.is_multiple_of(block)
+        {
+            return bad(format!(
+                "local normalisation radius must be a multiple of {block} (the mean is taken \
+                 over blocks of {block} × {block} level pixels) from 0 to {}, got {}",
+                crate::imgproc::Sampling::MAX_LOCAL_NORM,
+                self.local_norm
             ));
         }
         if !(0.0..=1.0).contains(&self.beta_balance) {

@@ -329,11 +329,13 @@ fn validate_set(
         return Err(Error::invalid(
             "training set",
             format!(
-                "is at level {} smoothed at radius {}, but the settings sample level {} with smoothing {}",
+                "is at level {} smoothed at radius {} and normalised at radius {}, but the settings sample level {} with smoothing {} and local normalisation {}",
                 set.sampling.level,
                 set.sampling.smoothing,
+                set.sampling.local_norm,
                 settings.sample_level,
-                settings.smoothing
+                settings.smoothing,
+                settings.local_norm
             ),
         ));
     }

@@ -56,13 +56,14 @@ pub fn run(cmd: ModelCommand) -> CliResult {
                 m.views()
             );
             outln!(
-                "regressor     T = {}, F = {}, D = {}, U = {}, level {} (smoothing {}), {:?} features, {:?} selection, {:?} split, β balance {}, {} intensity",
+                "regressor     T = {}, F = {}, D = {}, U = {}, level {} (smoothing {}, local normalisation {}), {:?} features, {:?} selection, {:?} split, β balance {}, {} intensity",
                 s.stages,
                 s.ferns,
                 s.depth,
                 s.points,
                 s.sample_level,
                 s.smoothing,
+                s.local_norm,
                 s.features,
                 s.selection,
                 s.split,

@@ -133,6 +133,12 @@ pub struct RegressorArgs {
     /// level pixels); stored in the model, so tracking smooths alike.
     #[arg(long, default_value_t = TrainSettings::DEFAULT.smoothing, allow_negative_numbers = true, value_parser = args::count(0u32, ferncap_core::imgproc::Sampling::MAX_SMOOTHING))]
     pub smoothing: u32,
+    /// Local normalisation radius at the sampling level, level pixels (0 none; a multiple of
+    /// 4, to 64): every intensity divided by its local mean over a box of side 2r + 4, so
+    /// that shading from a light the training never saw cancels; stored in the model, so
+    /// tracking normalises alike. The appearance check reads the views before normalisation.
+    #[arg(long, default_value_t = TrainSettings::DEFAULT.local_norm, allow_negative_numbers = true, value_parser = args::count(0u32, ferncap_core::imgproc::Sampling::MAX_LOCAL_NORM))]
+    pub local_norm: u32,
     /// Features: multiview (the paper's) or stacked (the 1-D baseline).
     #[arg(long, default_value_t = TrainSettings::DEFAULT.features)]
     pub features: FeatureKind,
@@ -198,6 +204,7 @@ impl RegressorArgs {
             points: self.points,
             sample_level: self.level,
             smoothing: self.smoothing,
+            local_norm: self.local_norm,
             features: self.features,
             pair_radius_mm: self.pair_radius_mm,
             selection: self.selection,
@@ -396,6 +403,7 @@ pub fn train_job(job: &TrainJob<'_>) -> Result<TrainOutcome, Box<dyn std::error:
         ("points", s.points.to_string()),
         ("level", s.sample_level.to_string()),
         ("smoothing", s.smoothing.to_string()),
+        ("local-norm", s.local_norm.to_string()),
         ("features", s.features.to_string()),
         ("selection", s.selection.to_string()),
         ("split", s.split.to_string()),
@@ -754,6 +762,7 @@ mod tests {
             ("--eye-fraction", "ferntrain", "eye-fraction", false),
             ("--motion-fraction", "ferntrain", "motion-fraction", false),
             ("--smoothing", "ferntrain", "smoothing", true),
+            ("--local-norm", "ferntrain", "local-norm", true),
             ("--viewpoints", "rigrender", "viewpoints", true),
             ("--rotation-deg", "rigrender", "rotation-deg", false),
             ("--lateral-mm", "rigrender", "lateral-mm", false),

@@ -40,6 +40,7 @@ const DEFAULT_DEPTH: u32 = CORE.depth as u32;
 const DEFAULT_POINTS: u32 = CORE.points as u32;
 const DEFAULT_LEVEL: u32 = CORE.sample_level;
 const DEFAULT_SMOOTHING: u32 = CORE.smoothing;
+const DEFAULT_LOCAL_NORM: u32 = CORE.local_norm;
 const DEFAULT_FEATURES: Features = Features::of(CORE.features);
 const DEFAULT_SELECTION: FeatureSelection = FeatureSelection::of(CORE.selection);
 const DEFAULT_SPLIT: FeatureSplit = FeatureSplit::of(CORE.split);
@@ -72,6 +73,7 @@ struct Settings {
     points: u32,
     level: u32,
     smoothing: u32,
+    local_norm: u32,
     features: Features,
     selection: FeatureSelection,
     split: FeatureSplit,
@@ -106,6 +108,7 @@ impl Default for Settings {
             points: DEFAULT_POINTS,
             level: DEFAULT_LEVEL,
             smoothing: DEFAULT_SMOOTHING,
+            local_norm: DEFAULT_LOCAL_NORM,
             features: DEFAULT_FEATURES,
             selection: DEFAULT_SELECTION,
             split: DEFAULT_SPLIT,
@@ -142,6 +145,7 @@ impl Settings {
             points: self.points as usize,
             sample_level: self.level,
             smoothing: self.smoothing,
+            local_norm: self.local_norm,
             features: self.features.into(),
             selection: self.selection.into(),
             split: self.split.into(),
@@ -304,6 +308,19 @@ impl ObjectImpl for FernTrain {
                     0,
                     ferncap_core::imgproc::Sampling::MAX_SMOOTHING,
                     DEFAULT_SMOOTHING,
+                ),
+                uint(
+                    "local-norm",
+                    "Local normalisation",
+                    "Local normalisation radius at the sampling level, level pixels (0: none; \
+                     a multiple of 4): every intensity is divided by its local mean over a box \
+                     of side 2r + 4, so that shading from a light the training never saw \
+                     cancels; frames are \
+                     stored normalised (and as they were, for the appearance check), and the \
+                     model tells the tracker to normalise alike",
+                    0,
+                    ferncap_core::imgproc::Sampling::MAX_LOCAL_NORM,
+                    DEFAULT_LOCAL_NORM,
                 ),
                 glib::ParamSpecEnum::builder_with_default("features", DEFAULT_FEATURES)
                     .nick("Features")
@@ -523,6 +540,7 @@ impl ObjectImpl for FernTrain {
             "points" => s.points = value.get().unwrap_or(DEFAULT_POINTS),
             "level" => s.level = value.get().unwrap_or(DEFAULT_LEVEL),
             "smoothing" => s.smoothing = value.get().unwrap_or(DEFAULT_SMOOTHING),
+            "local-norm" => s.local_norm = value.get().unwrap_or(DEFAULT_LOCAL_NORM),
             "features" => s.features = value.get().unwrap_or(DEFAULT_FEATURES),
             "selection" => s.selection = value.get().unwrap_or(DEFAULT_SELECTION),
             "split" => s.split = value.get().unwrap_or(DEFAULT_SPLIT),
@@ -566,6 +584,7 @@ impl ObjectImpl for FernTrain {
             "points" => s.points.to_value(),
             "level" => s.level.to_value(),
             "smoothing" => s.smoothing.to_value(),
+            "local-norm" => s.local_norm.to_value(),
             "features" => s.features.to_value(),
             "selection" => s.selection.to_value(),
             "split" => s.split.to_value(),
@@ -1004,14 +1023,15 @@ impl FernTrain {
         gst::info!(
             CAT,
             imp = self,
-            "training on {} pairs: T = {}, F = {}, D = {}, U = {}, level {} (smoothing {})",
+            "training on {} pairs: T = {}, F = {}, D = {}, U = {}, level {} (smoothing {}, local normalisation {})",
             c.set.len(),
             settings.stages,
             settings.ferns,
             settings.depth,
             settings.points,
             settings.sample_level,
-            settings.smoothing
+            settings.smoothing,
+            settings.local_norm
         );
         let t0 = Instant::now();
         let last = Mutex::new(None::<(Instant, f64)>);
