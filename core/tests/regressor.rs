@@ -293,21 +293,19 @@ fn fast_runtime_matches_the_reference_cascade() {
     }
 }
 
-#[test]
-fn regressor_beats_the_rest_pose_on_a_test_performance() {
-    let m = model();
-    let rig = rig();
+/// `m` tracking the first 150 frames of `seed=7` under the training light, scored.
+fn eval_seed7(m: &Arc<Model>) -> ferncap_core::eval::EvalReport {
     let mut spec = PerformanceSpec::parse("seed=7").unwrap();
     spec.frames = 150;
     let perf = Performance::generate(
         &spec,
-        &rig.blendshape_names(),
+        &rig().blendshape_names(),
         &small_design(),
         m.cameras.depth_axis(),
     );
-    let r = evaluate(
+    evaluate(
         m.clone(),
-        rig,
+        rig(),
         &perf,
         &Lighting::load("studio").unwrap(),
         &RenderSettings::default(),
@@ -315,7 +313,12 @@ fn regressor_beats_the_rest_pose_on_a_test_performance() {
         FilterSettings::default(),
         &|_, _| {},
     )
-    .unwrap();
+    .unwrap()
+}
+
+#[test]
+fn regressor_beats_the_rest_pose_on_a_test_performance() {
+    let r = eval_seed7(&model());
     println!(
         "raw {:.3} mm, rest {:.3} mm, ratio {:.3}, filtered {:.3}, jitter {:.3} → {:.3}",
         r.raw.mean_mm,
@@ -352,31 +355,10 @@ fn a_locally_normalised_model_tracks_and_keeps_its_appearance_check() {
     };
     let normed = Arc::new(train_small(rig, &cams, &small_design(), &s).unwrap().1);
     assert_eq!(normed.settings.sampling().local_norm, 16);
-    let mut spec = PerformanceSpec::parse("seed=7").unwrap();
-    spec.frames = 150;
-    let perf = Performance::generate(
-        &spec,
-        &rig.blendshape_names(),
-        &small_design(),
-        normed.cameras.depth_axis(),
-    );
-    let run = |m: &Arc<Model>| {
-        evaluate(
-            m.clone(),
-            rig,
-            &perf,
-            &Lighting::load("studio").unwrap(),
-            &RenderSettings::default(),
-            TrackSettings::default(),
-            FilterSettings::default(),
-            &|_, _| {},
-        )
-        .unwrap()
-    };
     let mean_appearance = |r: &ferncap_core::eval::EvalReport| {
         r.per_frame.iter().map(|f| f.appearance).sum::<f32>() / r.per_frame.len() as f32
     };
-    let (normed, plain) = (run(&normed), run(&model()));
+    let (normed, plain) = (eval_seed7(&normed), eval_seed7(&model()));
     println!(
         "normalised: {:.3} mm (ratio {:.3}), appearance {:.3}, lost {}; plain: {:.3} mm, \
          appearance {:.3}",
