@@ -6,6 +6,8 @@
 //! coordinate p (OpenCV convention, centres at integers) lies at `(p + 0.5) / 2^L − 0.5`
 //! in level L.
 
+use wide::f32x8;
+
 /// A stack of equally sized GRAY8 views, row-major, view after view.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Views {
@@ -174,8 +176,6 @@ pub struct NormScratch {
     gain: Vec<u16>,
     up: Vec<u16>,
 }
-
-use wide::f32x8;
 
 /// Fractional bits of [`local_normalise`]'s gains.
 const GAIN_BITS: u32 = 8;
@@ -437,27 +437,13 @@ fn smooth_with<const N: usize>(view: &mut [u8], tmp: &mut [u8], w: usize, h: usi
         for x in (0..r).chain(w - r..w) {
             dst[x] = clamped(src, x);
         }
-        let last = w - r - BLOCK;
-        let mut x = r;
-        loop {
-            let mut acc = [round; BLOCK];
-            for (t, &c) in k.iter().enumerate() {
-                let s: &[u8; BLOCK] = src[x + t - r..x + t - r + BLOCK].try_into().unwrap();
-                for i in 0..BLOCK {
-                    acc[i] += c * s[i] as u16;
-                }
-            }
-            for (o, a) in dst[x..x + BLOCK].iter_mut().zip(acc) {
-                *o = (a >> shift) as u8;
-            }
-            if x == last {
-                break;
-            }
-            x = (x + BLOCK).min(last);
-        }
+        // output x reads src[x − r … x + r]: in dst[r..], tap t is src[t..]
+        let n = w - 2 * r;
+        let taps: [&[u8]; N] = std::array::from_fn(|t| &src[t..t + n]);
+        blocked_row(k, round, shift, taps, &mut dst[r..w - r]);
     }
-    // vertical: output row y from rows y − r … y + r (clamped), in blocks across the row,
-    // the last block overlapping the one before it (rows narrower than a block pixel by pixel)
+    // vertical: output row y from rows y − r … y + r (clamped), in blocks across the row
+    // (rows narrower than a block pixel by pixel)
     for y in 0..h {
         let rows: [usize; N] = std::array::from_fn(|t| (y + t).saturating_sub(r).min(h - 1) * w);
         let out = &mut view[y * w..(y + 1) * w];
@@ -471,24 +457,40 @@ fn smooth_with<const N: usize>(view: &mut [u8], tmp: &mut [u8], w: usize, h: usi
             }
             continue;
         }
-        let last = w - BLOCK;
-        let mut x = 0;
-        loop {
-            let mut acc = [round; BLOCK];
-            for (t, &c) in k.iter().enumerate() {
-                let s: &[u8; BLOCK] = tmp[rows[t] + x..rows[t] + x + BLOCK].try_into().unwrap();
-                for i in 0..BLOCK {
-                    acc[i] += c * s[i] as u16;
-                }
+        let taps: [&[u8]; N] = std::array::from_fn(|t| &tmp[rows[t]..rows[t] + w]);
+        blocked_row(k, round, shift, taps, out);
+    }
+}
+
+/// One row of a separable pass: `out[x] = (round + Σ_t k[t] · taps[t][x]) >> shift` for
+/// every x, in fixed blocks of [`BLOCK`] pixels with constant taps (so the inner loops
+/// vectorise), the last block overlapping the one before it so that no pixel is left over.
+/// `out` is at least a block long, and every tap at least as long as `out`.
+#[inline(always)]
+fn blocked_row<const N: usize>(
+    k: &[u16; N],
+    round: u16,
+    shift: u32,
+    taps: [&[u8]; N],
+    out: &mut [u8],
+) {
+    let last = out.len() - BLOCK;
+    let mut x = 0;
+    loop {
+        let mut acc = [round; BLOCK];
+        for (&c, tap) in k.iter().zip(&taps) {
+            let s: &[u8; BLOCK] = tap[x..x + BLOCK].try_into().unwrap();
+            for i in 0..BLOCK {
+                acc[i] += c * s[i] as u16;
             }
-            for (o, a) in out[x..x + BLOCK].iter_mut().zip(acc) {
-                *o = (a >> shift) as u8;
-            }
-            if x == last {
-                break;
-            }
-            x = (x + BLOCK).min(last);
         }
+        for (o, a) in out[x..x + BLOCK].iter_mut().zip(acc) {
+            *o = (a >> shift) as u8;
+        }
+        if x == last {
+            break;
+        }
+        x = (x + BLOCK).min(last);
     }
 }
 
