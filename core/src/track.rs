@@ -200,7 +200,8 @@ pub struct TrackResult {
 pub struct Tracker {
     model: Arc<Model>,
     fast: FastModel,
-    /// The model's sampling level and smoothing ([`crate::regress::TrainSettings::sampling`]).
+    /// Where the model reads intensities: level, smoothing and local normalisation
+    /// ([`crate::regress::TrainSettings::sampling`]).
     sampling: Sampling,
     settings: TrackSettings,
     /// The previous solution; meaningful only while `has_prev`.
@@ -543,8 +544,10 @@ impl Tracker {
         Ok(&self.result)
     }
 
-    /// Tracks a frame already at the model's sampling level and smoothed as the model says
-    /// ([`crate::regress::TrainSettings::sampling`]; see [`Self::track_frame`]).
+    /// Tracks a frame already at the model's sampling level, smoothed and locally normalised
+    /// as the model says, with the views before normalisation in [`Views::plain`] for the
+    /// appearance check ([`crate::regress::TrainSettings::sampling`];
+    /// [`Views::downsample_from`] builds both; see [`Self::track_frame`]).
     /// Views given this way are not checked for freezing (that needs the full-resolution
     /// frames, with their sensor noise).
     pub fn track_views(&mut self, views: &Views) -> &TrackResult {

@@ -151,9 +151,9 @@ pub struct TrainSettings {
     /// every intensity divided by its local mean over a box of side 2r + 4, so that the
     /// shading a stage light the training never saw brings cancels. Off by default: on the
     /// production design at radius 16 it lowered the light rows of the robustness suite
-    /// (training seeds 1 / 2: a mean of 0.182 / 0.184 mm against 0.212 / 0.199) but raised
-    /// albedo contrast 0.5 (0.374 / 0.301 against 0.309 / 0.228 mm; README, "Training that
-    /// transfers").
+    /// (training seeds 1 / 2: a mean of 0.179 / 0.184 mm against 0.212 / 0.199) but raised
+    /// albedo contrast 0.5 (0.371 / 0.301 against 0.309 / 0.228 mm) and, under an unseen
+    /// light, the default design's neutral sum (README, "Training that transfers").
     pub local_norm: u32,
     pub features: FeatureKind,
     /// ω = shrinkage · M / 2^D (Eq. 6 uses 1).
