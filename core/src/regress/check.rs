@@ -118,8 +118,8 @@ impl AppearanceCheck {
         self.templates.len() / (self.points.points * cams).max(1)
     }
 
-    /// The check's score for appearance `g` (`[u][c]`, as [`appearance`] samples it) against
-    /// expression `e`'s relit template: the lowest per-camera correlation with the best
+    /// The check's score for appearance `g` (`[u][c]`, as [`appearance_in`] samples it from
+    /// the plain views) against expression `e`'s relit template: the lowest per-camera correlation with the best
     /// relit template (module documentation), in [0, 1]; 0 for a camera whose samples or
     /// template do not vary, or that sees fewer than 6 points. A check without normals (the
     /// unit tests build some) scores the plain correlation with the template.
