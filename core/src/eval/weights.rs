@@ -36,6 +36,10 @@ pub struct BlendshapeScore {
     pub peak: Option<f32>,
     /// The mean estimate over the frames where the truth is at its peak.
     pub peak_reading: Option<f32>,
+    /// The mean estimate over the frames whose truth is all zero (the rest face); `None`
+    /// without such frames. The blendshapes' readings at rest sum to the neutral sum.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub at_rest: Option<f32>,
 }
 
 /// One static hold of one blendshape.
@@ -139,6 +143,7 @@ impl WeightFrames {
         let mut abs_sum = 0f64;
         let mut spurious = 0f64;
         let (mut neutral, mut neutral_n) = (0f64, 0usize);
+        let mut at_rest = vec![0f64; b];
         for f in 0..n {
             let (t, e) = (self.truth_of(f), self.estimate_of(f));
             let mut top = 0f32;
@@ -152,12 +157,18 @@ impl WeightFrames {
             if t.iter().all(|v| v.abs() < ZERO) {
                 neutral += e.iter().sum::<f32>() as f64;
                 neutral_n += 1;
+                for (r, ev) in at_rest.iter_mut().zip(e) {
+                    *r += *ev as f64;
+                }
             }
         }
         let per_blendshape: Vec<BlendshapeScore> = (0..b)
             .map(|j| {
                 let (t, e) = self.series(j);
-                shape_score(&self.names[j], &t, &e)
+                BlendshapeScore {
+                    at_rest: (neutral_n > 0).then(|| (at_rest[j] / neutral_n as f64) as f32),
+                    ..shape_score(&self.names[j], &t, &e)
+                }
             })
             .collect();
         let min_pearson = per_blendshape
@@ -272,6 +283,7 @@ fn shape_score(name: &str, t: &[f32], e: &[f32]) -> BlendshapeScore {
         pearson: pearson(t, e),
         peak,
         peak_reading,
+        at_rest: None,
     }
 }
 
@@ -319,6 +331,13 @@ mod tests {
         assert!((s.spurious - 0.15).abs() < 1e-6, "{}", s.spurious);
         // only frame 0 is neutral: sum 0.3
         assert!((s.neutral_sum.unwrap() - 0.3).abs() < 1e-6);
+        // and its readings at rest, per blendshape, are frame 0's estimates
+        let at_rest: Vec<f32> = s
+            .per_blendshape
+            .iter()
+            .map(|b| b.at_rest.unwrap())
+            .collect();
+        assert_eq!(at_rest, [0.1, 0.0, 0.2]);
         let s0 = &s.per_blendshape[0];
         // .1 + .1 + .2 + .1 over 4 frames
         assert!((s0.mae - 0.125).abs() < 1e-6, "{}", s0.mae);

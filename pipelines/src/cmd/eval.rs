@@ -493,21 +493,23 @@ pub fn print_weights(r: &ferncap_core::eval::EvalReport, brief: bool) {
         return;
     }
     outln!(
-        "{:<18} {:>7} {:>7} {:>6} {:>8}",
+        "{:<18} {:>7} {:>7} {:>6} {:>8} {:>8}",
         "blendshape",
         "MAE",
         "r",
         "peak",
-        "reading"
+        "reading",
+        "at rest"
     );
     for s in &w.per_blendshape {
         outln!(
-            "{:<18} {:>7.4} {:>7} {:>6} {:>8}",
+            "{:<18} {:>7.4} {:>7} {:>6} {:>8} {:>8}",
             s.name,
             s.mae,
             opt(s.pearson, 3),
             opt(s.peak, 2),
-            opt(s.peak_reading, 3)
+            opt(s.peak_reading, 3),
+            opt(s.at_rest, 3)
         );
     }
 }
