@@ -332,7 +332,28 @@ pub fn local_normalise(
         let half = b / 2;
         up[..half.min(w)].fill(gr[0]);
         let mut x = half;
-        for i in 0..cw - 1 {
+        let mut i = 0;
+        // four intervals (16 pixels) at a time: block i + q/4 against the one after it
+        {
+            use wide::u16x16;
+            let (t16, u16_) = (
+                u16x16::new(std::array::from_fn(|q| EIGHTHS[q % 4])),
+                u16x16::new(std::array::from_fn(|q| 8 - EIGHTHS[q % 4])),
+            );
+            let four = u16x16::splat(4);
+            while i + 4 < cw && x + 4 * b <= w {
+                let Ok(g) = <&[u16; 5]>::try_from(&gr[i..i + 5]) else {
+                    break;
+                };
+                let a = u16x16::new(std::array::from_fn(|q| g[q / 4]));
+                let c = u16x16::new(std::array::from_fn(|q| g[q / 4 + 1]));
+                let o = (a * u16_ + c * t16 + four) >> 3;
+                up[x..x + 4 * b].copy_from_slice(bytemuck::cast_slice(&[o]));
+                x += 4 * b;
+                i += 4;
+            }
+        }
+        for i in i..cw - 1 {
             if x + b > w {
                 break;
             }
@@ -353,15 +374,47 @@ pub fn local_normalise(
         let (i, j, t) = tap(y, ch);
         let (ua, ub) = (&s.up[i * w..(i + 1) * w], &s.up[j * w..(j + 1) * w]);
         let (v, out) = (&src[y * w..(y + 1) * w], &mut dst[y * w..(y + 1) * w]);
-        let (ta, tb) = (8 - t, t);
-        for (((o, &p), &a), &c) in out.iter_mut().zip(v).zip(ua).zip(ub) {
-            // ≤ 8 · 4096: fits 16 bits
-            let g = (a * ta + c * tb + 4) >> 3;
-            let q = (p as u32 * g as u32 + (1 << (GAIN_BITS - 1))) >> GAIN_BITS;
-            *o = q.min(255) as u8;
-        }
+        apply_gains(v, ua, ub, t, out);
     }
 }
+
+/// One row of [`local_normalise`]'s output: `out = round(v · g / 256)`, clamped to 255, where
+/// g blends the gain rows `ua` and `ub` as `(ua · (8 − t) + ub · t + 4) >> 3`. Sixteen
+/// pixels at a time in 16-bit lanes: g ≤ [`MAX_GAIN`] and the blend is at most 8 · that
+/// (fits u16); the product is `mul_scale_round((v << 7), g)`, that is
+/// `(v · 128 · g + 2^14) >> 15`, the same rounding as `(v · g + 128) >> 8`, and v · 128 <
+/// 2^15 and g < 2^15 keep it in i16.
+fn apply_gains(v: &[u8], ua: &[u16], ub: &[u16], t: u16, out: &mut [u8]) {
+    use wide::{i16x8, i16x16, u8x16, u16x16};
+    let (ta, tb) = (8 - t, t);
+    let n = out.len() / 16 * 16;
+    let (ta16, tb16, four) = (u16x16::splat(ta), u16x16::splat(tb), u16x16::splat(4));
+    for (((o, p), a), c) in out[..n]
+        .chunks_exact_mut(16)
+        .zip(v.chunks_exact(16))
+        .zip(ua.chunks_exact(16))
+        .zip(ub.chunks_exact(16))
+    {
+        let load = |x: &[u16]| bytemuck::pod_read_unaligned::<u16x16>(bytemuck::cast_slice(x));
+        let g = (load(a) * ta16 + load(c) * tb16 + four) >> 3;
+        let px: i16x16 = i16x16::from(bytemuck::pod_read_unaligned::<u8x16>(p)) << 7i32;
+        let q = px.mul_scale_round(bytemuck::cast::<u16x16, i16x16>(g));
+        let [lo, hi]: [i16x8; 2] = bytemuck::cast(q);
+        o.copy_from_slice(bytemuck::bytes_of(&u8x16::narrow_i16x8(lo, hi)));
+    }
+    for (((o, &p), &a), &c) in out[n..].iter_mut().zip(&v[n..]).zip(&ua[n..]).zip(&ub[n..]) {
+        let g = (a * ta + c * tb + 4) >> 3;
+        let q = (p as u32 * g as u32 + (1 << (GAIN_BITS - 1))) >> GAIN_BITS;
+        *o = q.min(255) as u8;
+    }
+}
+
+/// The largest gain [`local_normalise`] applies, in 1/256: unit / min mean.
+const MAX_GAIN: u32 = (LOCAL_NORM_UNIT as u32) * (1 << GAIN_BITS) / LOCAL_NORM_MIN_MEAN as u32;
+const _: () = assert!(
+    8 * MAX_GAIN <= u16::MAX as u32,
+    "blended gains must fit u16"
+);
 
 /// Where the regressor reads intensities: a pyramid level, smoothed there by a binomial
 /// kernel of radius `smoothing` (0: none; 1, 2, 3: the 3-, 5- and 7-tap binomials, σ = 0.71,
@@ -939,6 +992,9 @@ mod tests {
         let mut ns = NormScratch::default();
         for (w, h, r) in [
             (40usize, 23usize, 8usize),
+            // rows with 16-pixel runs and tails of each length class
+            (131, 29, 12),
+            (640, 40, 16),
             (17, 9, 16),
             (5, 3, 4),
             (1, 1, 4),
