@@ -80,6 +80,10 @@ pub struct WeightSummary {
     /// Mean over frames whose truth is all zero of the estimates' sum; `None` without such
     /// frames.
     pub neutral_sum: Option<f32>,
+    /// How many frames the neutral sum is over (`seed=N` performances have one, frame 0: read
+    /// the neutral hold of `holds` for the rest face).
+    #[serde(default)]
+    pub neutral_frames: usize,
     /// The lowest Pearson r among the blendshapes that have one.
     pub min_pearson: Option<f32>,
     pub per_blendshape: Vec<BlendshapeScore>,
@@ -179,6 +183,7 @@ impl WeightFrames {
             mae: (abs_sum / (n * b) as f64) as f32,
             spurious: (spurious / n as f64) as f32,
             neutral_sum: (neutral_n > 0).then(|| (neutral / neutral_n as f64) as f32),
+            neutral_frames: neutral_n,
             min_pearson,
             per_blendshape,
             holds: self.holds(segments),
@@ -331,6 +336,7 @@ mod tests {
         assert!((s.spurious - 0.15).abs() < 1e-6, "{}", s.spurious);
         // only frame 0 is neutral: sum 0.3
         assert!((s.neutral_sum.unwrap() - 0.3).abs() < 1e-6);
+        assert_eq!(s.neutral_frames, 1);
         // and its readings at rest, per blendshape, are frame 0's estimates
         let at_rest: Vec<f32> = s
             .per_blendshape

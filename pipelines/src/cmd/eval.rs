@@ -433,7 +433,7 @@ fn opt(v: Option<f32>, digits: usize) -> String {
 pub fn print_weights(r: &ferncap_core::eval::EvalReport, brief: bool) {
     let (w, f, rest) = (&r.weights, &r.filtered_weights, &r.rest_weights);
     outln!(
-        "weights: MAE {:.4} (rest {:.4}, ratio {:.2}), spurious {:.3}, neutral sum {}, lowest r {}; filtered: MAE {:.4}, spurious {:.3}",
+        "weights: MAE {:.4} (rest {:.4}, ratio {:.2}), spurious {:.3}, neutral sum {}{}, lowest r {}; filtered: MAE {:.4}, spurious {:.3}",
         w.mae,
         rest.mae,
         if rest.mae > 0.0 {
@@ -443,6 +443,11 @@ pub fn print_weights(r: &ferncap_core::eval::EvalReport, brief: bool) {
         },
         w.spurious,
         opt(w.neutral_sum, 3),
+        match w.neutral_frames {
+            0 => String::new(),
+            1 => " (1 frame)".into(),
+            n => format!(" ({n} frames)"),
+        },
         opt(w.min_pearson, 3),
         f.mae,
         f.spurious
