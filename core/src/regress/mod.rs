@@ -150,10 +150,12 @@ pub struct TrainSettings {
     /// [`crate::imgproc::LOCAL_NORM_BLOCK`] ([`crate::imgproc::local_normalise`]; 0: none):
     /// every intensity divided by its local mean over a box of side 2r + 4, so that the
     /// shading a stage light the training never saw brings cancels. Off by default: on the
-    /// production design at radius 16 it lowered the light rows of the robustness suite
-    /// (training seeds 1 / 2: a mean of 0.179 / 0.184 mm against 0.212 / 0.199) but raised
-    /// albedo contrast 0.5 (0.371 / 0.301 against 0.309 / 0.228 mm) and, under an unseen
-    /// light, the default design's neutral sum (README, "Training that transfers").
+    /// production design at radius 16 it lowers the robustness suite's light rows (and, in a
+    /// prototype that also drew the albedo contrast twice as wide and divided by at least 32
+    /// DN, nearly every row at five training seeds), but on the default design more weights
+    /// light up that the actor did not move (`seed=1` spurious 0.064 / 0.068, the prototype
+    /// 0.072 / 0.076, against 0.053 / 0.065 at seeds 1 / 2), and the gaze error rises
+    /// (README, "Training that transfers").
     pub local_norm: u32,
     pub features: FeatureKind,
     /// ω = shrinkage · M / 2^D (Eq. 6 uses 1).
