@@ -353,17 +353,7 @@ pub fn local_normalise(
                 i += 4;
             }
         }
-        for i in i..cw - 1 {
-            if x + b > w {
-                break;
-            }
-            let (a, c) = (gr[i], gr[i + 1]);
-            for (o, t) in up[x..x + b].iter_mut().zip(EIGHTHS) {
-                *o = (a * (8 - t) + c * t + 4) >> 3;
-            }
-            x += b;
-        }
-        // the rest: a partial interval, then the last block
+        // the rest, pixel by pixel (at most four intervals, then the last block)
         for (xi, o) in up.iter_mut().enumerate().skip(x) {
             let (i, j, t) = tap(xi, cw);
             *o = (gr[i] * (8 - t) + gr[j] * t + 4) >> 3;
