@@ -146,8 +146,8 @@ impl WeightFrames {
         }
         let mut abs_sum = 0f64;
         let mut spurious = 0f64;
-        let (mut neutral, mut neutral_n) = (0f64, 0usize);
-        let mut at_rest = vec![0f64; b];
+        // per blendshape, the sum of its estimates over the all-zero frames
+        let (mut at_rest, mut neutral_n) = (vec![0f64; b], 0usize);
         for f in 0..n {
             let (t, e) = (self.truth_of(f), self.estimate_of(f));
             let mut top = 0f32;
@@ -159,7 +159,6 @@ impl WeightFrames {
             }
             spurious += top as f64;
             if t.iter().all(|v| v.abs() < ZERO) {
-                neutral += e.iter().sum::<f32>() as f64;
                 neutral_n += 1;
                 for (r, ev) in at_rest.iter_mut().zip(e) {
                     *r += *ev as f64;
@@ -182,7 +181,8 @@ impl WeightFrames {
         WeightSummary {
             mae: (abs_sum / (n * b) as f64) as f32,
             spurious: (spurious / n as f64) as f32,
-            neutral_sum: (neutral_n > 0).then(|| (neutral / neutral_n as f64) as f32),
+            neutral_sum: (neutral_n > 0)
+                .then(|| (at_rest.iter().sum::<f64>() / neutral_n as f64) as f32),
             neutral_frames: neutral_n,
             min_pearson,
             per_blendshape,
