@@ -713,7 +713,8 @@ impl Tracker {
                 / kp.max(1) as f32;
         }
         let spread = spread / n as f32;
-        // Appearance check against the nearest training expression's template.
+        // Appearance check against the template of the nearest training expression that has
+        // one.
         st.disp.clear();
         for vi in 0..nv {
             let mut d = Vec3::ZERO;
@@ -724,8 +725,9 @@ impl Tracker {
             }
             st.disp.push(d);
         }
-        let nearest = (0..model.expressions.len())
-            .map(|e| {
+        let nearest = (model.check.expressions.iter().enumerate())
+            .map(|(k, &e)| {
+                let e = e as usize;
                 let ex = &st.expr[e * nv..(e + 1) * nv];
                 let d: f32 = st
                     .disp
@@ -733,7 +735,7 @@ impl Tracker {
                     .zip(ex)
                     .map(|(a, c)| (*a - *c).length())
                     .sum();
-                (d, e)
+                (d, k)
             })
             .min_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)))
             .map_or(0, |(_, e)| e);

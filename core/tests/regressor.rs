@@ -373,3 +373,40 @@ fn a_locally_normalised_model_tracks_and_keeps_its_appearance_check() {
     assert_eq!(normed.lost_frames, 0);
     assert!(mean_appearance(&normed) > mean_appearance(&plain) - 0.05);
 }
+
+#[test]
+fn sampled_combinations_seed_tracking_but_get_no_appearance_template() {
+    use ferncap_core::dataset::design::DesignKind;
+    let rig = rig();
+    let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
+    let mut d = Design::new(DesignKind::Lit);
+    d.illuminations = 2;
+    d.viewpoints = 8;
+    d.light_pool = vec!["overhead".into(), "side-left".into()];
+    d.combination_share = 1.0;
+    let exprs = d.expressions(rig).unwrap();
+    let s = TrainSettings {
+        stages: 2,
+        ferns: 20,
+        points: 200,
+        ..TrainSettings::default()
+    };
+    let (mut set, m) = train_small(rig, &cams, &d, &s).unwrap();
+    // the second block is all combinations under drawn lights: they seed tracking ...
+    assert_eq!(m.expressions.len(), 2 * exprs.len());
+    assert_eq!(m.expressions[..exprs.len()], exprs[..]);
+    // ... but only the expressions shown under the stage light have a template
+    let want: Vec<u32> = (0..exprs.len() as u32).collect();
+    assert_eq!(m.check.expressions, want);
+    m.validate().unwrap();
+    // a stream that marks no pair as under the stage light: every expression has one
+    set.stage_light.iter_mut().for_each(|s| *s = false);
+    let all =
+        ferncap_core::regress::train::train(rig, &cams, &set, &s, d.shake(), &|_| {}).unwrap();
+    let every: Vec<u32> = (0..all.expressions.len() as u32).collect();
+    assert_eq!(all.check.expressions, every);
+    // a model whose template names an expression it does not have is refused
+    let mut bad = m.clone();
+    bad.check.expressions[0] = m.expressions.len() as u32;
+    assert!(bad.validate().is_err());
+}

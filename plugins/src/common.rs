@@ -63,38 +63,58 @@ pub fn register_truth_meta() {
 /// Field of the truth meta's structure flagging a held-out validation render (boolean;
 /// absent means a training or test frame).
 const VALIDATION_FIELD: &str = "validation";
+/// Field of the truth meta's structure flagging a training render under a light drawn by
+/// the lit design rather than the stage light (boolean; absent means the stage light).
+const DRAWN_LIGHT_FIELD: &str = "drawn-light";
+
+/// What a truth meta says of its frame beyond the state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TruthFlags {
+    /// A held-out validation render: a trainer measures observability on it instead of
+    /// training on it.
+    pub validation: bool,
+    /// A training render under a drawn light (not the stage light): the appearance check
+    /// keeps no template of its own for an expression shown only under drawn lights.
+    pub drawn_light: bool,
+}
 
 /// Attaches the true state to a buffer.
 pub fn set_truth(buffer: &mut gst::BufferRef, record: &StateRecord) -> Result<(), glib::BoolError> {
-    set_truth_flagged(buffer, record, false)
+    set_truth_flagged(buffer, record, TruthFlags::default())
 }
 
-/// Attaches the true state to a buffer, flagged as a held-out validation render when
-/// `validation` (a trainer measures observability on those instead of training on them).
+/// Attaches the true state to a buffer with `flags` ([`TruthFlags`]).
 pub fn set_truth_flagged(
     buffer: &mut gst::BufferRef,
     record: &StateRecord,
-    validation: bool,
+    flags: TruthFlags,
 ) -> Result<(), glib::BoolError> {
     register_truth_meta();
     let mut meta = gst::meta::CustomMeta::add(buffer, TRUTH_META)?;
     let s = meta.mut_structure();
     s.set(TRUTH_FIELD, record.to_line().trim_end());
-    if validation {
+    if flags.validation {
         s.set(VALIDATION_FIELD, true);
+    }
+    if flags.drawn_light {
+        s.set(DRAWN_LIGHT_FIELD, true);
     }
     Ok(())
 }
 
-/// Whether a buffer's truth meta flags it as a held-out validation render.
-pub fn is_validation(buffer: &gst::BufferRef) -> bool {
+/// The flags of a buffer's truth meta (all false without one).
+pub fn truth_flags(buffer: &gst::BufferRef) -> TruthFlags {
     if !gst::meta::CustomMeta::is_registered(TRUTH_META) {
-        return false;
+        return TruthFlags::default();
     }
-    gst::meta::CustomMeta::from_buffer(buffer, TRUTH_META)
-        .ok()
-        .and_then(|m| m.structure().get::<bool>(VALIDATION_FIELD).ok())
-        .unwrap_or(false)
+    let Ok(meta) = gst::meta::CustomMeta::from_buffer(buffer, TRUTH_META) else {
+        return TruthFlags::default();
+    };
+    let flag = |f: &str| meta.structure().get::<bool>(f).unwrap_or(false);
+    TruthFlags {
+        validation: flag(VALIDATION_FIELD),
+        drawn_light: flag(DRAWN_LIGHT_FIELD),
+    }
 }
 
 /// The true state attached to a buffer: `None` without the meta, `Some(Err)` when the meta

@@ -303,7 +303,13 @@ fn design_mode_emits_every_pair_then_eos() {
     );
     assert_eq!(r.buffers().len(), pairs.len() + validation.len());
     for (i, b) in r.buffers().iter().enumerate() {
-        assert_eq!(common::is_validation(b), i >= pairs.len(), "frame {i}");
+        let flags = common::truth_flags(b);
+        assert_eq!(flags.validation, i >= pairs.len(), "frame {i}");
+        assert_eq!(
+            flags.drawn_light,
+            pairs.get(i).is_some_and(|p| p.1 != 0),
+            "frame {i}"
+        );
     }
     let names = rig.blendshape_names();
     for (i, (rec, (want, _))) in r.truths().iter().zip(&pairs).enumerate() {

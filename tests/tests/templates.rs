@@ -398,12 +398,11 @@ fn the_train_template_writes_a_model() {
 fn direct_training_gives_the_graphs_model() {
     let _g = heavy();
     let dir = scratch("direct-graph");
-    let train = |out: &Path, direct: bool| {
+    let train = |out: &Path, design: &[&str], direct: bool| {
         let out = out.display().to_string();
-        let mut args = vec![
-            "train",
-            "--design",
-            "basic",
+        let mut args = vec!["train"];
+        args.extend_from_slice(design);
+        args.extend_from_slice(&[
             "--viewpoints",
             "6",
             "--stages",
@@ -416,7 +415,7 @@ fn direct_training_gives_the_graphs_model() {
             "3",
             "--out",
             &out,
-        ];
+        ]);
         if direct {
             args.push("--direct");
         }
@@ -424,17 +423,44 @@ fn direct_training_gives_the_graphs_model() {
         ok(&o, "ferncap train");
         model_file::load(Path::new(&out)).unwrap()
     };
-    let graph = train(&dir.join("graph.ferns"), false);
-    let direct = train(&dir.join("direct.ferns"), true);
-    assert!(graph.transforms.len() > 1, "viewpoints were drawn");
-    assert_eq!(graph.transforms, direct.transforms);
-    assert_eq!(graph.report.stage_error_mm, direct.report.stage_error_mm);
-    assert!(graph.stages == direct.stages, "the stages differ");
-    assert!(graph.check == direct.check, "the appearance checks differ");
-    assert_eq!(graph.observability, direct.observability);
+    // basic, and lit with sampled combinations under its drawn lights (the graph marks
+    // those frames in their truth meta, the direct path by their lighting)
+    let lit = [
+        "--design",
+        "lit",
+        "--illuminations",
+        "2",
+        "--light-pool",
+        "overhead,dim",
+        "--combination-share",
+        "0.5",
+    ];
+    for (name, design) in [("basic", &["--design", "basic"][..]), ("lit", &lit[..])] {
+        let graph = train(&dir.join(format!("{name}-graph.ferns")), design, false);
+        let direct = train(&dir.join(format!("{name}-direct.ferns")), design, true);
+        assert!(graph.transforms.len() > 1, "{name}: viewpoints were drawn");
+        assert_eq!(graph.transforms, direct.transforms, "{name}");
+        assert_eq!(graph.expressions, direct.expressions, "{name}");
+        assert_eq!(
+            graph.report.stage_error_mm, direct.report.stage_error_mm,
+            "{name}"
+        );
+        assert!(graph.stages == direct.stages, "{name}: the stages differ");
+        assert!(
+            graph.check == direct.check,
+            "{name}: the appearance checks differ"
+        );
+        assert_eq!(graph.observability, direct.observability, "{name}");
+        // the combinations seed tracking but have no appearance template
+        let (ne, nt) = (graph.expressions.len(), graph.check.expressions.len());
+        if name == "lit" {
+            assert!(nt < ne, "{name}: {nt} templates of {ne} expressions");
+        } else {
+            assert_eq!(nt, ne, "{name}");
+        }
+    }
 }
 
-/// `ferncap train` stderr lines as they come, with their arrival time.
 fn stderr_lines(child: &mut std::process::Child) -> mpsc::Receiver<String> {
     let (tx, rx) = mpsc::channel();
     let err = child.stderr.take().unwrap();

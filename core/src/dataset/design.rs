@@ -48,6 +48,13 @@ pub const DEFAULT_KIND: DesignKind = DesignKind::Lit;
 pub const LIT_ILLUMINATIONS: usize = 6;
 /// The lit design's per-pair appearance variation by default ([`super::variation`]).
 pub const LIT_VARIATION: f32 = 0.5;
+/// The share of the lit design's drawn-light pairs whose expression is a sampled combination
+/// by default ([`Design::combination_share`]). Measured on the robustness suite (README,
+/// "Training that transfers"): at training seeds 1 and 2 against none, the clean run 0.149 /
+/// 0.135 mm against 0.176 / 0.147, its weight MAE 0.0066 / 0.0068 against 0.0080 / 0.0071,
+/// and all rows but calibration 0.188 / 0.165 mm against 0.215 / 0.187; the same renders, so
+/// the same training time.
+pub const LIT_COMBINATION_SHARE: f32 = 0.5;
 
 /// Parses stepped weights, `name:steps,…` (`jawOpen:4` adds jawOpen at 0.25, 0.5 and 0.75;
 /// `*` steps every blendshape; `none` or empty: no steps).
@@ -120,6 +127,15 @@ pub struct Design {
     pub viewpoints: usize,
     /// NC: sampled blendshape combinations (extended only).
     pub combinations: usize,
+    /// The share of the lit design's drawn-light pairs (blocks 2 to NI) whose expression is
+    /// a sampled combination of 2 to 4 blendshapes at weights ¼, ½, ¾ or 1 (as the extended
+    /// design samples them) instead of the block's own expression; drawn per pair. The
+    /// stage-light block and the viewpoint pairs keep the expressions E. The paper repeats
+    /// E in every illumination block; a performance combines shapes, and on the same number
+    /// of renders the combinations taught the ferns what E alone did not (measured in
+    /// [`LIT_COMBINATION_SHARE`]). Lit only; 0: the paper's [E×I, V].
+    #[serde(default)]
+    pub combination_share: f32,
     /// Extra expressions stepping one weight between 0 and 1: (name, steps) adds
     /// weights 1/steps, 2/steps, … (steps−1)/steps of that blendshape (`*`: of every one).
     pub steps: Vec<(String, usize)>,
@@ -167,6 +183,11 @@ impl Design {
             },
             viewpoints: 72,
             combinations: if kind == DesignKind::Extended { 100 } else { 0 },
+            combination_share: if kind == DesignKind::Lit {
+                LIT_COMBINATION_SHARE
+            } else {
+                0.0
+            },
             steps: parse_steps(DEFAULT_STEPS).unwrap_or_default(),
             rotation_deg: crate::regress::ShakeRange::DEFAULT.rotation_deg,
             lateral_mm: crate::regress::ShakeRange::DEFAULT.lateral_mm,
@@ -195,6 +216,14 @@ impl Design {
         }
         if !(0.0..=super::variation::MAX_STRENGTH).contains(&self.variation) {
             return bad("the appearance variation must be in [0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.combination_share) {
+            return bad("the combination share must be in [0, 1]");
+        }
+        if self.kind != DesignKind::Lit && self.combination_share > 0.0 {
+            return bad(
+                "only the lit design draws combinations for its drawn-light pairs (the extended design adds NC of its own)",
+            );
         }
         if self.rotation_deg > 45.0 || self.lateral_mm > 100.0 || self.depth_mm > 100.0 {
             return bad(
@@ -252,12 +281,7 @@ impl Design {
         if self.kind == DesignKind::Extended {
             let mut rng = Rng::new(self.seed ^ 0xC0_4B_1E);
             for _ in 0..self.combinations {
-                let k = 2 + rng.below(3);
-                let mut w = vec![0.0; b];
-                for j in rng.distinct(b, k) {
-                    w[j] = (1 + rng.below(4)) as f32 / 4.0;
-                }
-                out.push(w);
+                out.push(sample_combination(&mut rng, b));
             }
         }
         Ok(out)
@@ -339,13 +363,26 @@ impl Design {
         (q, t)
     }
 
-    /// Every training pair's state and illumination index, in render order.
+    /// Every training pair's state and illumination index, in render order: the blocks of
+    /// the expressions E (a [`Self::combination_share`] of the drawn-light blocks' pairs
+    /// replaced by sampled combinations), then the viewpoint pairs.
     pub fn pairs(&self, rig: &Rig, cams: &CameraRig) -> Result<Vec<(FaceState, usize)>> {
         self.validate()?;
         let exprs = self.expressions(rig)?;
+        let b = rig.blendshape_count();
         let mut pairs = Vec::with_capacity(exprs.len() * self.illuminations + self.viewpoints);
+        // Every pair draws whether it is a combination, and the combination, so that the
+        // share does not shift which combinations the others get.
+        let mut crng = Rng::new(self.seed ^ 0xC0_4B_1F);
         for block in 0..self.illuminations {
             for (k, e) in exprs.iter().enumerate() {
+                let combine = crng.f32() < self.combination_share;
+                let combination = sample_combination(&mut crng, b);
+                let e = if combine && block > 0 {
+                    &combination
+                } else {
+                    e
+                };
                 // the stage light, then one drawn lighting per pair ([`Self::lightings`])
                 let li = if block == 0 {
                     0
@@ -379,11 +416,27 @@ impl Design {
     }
 }
 
+/// A sampled blendshape combination of `b` blendshapes: 2 to 4 distinct ones, each at ¼, ½,
+/// ¾ or 1.
+fn sample_combination(rng: &mut Rng, b: usize) -> Vec<f32> {
+    let k = 2 + rng.below(3);
+    let mut w = vec![0.0; b];
+    for j in rng.distinct(b, k) {
+        w[j] = (1 + rng.below(4)) as f32 / 4.0;
+    }
+    w
+}
+
 /// Rendered training pairs (I_n, Ŝ_n), stored at the regressor's sampling level.
 #[derive(Clone, Debug, Default)]
 pub struct TrainingSet {
     /// The true state of each pair, rotations of unit length.
     pub states: Vec<FaceState>,
+    /// Per pair, whether it was rendered under the stage light as given (a design's first
+    /// block and its viewpoint pairs), not under a drawn light. The appearance check keeps a
+    /// template for the expressions the set shows under the stage light
+    /// ([`crate::regress::check`]).
+    pub stage_light: Vec<bool>,
     /// One stacked set of views per pair, at `sampling`'s level, smoothed and normalised as
     /// it says.
     pub images: Vec<Views>,
@@ -397,6 +450,7 @@ impl TrainingSet {
     pub fn new(sampling: Sampling, full_width: usize, full_height: usize) -> Self {
         TrainingSet {
             states: vec![],
+            stage_light: vec![],
             images: vec![],
             sampling,
             full_width,
@@ -404,8 +458,15 @@ impl TrainingSet {
         }
     }
 
-    /// Adds one full-resolution stacked frame with its true state.
-    pub fn push_frame(&mut self, frame: &[u8], views: usize, state: FaceState) -> Result<()> {
+    /// Adds one full-resolution stacked frame with its true state; `stage_light`: rendered
+    /// under the stage light ([`Self::stage_light`]).
+    pub fn push_frame(
+        &mut self,
+        frame: &[u8],
+        views: usize,
+        state: FaceState,
+        stage_light: bool,
+    ) -> Result<()> {
         let need = self.full_width * self.full_height * views;
         if frame.len() < need {
             return Err(Error::invalid(
@@ -425,6 +486,7 @@ impl TrainingSet {
         );
         self.images.push(v);
         self.states.push(state);
+        self.stage_light.push(stage_light);
         Ok(())
     }
 
@@ -460,6 +522,7 @@ pub fn render_training_set(
         progress,
     );
     Ok(TrainingSet {
+        stage_light: pairs.iter().map(|p| p.1 == 0).collect(),
         states: truth_states(pairs),
         images,
         sampling,
@@ -519,6 +582,7 @@ pub fn render_validation_set(
         &|_, _| {},
     );
     Ok(TrainingSet {
+        stage_light: pairs.iter().map(|p| p.1 == 0).collect(),
         states: truth_states(pairs),
         images,
         sampling,
@@ -609,6 +673,84 @@ fn render_views(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_share_of_the_drawn_light_pairs_render_sampled_combinations() {
+        let rig = Rig::default_actor();
+        let cams = CameraRig::load("mono-front", rig.face_center()).expect("preset");
+        let b = rig.blendshape_count();
+        let mut d = Design::new(DesignKind::Lit);
+        assert_eq!(d.combination_share, LIT_COMBINATION_SHARE);
+        d.illuminations = 5;
+        d.viewpoints = 6;
+        let exprs = d.expressions(&rig).expect("expressions");
+        let ne = exprs.len();
+        let pairs_at = |share: f32| {
+            let d = Design {
+                combination_share: share,
+                ..d.clone()
+            };
+            d.pairs(&rig, &cams).expect("pairs")
+        };
+        // share 0: every block repeats the expressions (the paper's [E×I, V])
+        let none = pairs_at(0.0);
+        for (i, p) in none[..5 * ne].iter().enumerate() {
+            assert_eq!(p.0.weights, exprs[i % ne], "pair {i}");
+        }
+        for share in [0.5, 1.0] {
+            let pairs = pairs_at(share);
+            assert_eq!(pairs.len(), none.len(), "the same number of renders");
+            // the stage-light block, the viewpoint pairs and every lighting index unchanged
+            assert_eq!(pairs[..ne], none[..ne]);
+            assert_eq!(pairs[5 * ne..], none[5 * ne..]);
+            assert!(pairs.iter().zip(&none).all(|(a, c)| a.1 == c.1));
+            let mut combined = 0;
+            for (i, p) in pairs[ne..5 * ne].iter().enumerate() {
+                if p.0.weights == exprs[i % ne] {
+                    continue;
+                }
+                combined += 1;
+                // 2 to 4 blendshapes at 1/4, 1/2, 3/4 or 1
+                let on: Vec<f32> = p.0.weights.iter().copied().filter(|&w| w != 0.0).collect();
+                assert!((2..=4).contains(&on.len()), "pair {i}: {on:?}");
+                assert!(
+                    on.iter().all(|w| [0.25, 0.5, 0.75, 1.0].contains(w)),
+                    "pair {i}: {on:?}"
+                );
+                assert_eq!(p.0.weights.len(), b);
+            }
+            let frac = combined as f32 / (4 * ne) as f32;
+            assert!((frac - share).abs() < 0.1, "share {share}: {frac}");
+            // drawn from the seed alone
+            assert_eq!(pairs, pairs_at(share));
+        }
+        // the pairs that stay expressions at 0.5 are the same at any share below theirs,
+        // and so are the combinations drawn: one share does not shift the others' draws
+        let (half, all) = (pairs_at(0.5), pairs_at(1.0));
+        for (i, (h, a)) in half[ne..5 * ne].iter().zip(&all[ne..5 * ne]).enumerate() {
+            if h.0.weights != exprs[i % ne] {
+                assert_eq!(h.0.weights, a.0.weights, "pair {i}");
+            }
+        }
+        let other = Design {
+            seed: 2,
+            combination_share: 1.0,
+            ..d.clone()
+        };
+        assert_ne!(other.pairs(&rig, &cams).expect("pairs")[ne..], all[ne..]);
+        // only the lit design draws them, and only a share in [0, 1]
+        for bad in [-0.1, 1.1, f32::NAN] {
+            let d = Design {
+                combination_share: bad,
+                ..d.clone()
+            };
+            assert!(d.validate().is_err(), "{bad}");
+        }
+        let mut basic = Design::new(DesignKind::Basic);
+        assert_eq!(basic.combination_share, 0.0);
+        basic.combination_share = 0.5;
+        assert!(basic.validate().is_err());
+    }
 
     #[test]
     fn lit_pairs_keep_the_stage_light_and_draw_one_light_each_beyond_it() {

@@ -10,10 +10,15 @@
 //! keeps too little of it for an occluder or a misplaced face to stand out.
 //!
 //! At training, [`CHECK_POINTS`] points are drawn on the rig's surface like a stage's
-//! sample points (visible on the neutral). For every distinct training expression, each
-//! point's feature value (intensity, after the model's [`crate::imgproc::Intensity`] map)
-//! in each camera is averaged over the training images of that expression, sampled at their
-//! true states: a template of what the face looks like there.
+//! sample points (visible on the neutral). For every distinct training expression the set
+//! shows under the stage light, each point's feature value (intensity, after the model's
+//! [`crate::imgproc::Intensity`] map) in each camera is averaged over the training images of
+//! that expression, sampled at their true states: a template of what the face looks like
+//! there. The lit design's sampled combinations, each rendered once under a drawn light with
+//! its own appearance variation (an occluder, blur, specular skin), get no template: one such
+//! render is a poor template, and with them the nearest template of a performance was often
+//! one, so that frames under a new light were flagged lost (108 of 830 under the studio
+//! probe, against 9 with templates for the stage-light expressions alone).
 //!
 //! The template alone holds the training light. A stage light the training never saw
 //! changes the shading of the whole face, and a plain correlation with the template falls
@@ -56,36 +61,51 @@ pub const CHECK_POINTS: usize = 256;
 pub struct AppearanceCheck {
     /// The points, as a stage without ferns.
     pub points: Stage,
-    /// Templates `[e][u][c]`, one per distinct training expression (the model's
-    /// `expressions` order); 0 where a point is not visible in a camera.
+    /// The training expression (an index into the model's `expressions`) of each template.
+    pub expressions: Vec<u32>,
+    /// Templates `[e][u][c]`, one per entry of [`Self::expressions`]; 0 where a point is not
+    /// visible in a camera.
     pub templates: Vec<f32>,
-    /// Unit surface normals `[e][u][axis]` at the points under each expression (head
-    /// frame), which relight the templates.
+    /// Unit surface normals `[e][u][axis]` at the points under each template's expression
+    /// (head frame), which relight the templates.
     pub normals: Vec<f32>,
 }
 
 impl AppearanceCheck {
-    /// Templates per expression from training images: `samples` yields (expression index,
-    /// true flat state, views) for every training pair. `normals` are the points' unit
-    /// normals `[e][u][axis]` under each expression.
+    /// Templates of `expressions` (training expression indices) from training images:
+    /// `samples` yields (expression index, true flat state, views) for every training pair,
+    /// and pairs of other expressions are skipped. `normals` are the points' unit normals
+    /// `[e][u][axis]` under each of `expressions`.
     pub fn build<'a>(
         points: Stage,
         normals: Vec<f32>,
         cams: &[Camera],
         level: u32,
         intensity: Intensity,
-        expressions: usize,
+        expressions: Vec<u32>,
         samples: impl Iterator<Item = (usize, &'a [f32], &'a Views)>,
     ) -> Self {
         let nc = cams.len();
         let width = points.points * nc;
-        let mut sum = vec![0f64; expressions * width];
-        let mut count = vec![0usize; expressions];
+        let n = expressions.len();
+        let mut slot = vec![
+            usize::MAX;
+            expressions
+                .iter()
+                .map(|&e| e as usize + 1)
+                .max()
+                .unwrap_or(0)
+        ];
+        for (k, &e) in expressions.iter().enumerate() {
+            slot[e as usize] = k;
+        }
+        let mut sum = vec![0f64; n * width];
+        let mut count = vec![0usize; n];
         let (mut pos, mut g) = (Vec::new(), vec![0f32; width]);
         for (e, state, views) in samples {
-            if e >= expressions {
+            let Some(&e) = slot.get(e).filter(|&&k| k < n) else {
                 continue;
-            }
+            };
             appearance_in(
                 &points,
                 cams,
@@ -109,17 +129,14 @@ impl AppearanceCheck {
             .collect();
         AppearanceCheck {
             points,
+            expressions,
             templates,
             normals,
         }
     }
 
-    pub fn expressions(&self, cams: usize) -> usize {
-        self.templates.len() / (self.points.points * cams).max(1)
-    }
-
     /// The check's score for appearance `g` (`[u][c]`, as [`appearance_in`] samples it from
-    /// the plain views) against expression `e`'s relit template: the lowest per-camera correlation with the best
+    /// the plain views) against template `e`'s (of [`Self::expressions`]) relit template: the lowest per-camera correlation with the best
     /// relit template (module documentation), in [0, 1]; 0 for a camera whose samples or
     /// template do not vary, or that sees fewer than 6 points. A check without normals (the
     /// unit tests build some) scores the plain correlation with the template.
@@ -178,7 +195,7 @@ impl AppearanceCheck {
     }
 
     /// Samples the check's points under flat `state` from `views` into `g`, and scores them
-    /// against expression `e` (see [`Self::score`]).
+    /// against template `e` (see [`Self::score`]).
     #[allow(clippy::too_many_arguments)]
     pub fn check(
         &self,
@@ -252,6 +269,7 @@ mod tests {
         let templates: Vec<f32> = (0..8).flat_map(|k| [t0[k], t1[k]]).collect();
         let check = AppearanceCheck {
             points: stage(8, 0b11),
+            expressions: vec![0],
             templates,
             normals: [0.0, 0.0, 1.0].repeat(8),
         };
@@ -294,6 +312,7 @@ mod tests {
             .collect();
         let check = AppearanceCheck {
             points: stage(u, 0b1),
+            expressions: vec![0],
             templates: t.clone(),
             normals: normals.clone(),
         };

@@ -35,9 +35,10 @@ pub const MAGIC: &[u8; 8] = b"FERNCAPM";
 /// points and the per-blendshape observability; version 4 each blendshape's noise floor;
 /// version 5 the appearance check's surface normals (its relit templates); version 6 the
 /// fraction of sample points drawn by blendshape motion; version 7 the smoothing at the
-/// sampling level; version 8 the local normalisation there. Older files are refused with a
-/// request to retrain.
-pub const FORMAT_VERSION: u32 = 8;
+/// sampling level; version 8 the local normalisation there; version 9 the training
+/// expression of each appearance-check template (the lit design's sampled combinations have
+/// none). Older files are refused with a request to retrain.
+pub const FORMAT_VERSION: u32 = 9;
 const HEADER: usize = 28;
 /// The largest model file read, bytes (a paper-sized model is about 16 MB).
 pub const MAX_FILE_BYTES: u64 = 2 << 30;

@@ -828,8 +828,22 @@ fn finish_model(
             v
         })
         .collect();
-    let check_normals: Vec<f32> = expressions
+    // Templates for the expressions shown under the stage light (every expression when no
+    // pair is marked: a stream that does not say).
+    let any_stage = set.stage_light.iter().any(|&s| s);
+    let mut templated = vec![!any_stage; expressions.len()];
+    for (i, &e) in expr_of.iter().enumerate() {
+        if set.stage_light.get(i).copied().unwrap_or(false) {
+            templated[e] = true;
+        }
+    }
+    let check_expressions: Vec<u32> = (0..expressions.len())
+        .filter(|&e| templated[e])
+        .map(|e| e as u32)
+        .collect();
+    let check_normals: Vec<f32> = check_expressions
         .par_iter()
+        .map(|&e| &expressions[e as usize])
         .flat_map_iter(|e| {
             check_pts
                 .normals(rig, e)
@@ -843,7 +857,7 @@ fn finish_model(
         &cams.cameras,
         settings.sample_level,
         settings.intensity,
-        expressions.len(),
+        check_expressions,
         (0..set.len()).map(|i| (expr_of[i], truths[i].as_slice(), &set.images[i])),
     );
     report.seconds = start.elapsed().as_secs_f64();

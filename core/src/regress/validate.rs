@@ -297,12 +297,26 @@ fn check_appearance(m: &Model) -> std::result::Result<(), String> {
     if u == 0 || u > usize::from(u16::MAX) + 1 {
         return Err(format!("{u} points; 1 to 65536 are supported"));
     }
+    let ne = ck.expressions.len();
+    if ne == 0 {
+        return Err("no templates".into());
+    }
+    if let Some(e) = ck
+        .expressions
+        .iter()
+        .find(|&&e| e as usize >= m.expressions.len())
+    {
+        return Err(format!(
+            "a template of expression {e}, beyond the model's {}",
+            m.expressions.len()
+        ));
+    }
     let lengths = [
         ("positions", ck.points.pos0.len(), 3 * u),
         ("blendshape deltas", ck.points.deltas.len(), 3 * u * b),
         ("visibility masks", ck.points.visibility.len(), u),
-        ("templates", ck.templates.len(), m.expressions.len() * u * c),
-        ("normals", ck.normals.len(), m.expressions.len() * u * 3),
+        ("templates", ck.templates.len(), ne * u * c),
+        ("normals", ck.normals.len(), ne * u * 3),
     ];
     for (what, have, want) in lengths {
         if have != want {

@@ -66,6 +66,11 @@ pub struct DesignArgs {
     /// basic and extended 0).
     #[arg(long, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
     pub variation: Option<f32>,
+    /// Lit design: the share of the drawn-light pairs (blocks 2 to NI) whose expression is a
+    /// sampled combination of 2 to 4 blendshapes instead of the block's own, 0 to 1 (0: every
+    /// block repeats the expressions, as the paper; default: the lit design's 0.5).
+    #[arg(long, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
+    pub combination_share: Option<f32>,
 }
 
 impl DesignArgs {
@@ -105,6 +110,9 @@ impl DesignArgs {
         d.seed = seed;
         if let Some(v) = self.variation {
             d.variation = v;
+        }
+        if let Some(v) = self.combination_share {
+            d.combination_share = v;
         }
         d.validate()?;
         Ok(d)
@@ -357,6 +365,7 @@ fn training_source(job: &TrainJob<'_>) -> Result<gst::Element, Box<dyn std::erro
     }
     if d.kind == DesignKind::Lit {
         src.set_property_from_str("illuminations", &d.illuminations.to_string());
+        src.set_property_from_str("combination-share", &d.combination_share.to_string());
     }
     if d.kind == DesignKind::Extended {
         src.set_property_from_str("combinations", &d.combinations.to_string());

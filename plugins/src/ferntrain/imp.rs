@@ -879,13 +879,14 @@ impl FernTrain {
             }
             &st.scratch
         };
-        let target = if common::is_validation(buffer) {
+        let flags = common::truth_flags(buffer);
+        let target = if flags.validation {
             &mut c.validation
         } else {
             &mut c.set
         };
         target
-            .push_frame(tight, views, state)
+            .push_frame(tight, views, state, !flags.drawn_light)
             .map_err(|e| Refusal::format(format!("frame {n}: {e}")))?;
         st.frames += 1;
         self.frames.store(st.frames, Ordering::Relaxed);

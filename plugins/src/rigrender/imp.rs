@@ -51,6 +51,9 @@ const DEFAULT_VALIDATION: bool = true;
 const PERFORMANCE_NOISE_SEED: u64 = 0x5EED_0000;
 /// −1: the design's own per-pair appearance variation (lit 0.5, others 0).
 const DEFAULT_VARIATION: f64 = -1.0;
+/// −1: the design's own share of drawn-light pairs rendering sampled combinations (lit 0.5,
+/// others 0).
+const DEFAULT_COMBINATION_SHARE: f64 = -1.0;
 
 #[derive(Debug, Clone)]
 struct Settings {
@@ -79,6 +82,8 @@ struct Settings {
     validation: bool,
     /// design: per-pair appearance variation strength.
     variation: f64,
+    /// design=lit: the share of drawn-light pairs rendering sampled combinations.
+    combination_share: f64,
 }
 
 impl Default for Settings {
@@ -105,6 +110,7 @@ impl Default for Settings {
             render_options: None,
             validation: DEFAULT_VALIDATION,
             variation: DEFAULT_VARIATION,
+            combination_share: DEFAULT_COMBINATION_SHARE,
         }
     }
 }
@@ -206,11 +212,18 @@ impl Scene {
 }
 
 impl Scene {
-    /// Whether frame `i` is a held-out validation render of a design.
-    fn is_validation(&self, i: u64) -> bool {
+    /// What frame `i`'s truth meta says of it: a held-out validation render of a design, or
+    /// a training pair under a drawn light.
+    fn truth_flags(&self, i: u64) -> common::TruthFlags {
         match &self.source {
-            Source::Design { pairs, .. } => i >= pairs.len() as u64,
-            _ => false,
+            Source::Design { pairs, .. } => common::TruthFlags {
+                validation: i >= pairs.len() as u64,
+                drawn_light: usize::try_from(i)
+                    .ok()
+                    .and_then(|i| pairs.get(i))
+                    .is_some_and(|p| p.1 != 0),
+            },
+            _ => common::TruthFlags::default(),
         }
     }
 }
@@ -469,6 +482,20 @@ impl ObjectImpl for RigRender {
                     .default_value(DEFAULT_VARIATION)
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecDouble::builder("combination-share")
+                    .nick("Combination share")
+                    .blurb(
+                        "design=lit: the share, 0–1, of the pairs under drawn lights (blocks 2 \
+                         to NI) whose expression is a sampled combination of 2 to 4 \
+                         blendshapes at 1/4, 1/2, 3/4 or 1 instead of the block's own (as \
+                         ferncap train --combination-share); 0: every block repeats the \
+                         expressions; -1: the design's own (lit 0.5)",
+                    )
+                    .minimum(-1.0)
+                    .maximum(1.0)
+                    .default_value(DEFAULT_COMBINATION_SHARE)
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecUInt64::builder("seed")
                     .nick("Seed")
                     .blurb(
@@ -599,6 +626,9 @@ impl ObjectImpl for RigRender {
             "seed" => s.seed = value.get().unwrap_or(DEFAULT_SEED),
             "validation" => s.validation = value.get().expect("type checked upstream"),
             "variation" => s.variation = value.get().expect("type checked upstream"),
+            "combination-share" => {
+                s.combination_share = value.get().expect("type checked upstream")
+            }
             "rotation-deg" => s.rotation_deg = value.get().unwrap_or(DEFAULT_ROTATION_DEG),
             "lateral-mm" => s.lateral_mm = value.get().unwrap_or(DEFAULT_LATERAL_MM),
             "depth-mm" => s.depth_mm = value.get().unwrap_or(DEFAULT_DEPTH_MM),
@@ -636,6 +666,7 @@ impl ObjectImpl for RigRender {
             "seed" => s.seed.to_value(),
             "validation" => s.validation.to_value(),
             "variation" => s.variation.to_value(),
+            "combination-share" => s.combination_share.to_value(),
             "rotation-deg" => s.rotation_deg.to_value(),
             "lateral-mm" => s.lateral_mm.to_value(),
             "depth-mm" => s.depth_mm.to_value(),
@@ -942,7 +973,10 @@ impl RigRender {
         if s.variation >= 0.0 {
             d.variation = s.variation as f32;
         }
-        d.validate().map_err(|e| core_error("variation", e))?;
+        if s.combination_share >= 0.0 {
+            d.combination_share = s.combination_share as f32;
+        }
+        d.validate().map_err(|e| core_error("design", e))?;
         let lights = light_list(&s.lights);
         match (&s.stage_light, kind) {
             (Some(l), DesignKind::Lit) => {
@@ -1307,8 +1341,8 @@ impl PushSrcImpl for RigRender {
         buffer.set_offset(i);
         buffer.set_offset_end(i + 1);
         let record = StateRecord::new(i, Some(pts.nseconds()), &st.scene.names, &state, 1.0, true);
-        let validation = st.scene.is_validation(i);
-        if let Err(e) = common::set_truth_flagged(buffer, &record, validation) {
+        let flags = st.scene.truth_flags(i);
+        if let Err(e) = common::set_truth_flagged(buffer, &record, flags) {
             drop(guard);
             gst::element_imp_error!(
                 self,
