@@ -49,6 +49,7 @@ use std::sync::Arc;
 
 use glam::{Quat, Vec3};
 use rayon::prelude::*;
+use wide::f32x8;
 
 use crate::closed_eyes::ClosedEyes;
 use crate::imgproc::{PyramidScratch, Sampling, Views};
@@ -320,13 +321,15 @@ struct SeedTables {
     deltas: Vec<Vec3>,
     /// Neutral metric points.
     points: Vec<Vec3>,
-    /// Displacement Δ_v e of every training expression e, `[e][v]`.
-    expr: Vec<Vec3>,
-    /// Metric points moved by every training transform, `[t][v]`.
-    xform: Vec<Vec3>,
-    /// Scratch: displacement of the previous expression, and of each regression's result.
-    disp: Vec<Vec3>,
-    moved: Vec<Vec3>,
+    /// Metric points padded to a multiple of 8 (the padding zero in every table below).
+    vp: usize,
+    /// Displacement Δ_v e of every training expression e, `[e][axis][v]` (`vp` per axis).
+    expr: Vec<f32>,
+    /// Metric points moved by every training transform, `[t][axis][v]`.
+    xform: Vec<f32>,
+    /// Scratch: the displacement of an expression and the moved points, `[axis][v]`.
+    disp: Vec<f32>,
+    moved: Vec<f32>,
     /// Rig-space metric points of each regression (spread), `[r][v]` for the first
     /// `SPREAD_POINTS` points, and of the mean.
     spread_pts: Vec<Vec3>,
@@ -342,36 +345,84 @@ impl SeedTables {
         let v = m.points.len();
         let deltas: Vec<Vec3> = m.deltas.iter().map(|d| Vec3::from_array(*d)).collect();
         let points: Vec<Vec3> = m.points.iter().map(|p| Vec3::from_array(*p)).collect();
-        let disp_of = |a: &[f32], out: &mut Vec<Vec3>| {
-            for vi in 0..v {
-                let mut d = Vec3::ZERO;
-                for (j, &w) in a.iter().enumerate().take(b) {
-                    if w != 0.0 {
-                        d += w * deltas[vi * b + j];
-                    }
-                }
-                out.push(d);
-            }
-        };
-        let mut expr = Vec::with_capacity(model.expressions.len() * v);
-        for e in &model.expressions {
-            disp_of(e, &mut expr);
+        let vp = v.div_ceil(8) * 8;
+        let mut expr = vec![0f32; model.expressions.len() * 3 * vp];
+        for (e, out) in model.expressions.iter().zip(expr.chunks_mut(3 * vp)) {
+            displacement_soa(&deltas, b, e, v, out);
         }
-        let mut xform = Vec::with_capacity(model.transforms.len() * v);
-        for (q, t) in &model.transforms {
+        let mut xform = vec![0f32; model.transforms.len() * 3 * vp];
+        for ((q, t), out) in model.transforms.iter().zip(xform.chunks_mut(3 * vp)) {
             let (q, t) = (Quat::from_array(*q), Vec3::from_array(*t));
-            xform.extend(points.iter().map(|p| q * *p + t));
+            moved_soa(&points, q, t, out);
         }
         SeedTables {
             deltas,
             points,
+            vp,
             expr,
             xform,
-            disp: Vec::with_capacity(v),
-            moved: Vec::with_capacity(v),
+            disp: vec![0.0; 3 * vp],
+            moved: vec![0.0; 3 * vp],
             spread_pts: vec![Vec3::ZERO; (regressions + 1) * SPREAD_POINTS.min(v)],
         }
     }
+}
+
+/// The displacement of `v` metric points under weights `a` (`deltas[v][j]`, `b` blendshapes)
+/// into `out`, `[axis][v]` with `out.len() / 3` per axis (the rest left as it is).
+fn displacement_soa(deltas: &[Vec3], b: usize, a: &[f32], v: usize, out: &mut [f32]) {
+    let vp = out.len() / 3;
+    for vi in 0..v {
+        let mut d = Vec3::ZERO;
+        for (j, &w) in a.iter().enumerate().take(b) {
+            if w != 0.0 {
+                d += w * deltas[vi * b + j];
+            }
+        }
+        out[vi] = d.x;
+        out[vp + vi] = d.y;
+        out[2 * vp + vi] = d.z;
+    }
+}
+
+/// `points` moved by the rig transform (q, t) into `out`, `[axis][v]` as
+/// [`displacement_soa`].
+fn moved_soa(points: &[Vec3], q: Quat, t: Vec3, out: &mut [f32]) {
+    let vp = out.len() / 3;
+    for (vi, p) in points.iter().enumerate() {
+        let m = q * *p + t;
+        out[vi] = m.x;
+        out[vp + vi] = m.y;
+        out[2 * vp + vi] = m.z;
+    }
+}
+
+/// Σ_v |a_v − c_v| over two `[axis][v]` tables of `vp` (a multiple of 8) points per axis,
+/// eight points at a time (the zero padding adds nothing).
+fn sum_distances(a: &[f32], c: &[f32], vp: usize) -> f32 {
+    let load = |s: &[f32], i: usize| f32x8::new(s[i..i + 8].try_into().unwrap_or([0.0; 8]));
+    let mut acc = f32x8::splat(0.0);
+    for i in (0..vp).step_by(8) {
+        let dx = load(a, i) - load(c, i);
+        let dy = load(a, vp + i) - load(c, vp + i);
+        let dz = load(a, 2 * vp + i) - load(c, 2 * vp + i);
+        acc += dx.mul_add(dx, dy.mul_add(dy, dz * dz)).sqrt();
+    }
+    acc.reduce_add()
+}
+
+/// Keeps the `k` smallest of `order` (distance, index) first, in increasing order (ties by
+/// index), without sorting the rest.
+fn nearest_first(order: &mut [(f32, usize)], k: usize) {
+    let cmp = |a: &(f32, usize), c: &(f32, usize)| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1));
+    let k = k.min(order.len());
+    if k == 0 {
+        return;
+    }
+    if k < order.len() {
+        order.select_nth_unstable_by(k - 1, cmp);
+    }
+    order[..k].sort_unstable_by(cmp);
 }
 
 /// A frame's confidence (see the module doc): the least of the agreement term of `spread_mm`,
@@ -567,30 +618,16 @@ impl Tracker {
         // Seeds: the le nearest training expressions (sum of sparse-point distances) ...
         let le = self.settings.le.min(model.expressions.len());
         let lt = self.settings.lt.min(model.transforms.len());
-        st.disp.clear();
-        for vi in 0..nv {
-            let mut d = Vec3::ZERO;
-            for (j, &w) in prev.weights.iter().enumerate() {
-                if w != 0.0 {
-                    d += w * st.deltas[vi * b + j];
-                }
-            }
-            st.disp.push(d);
-        }
+        let vp = st.vp;
+        displacement_soa(&st.deltas, b, &prev.weights, nv, &mut st.disp);
         self.order.clear();
-        self.order.extend((0..model.expressions.len()).map(|e| {
-            let ex = &st.expr[e * nv..(e + 1) * nv];
-            (
-                st.disp
-                    .iter()
-                    .zip(ex)
-                    .map(|(a, c)| (*a - *c).length())
-                    .sum::<f32>(),
-                e,
-            )
-        }));
-        self.order
-            .sort_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)));
+        self.order.extend(
+            st.expr
+                .chunks(3 * vp)
+                .enumerate()
+                .map(|(e, ex)| (sum_distances(&st.disp, ex, vp), e)),
+        );
+        nearest_first(&mut self.order, le);
         let mut k = 0;
         for &(_, i) in self.order.iter().take(le) {
             let s = &mut self.states[k];
@@ -600,26 +637,15 @@ impl Tracker {
             k += 1;
         }
         // ... and the lT nearest training transforms.
-        st.moved.clear();
-        st.moved.extend(
-            st.points
-                .iter()
-                .map(|p| prev.rotation * *p + prev.translation),
-        );
+        moved_soa(&st.points, prev.rotation, prev.translation, &mut st.moved);
         self.order.clear();
-        self.order.extend((0..model.transforms.len()).map(|t| {
-            let xt = &st.xform[t * nv..(t + 1) * nv];
-            (
-                st.moved
-                    .iter()
-                    .zip(xt)
-                    .map(|(a, c)| (*a - *c).length())
-                    .sum::<f32>(),
-                t,
-            )
-        }));
-        self.order
-            .sort_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)));
+        self.order.extend(
+            st.xform
+                .chunks(3 * vp)
+                .enumerate()
+                .map(|(t, xt)| (sum_distances(&st.moved, xt, vp), t)),
+        );
+        nearest_first(&mut self.order, lt);
         for &(_, i) in self.order.iter().take(lt) {
             let s = &mut self.states[k];
             s[..b].copy_from_slice(&prev.weights);
@@ -715,27 +741,13 @@ impl Tracker {
         let spread = spread / n as f32;
         // Appearance check against the template of the nearest training expression that has
         // one.
-        st.disp.clear();
-        for vi in 0..nv {
-            let mut d = Vec3::ZERO;
-            for (j, &w) in self.mean[..b].iter().enumerate() {
-                if w != 0.0 {
-                    d += w * st.deltas[vi * b + j];
-                }
-            }
-            st.disp.push(d);
-        }
+        let vp = st.vp;
+        displacement_soa(&st.deltas, b, &self.mean[..b], nv, &mut st.disp);
         let nearest = (model.check.expressions.iter().enumerate())
             .map(|(k, &e)| {
                 let e = e as usize;
-                let ex = &st.expr[e * nv..(e + 1) * nv];
-                let d: f32 = st
-                    .disp
-                    .iter()
-                    .zip(ex)
-                    .map(|(a, c)| (*a - *c).length())
-                    .sum();
-                (d, k)
+                let ex = &st.expr[e * 3 * vp..(e + 1) * 3 * vp];
+                (sum_distances(&st.disp, ex, vp), k)
             })
             .min_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)))
             .map_or(0, |(_, e)| e);
@@ -809,6 +821,55 @@ pub fn noise_gate(w: f32, tau: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The seed tables' SIMD distances and partial selection give what the plain sums and a
+    /// full sort give.
+    #[test]
+    fn seed_distances_and_the_nearest_first_match_the_plain_definitions() {
+        let mut rng = crate::rng::Rng::new(3);
+        for v in [1usize, 7, 8, 13, 128] {
+            let vp = v.div_ceil(8) * 8;
+            let pts = |rng: &mut crate::rng::Rng| -> Vec<Vec3> {
+                (0..v)
+                    .map(|_| Vec3::new(rng.symmetric(9.0), rng.symmetric(9.0), rng.symmetric(9.0)))
+                    .collect()
+            };
+            let (a, c) = (pts(&mut rng), pts(&mut rng));
+            let q = Quat::from_rotation_y(0.3);
+            let t = Vec3::new(1.0, -2.0, 3.0);
+            let (mut sa, mut sc) = (vec![0f32; 3 * vp], vec![0f32; 3 * vp]);
+            moved_soa(&a, Quat::IDENTITY, Vec3::ZERO, &mut sa);
+            moved_soa(&c, q, t, &mut sc);
+            let plain: f32 = a
+                .iter()
+                .zip(&c)
+                .map(|(a, c)| (*a - (q * *c + t)).length())
+                .sum();
+            let simd = sum_distances(&sa, &sc, vp);
+            assert!(
+                (simd - plain).abs() <= 1e-5 * plain,
+                "{v}: {simd} against {plain}"
+            );
+            // displacements: weights times the deltas `[v][j]`
+            let deltas = pts(&mut rng);
+            let mut d = vec![0f32; 3 * vp];
+            displacement_soa(&deltas, 1, &[0.5], v, &mut d);
+            assert!(d[v..vp].iter().all(|x| *x == 0.0), "padding");
+            assert_eq!(d[0], 0.5 * deltas[0].x);
+            assert_eq!(d[vp], 0.5 * deltas[0].y);
+        }
+        // the k nearest, in order, ties by index, as a full sort puts them
+        let mut order: Vec<(f32, usize)> = (0..50).map(|i| (((i * 37) % 11) as f32, i)).collect();
+        let mut sorted = order.clone();
+        sorted.sort_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)));
+        for k in [0, 1, 5, 49, 50, 60] {
+            let mut o = order.clone();
+            nearest_first(&mut o, k);
+            let k = k.min(50);
+            assert_eq!(o[..k], sorted[..k], "k = {k}");
+        }
+        nearest_first(&mut order[..0], 3);
+    }
 
     #[test]
     fn noise_gate_zeroes_the_noise_and_keeps_real_weights() {
