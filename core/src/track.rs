@@ -492,7 +492,8 @@ impl Tracker {
         } else {
             FastModel::new(&model)
         };
-        let n = settings.le.min(model.expressions.len()) + settings.lt.min(model.transforms.len());
+        let n = settings.le.min(model.check.expressions.len())
+            + settings.lt.min(model.transforms.len());
         let dim = model.dim();
         let threads = rayon::current_num_threads().max(1);
         Ok(Tracker {
@@ -615,18 +616,20 @@ impl Tracker {
         };
         let nv = model.metric.points.len();
         let st = &mut self.seeds;
-        // Seeds: the le nearest training expressions (sum of sparse-point distances) ...
-        let le = self.settings.le.min(model.expressions.len());
+        // Seeds: the le nearest training expressions shown under the stage light (sum of
+        // sparse-point distances; the appearance check's, so not the lit design's sampled
+        // combinations, which are training targets only: seeded from them too, the built-in
+        // actor's `rom` went 7 mm wrong on some frames) ...
+        let le = self.settings.le.min(model.check.expressions.len());
         let lt = self.settings.lt.min(model.transforms.len());
         let vp = st.vp;
         displacement_soa(&st.deltas, b, &prev.weights, nv, &mut st.disp);
         self.order.clear();
-        self.order.extend(
-            st.expr
-                .chunks(3 * vp)
-                .enumerate()
-                .map(|(e, ex)| (sum_distances(&st.disp, ex, vp), e)),
-        );
+        self.order.extend(model.check.expressions.iter().map(|&e| {
+            let e = e as usize;
+            let ex = &st.expr[e * 3 * vp..(e + 1) * 3 * vp];
+            (sum_distances(&st.disp, ex, vp), e)
+        }));
         nearest_first(&mut self.order, le);
         let mut k = 0;
         for &(_, i) in self.order.iter().take(le) {

@@ -375,7 +375,7 @@ fn a_locally_normalised_model_tracks_and_keeps_its_appearance_check() {
 }
 
 #[test]
-fn sampled_combinations_seed_tracking_but_get_no_appearance_template() {
+fn sampled_combinations_neither_seed_tracking_nor_get_an_appearance_template() {
     use ferncap_core::dataset::design::DesignKind;
     let rig = rig();
     let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
@@ -392,13 +392,22 @@ fn sampled_combinations_seed_tracking_but_get_no_appearance_template() {
         ..TrainSettings::default()
     };
     let (mut set, m) = train_small(rig, &cams, &d, &s).unwrap();
-    // the second block is all combinations under drawn lights: they seed tracking ...
+    // the second block is all combinations under drawn lights: training expressions ...
     assert_eq!(m.expressions.len(), 2 * exprs.len());
     assert_eq!(m.expressions[..exprs.len()], exprs[..]);
-    // ... but only the expressions shown under the stage light have a template
+    // ... but only the expressions shown under the stage light have a template and seed
     let want: Vec<u32> = (0..exprs.len() as u32).collect();
     assert_eq!(m.check.expressions, want);
     m.validate().unwrap();
+    // seeds come from E alone: asked for more expression seeds than E holds, a tracker runs
+    // |E| of them (the combinations would make it up to 2·|E|)
+    let settings = TrackSettings {
+        le: exprs.len() + 10,
+        lt: 1,
+        ..TrackSettings::default()
+    };
+    let tracker = ferncap_core::track::Tracker::new(Arc::new(m.clone()), settings).unwrap();
+    assert_eq!(tracker.regressions(), exprs.len() + 1);
     // a stream that marks no pair as under the stage light: every expression has one
     set.stage_light.iter_mut().for_each(|s| *s = false);
     let all =

@@ -61,7 +61,9 @@ pub const CHECK_POINTS: usize = 256;
 pub struct AppearanceCheck {
     /// The points, as a stage without ferns.
     pub points: Stage,
-    /// The training expression (an index into the model's `expressions`) of each template.
+    /// The training expression (an index into the model's `expressions`) of each template:
+    /// the expressions the set shows under the stage light, which are also the ones tracking
+    /// seeds from ([`crate::track`]).
     pub expressions: Vec<u32>,
     /// Templates `[e][u][c]`, one per entry of [`Self::expressions`]; 0 where a point is not
     /// visible in a camera.
