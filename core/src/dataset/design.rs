@@ -50,10 +50,10 @@ pub const LIT_ILLUMINATIONS: usize = 6;
 pub const LIT_VARIATION: f32 = 0.5;
 /// The share of the lit design's drawn-light pairs whose expression is a sampled combination
 /// by default ([`Design::combination_share`]). Measured on the robustness suite (README,
-/// "Training that transfers"): at training seeds 1 and 2 against none, the clean run 0.149 /
-/// 0.135 mm against 0.176 / 0.147, its weight MAE 0.0066 / 0.0068 against 0.0080 / 0.0071,
-/// and all rows but calibration 0.188 / 0.165 mm against 0.215 / 0.187; the same renders, so
-/// the same training time.
+/// "Training that transfers") at training seeds 1 to 5 against none: all rows but
+/// calibration 0.191 / 0.171 / 0.222 / 0.197 / 0.226 mm against 0.215 / 0.187 / 0.223 /
+/// 0.213 / 0.243, their weight MAE 0.0087 / 0.0082 / 0.0074 / 0.0094 / 0.0107 against
+/// 0.0097 / 0.0085 / 0.0088 / 0.0096 / 0.0109; the same renders, so the same training time.
 pub const LIT_COMBINATION_SHARE: f32 = 0.5;
 
 /// Parses stepped weights, `name:steps,…` (`jawOpen:4` adds jawOpen at 0.25, 0.5 and 0.75;
