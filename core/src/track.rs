@@ -323,7 +323,8 @@ struct SeedTables {
     points: Vec<Vec3>,
     /// Metric points padded to a multiple of 8 (the padding zero in every table below).
     vp: usize,
-    /// Displacement Δ_v e of every training expression e, `[e][axis][v]` (`vp` per axis).
+    /// Displacement Δ_v e of every expression e tracking seeds from and checks against (the
+    /// appearance check's, in its order), `[e][axis][v]` (`vp` per axis).
     expr: Vec<f32>,
     /// Metric points moved by every training transform, `[t][axis][v]`.
     xform: Vec<f32>,
@@ -346,9 +347,9 @@ impl SeedTables {
         let deltas: Vec<Vec3> = m.deltas.iter().map(|d| Vec3::from_array(*d)).collect();
         let points: Vec<Vec3> = m.points.iter().map(|p| Vec3::from_array(*p)).collect();
         let vp = v.div_ceil(8) * 8;
-        let mut expr = vec![0f32; model.expressions.len() * 3 * vp];
-        for (e, out) in model.expressions.iter().zip(expr.chunks_mut(3 * vp)) {
-            displacement_soa(&deltas, b, e, v, out);
+        let mut expr = vec![0f32; model.check.expressions.len() * 3 * vp];
+        for (&e, out) in model.check.expressions.iter().zip(expr.chunks_mut(3 * vp)) {
+            displacement_soa(&deltas, b, &model.expressions[e as usize], v, out);
         }
         let mut xform = vec![0f32; model.transforms.len() * 3 * vp];
         for ((q, t), out) in model.transforms.iter().zip(xform.chunks_mut(3 * vp)) {
@@ -625,11 +626,11 @@ impl Tracker {
         let vp = st.vp;
         displacement_soa(&st.deltas, b, &prev.weights, nv, &mut st.disp);
         self.order.clear();
-        self.order.extend(model.check.expressions.iter().map(|&e| {
-            let e = e as usize;
-            let ex = &st.expr[e * 3 * vp..(e + 1) * 3 * vp];
-            (sum_distances(&st.disp, ex, vp), e)
-        }));
+        self.order.extend(
+            (model.check.expressions.iter())
+                .zip(st.expr.chunks(3 * vp))
+                .map(|(&e, ex)| (sum_distances(&st.disp, ex, vp), e as usize)),
+        );
         nearest_first(&mut self.order, le);
         let mut k = 0;
         for &(_, i) in self.order.iter().take(le) {
@@ -746,12 +747,8 @@ impl Tracker {
         // one.
         let vp = st.vp;
         displacement_soa(&st.deltas, b, &self.mean[..b], nv, &mut st.disp);
-        let nearest = (model.check.expressions.iter().enumerate())
-            .map(|(k, &e)| {
-                let e = e as usize;
-                let ex = &st.expr[e * 3 * vp..(e + 1) * 3 * vp];
-                (sum_distances(&st.disp, ex, vp), k)
-            })
+        let nearest = (st.expr.chunks(3 * vp).enumerate())
+            .map(|(k, ex)| (sum_distances(&st.disp, ex, vp), k))
             .min_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)))
             .map_or(0, |(_, e)| e);
         let appearance = model.check.check(
