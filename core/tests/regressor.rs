@@ -419,3 +419,59 @@ fn sampled_combinations_neither_seed_tracking_nor_get_an_appearance_template() {
     bad.check.expressions[0] = m.expressions.len() as u32;
     assert!(bad.validate().is_err());
 }
+
+#[test]
+fn appearance_templates_average_the_stage_light_renders_alone() {
+    use ferncap_core::dataset::design::DesignKind;
+    use ferncap_core::regress::check::AppearanceCheck;
+    let rig = rig();
+    let cams = CameraRig::load("helmet-wide", rig.face_center()).unwrap();
+    let mut d = Design::new(DesignKind::Lit);
+    d.illuminations = 2;
+    d.viewpoints = 8;
+    d.light_pool = vec!["overhead".into()];
+    d.combination_share = 0.0;
+    let s = TrainSettings {
+        stages: 1,
+        ferns: 10,
+        points: 100,
+        ..TrainSettings::default()
+    };
+    let (set, m) = train_small(rig, &cams, &d, &s).unwrap();
+    // every expression is shown under the stage light and once more under the drawn one
+    assert!(set.stage_light.iter().any(|&l| l) && set.stage_light.iter().any(|&l| !l));
+    let dim = FaceState::dim(m.blendshapes.len());
+    let pairs: Vec<(usize, Vec<f32>)> = set
+        .states
+        .iter()
+        .map(|st| {
+            let e = m.expressions.iter().position(|e| *e == st.weights).unwrap();
+            let mut v = vec![0f32; dim];
+            st.to_flat(&mut v);
+            (e, v)
+        })
+        .collect();
+    let build = |stage_only: bool| {
+        AppearanceCheck::build(
+            m.check.points.clone(),
+            m.check.normals.clone(),
+            &m.cameras.cameras,
+            m.settings.sample_level,
+            m.settings.intensity,
+            m.check.expressions.clone(),
+            (0..set.len())
+                .filter(|&i| !stage_only || set.stage_light[i])
+                .map(|i| (pairs[i].0, pairs[i].1.as_slice(), &set.images[i])),
+        )
+    };
+    let (stage, all) = (build(true), build(false));
+    assert_eq!(m.check.templates, stage.templates);
+    // the drawn light's renders would have moved them
+    let moved = stage
+        .templates
+        .iter()
+        .zip(&all.templates)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    assert!(moved > 5.0, "largest change {moved}");
+}

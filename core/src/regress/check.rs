@@ -13,17 +13,27 @@
 //! sample points (visible on the neutral). For every distinct training expression the set
 //! shows under the stage light, each point's feature value (intensity, after the model's
 //! [`crate::imgproc::Intensity`] map) in each camera is averaged over the training images of
-//! that expression, sampled at their true states: a template of what the face looks like
+//! that expression rendered under the stage light (a lit design's first block and its
+//! viewpoint pairs), sampled at their true states: a template of what the face looks like
 //! there. The lit design's sampled combinations, each rendered once under a drawn light with
 //! its own appearance variation (an occluder, blur, specular skin), get no template: one such
 //! render is a poor template, and with them the nearest template of a performance was often
 //! one, so that frames under a new light were flagged lost (108 of 830 under the studio
 //! probe, against 9 with templates for the stage-light expressions alone).
 //!
+//! Nor do the drawn-light renders of those expressions enter their templates. Averaged in,
+//! the few left once half the drawn-light pairs were combinations (about half of NI − 1 per
+//! expression, each with its own appearance variation) made templates that the relit fit
+//! matched unevenly: under the studio probe the check's score stopped following the error
+//! (Spearman ρ of confidence with the per-frame error −0.29 over the robustness suite's 150
+//! frames), where templates from the stage-light renders alone give −0.91 (README, "Loss of
+//! tracking"). A set that marks no pair as lit by the stage light templates every pair.
+//!
 //! The template alone holds the training light. A stage light the training never saw
 //! changes the shading of the whole face, and a plain correlation with the template falls
-//! with it: a lit design's template, the mean over its illuminations, matches no one light
-//! well, and a face under a new probe scored below the loss threshold on every frame. So
+//! with it: before the relighting, a lit design's template (then the mean over its
+//! illuminations) matched no one light well, and a face under a new probe scored below the
+//! loss threshold on every frame. So
 //! the template is relit before it is compared. Each point also stores the rig's unit
 //! surface normal n there, per expression. To first order, a smooth change of light
 //! multiplies the shading of a point by a linear function of its normal, a + b·n (the
@@ -75,8 +85,9 @@ pub struct AppearanceCheck {
 
 impl AppearanceCheck {
     /// Templates of `expressions` (training expression indices) from training images:
-    /// `samples` yields (expression index, true flat state, views) for every training pair,
-    /// and pairs of other expressions are skipped. `normals` are the points' unit normals
+    /// `samples` yields (expression index, true flat state, views) for every pair a template
+    /// averages (the trainer passes the stage-light pairs), and pairs of other expressions
+    /// are skipped. `normals` are the points' unit normals
     /// `[e][u][axis]` under each of `expressions`.
     pub fn build<'a>(
         points: Stage,

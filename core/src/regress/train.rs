@@ -828,12 +828,13 @@ fn finish_model(
             v
         })
         .collect();
-    // Templates for the expressions shown under the stage light (every expression when no
-    // pair is marked: a stream that does not say).
+    // Templates for the expressions shown under the stage light, from those renders alone
+    // (every pair when none is marked: a stream that does not say).
     let any_stage = set.stage_light.iter().any(|&s| s);
-    let mut templated = vec![!any_stage; expressions.len()];
+    let template_pair = |i: usize| !any_stage || set.stage_light.get(i).copied().unwrap_or(false);
+    let mut templated = vec![false; expressions.len()];
     for (i, &e) in expr_of.iter().enumerate() {
-        if set.stage_light.get(i).copied().unwrap_or(false) {
+        if template_pair(i) {
             templated[e] = true;
         }
     }
@@ -858,7 +859,9 @@ fn finish_model(
         settings.sample_level,
         settings.intensity,
         check_expressions,
-        (0..set.len()).map(|i| (expr_of[i], truths[i].as_slice(), &set.images[i])),
+        (0..set.len())
+            .filter(|&i| template_pair(i))
+            .map(|i| (expr_of[i], truths[i].as_slice(), &set.images[i])),
     );
     report.seconds = start.elapsed().as_secs_f64();
     Ok(Model {
