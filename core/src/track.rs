@@ -20,7 +20,8 @@
 //!   the sparse points) between each regression's result and the fused state;
 //! - appearance: the appearance check's score ([`crate::regress::check`]: the lowest
 //!   per-camera correlation of what the cameras show at the tracked state with the training
-//!   template of the nearest expression, relit for the stage light) through a linear ramp, 0 at or below `appearance_lost` and 1 at
+//!   template of a nearby expression, relit for the stage light; the best of the
+//!   [`CHECK_TEMPLATES`] nearest) through a linear ramp, 0 at or below `appearance_lost` and 1 at
 //!   or above `appearance_good`. A face that is not there, or not where the state says (the
 //!   wrong camera rig, a covered camera), correlates poorly in at least one view;
 //! - freshness: 0 while a view is frozen, 1 otherwise. A stalled camera repeats its last frame
@@ -79,6 +80,16 @@ pub const DEFAULT_SEEDS: usize = 5;
 /// Cascade passes per regression by default.
 pub const DEFAULT_PASSES: usize = 2;
 
+/// Default [`TrackSettings::check_templates`]: the appearance check scores a frame against
+/// the templates of this many training expressions nearest the tracked one (sum of
+/// sparse-point distances), and keeps the best.
+/// A performance combines shapes, and its nearest template holds one: with the nearest alone,
+/// a 12-frame hold of eyeWide_L 0.8 + mouthClose 0.9 + mouthDimple_L 0.4 under the studio
+/// probe scored 0.76–0.77 and was flagged lost although tracked to 0.2 mm (README, "Loss of
+/// tracking"). Over the next nearest, no face scores much higher: the loss experiment's
+/// other-rig frames at most 0.694 against 0.693.
+pub const CHECK_TEMPLATES: usize = 3;
+
 /// Default [`TrackSettings::appearance_lost`].
 pub const APPEARANCE_LOST: f32 = 0.75;
 /// Default [`TrackSettings::appearance_good`].
@@ -107,6 +118,9 @@ pub struct TrackSettings {
     /// `appearance_lost`). With the default `min_confidence`, tracking needs a score of
     /// `appearance_lost + min_confidence × (appearance_good − appearance_lost)`.
     pub appearance_good: f32,
+    /// The appearance check keeps the best score over the templates of this many training
+    /// expressions nearest the tracked one ([`CHECK_TEMPLATES`]; 0 or 1: the nearest alone).
+    pub check_templates: usize,
     /// Consecutive repeats after which a view is frozen (0: never; for synthetic input
     /// without sensor noise, where a still face repeats exactly).
     pub frozen_frames: usize,
@@ -162,6 +176,7 @@ impl TrackSettings {
         min_confidence: 0.15,
         appearance_lost: APPEARANCE_LOST,
         appearance_good: APPEARANCE_GOOD,
+        check_templates: CHECK_TEMPLATES,
         frozen_frames: 3,
         frozen_tolerance_dn: 0.1,
         recover_frames: 3,
@@ -743,15 +758,19 @@ impl Tracker {
                 / kp.max(1) as f32;
         }
         let spread = spread / n as f32;
-        // Appearance check against the template of the nearest training expression that has
-        // one.
+        // Appearance check against the templates of the `check_templates` nearest training
+        // expressions that have one.
         let vp = st.vp;
         displacement_soa(&st.deltas, b, &self.mean[..b], nv, &mut st.disp);
-        let nearest = (st.expr.chunks(3 * vp).enumerate())
-            .map(|(k, ex)| (sum_distances(&st.disp, ex, vp), k))
-            .min_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)))
-            .map_or(0, |(_, e)| e);
-        let appearance = model.check.check(
+        self.order.clear();
+        self.order.extend(
+            (st.expr.chunks(3 * vp).enumerate())
+                .map(|(k, ex)| (sum_distances(&st.disp, ex, vp), k)),
+        );
+        let kt = self.settings.check_templates.max(1);
+        nearest_first(&mut self.order, kt);
+        let nearest = self.order.first().map_or(0, |&(_, e)| e);
+        let mut appearance = model.check.check(
             &self.check_cams,
             self.sampling.level,
             model.settings.intensity,
@@ -761,6 +780,10 @@ impl Tracker {
             &mut self.check_pos,
             &mut self.check_g,
         );
+        // the same samples against the next nearest templates: the best fit counts
+        for &(_, e) in self.order.iter().take(kt).skip(1) {
+            appearance = appearance.max(model.check.score(&self.check_g, e, self.check_cams.len()));
+        }
         if self.settings.closed_eyes {
             self.closed_eyes.apply(&mut self.mean[..b]);
         }

@@ -295,6 +295,10 @@ fn fast_runtime_matches_the_reference_cascade() {
 
 /// `m` tracking the first 150 frames of `seed=7` under the training light, scored.
 fn eval_seed7(m: &Arc<Model>) -> ferncap_core::eval::EvalReport {
+    eval_seed7_with(m, TrackSettings::default())
+}
+
+fn eval_seed7_with(m: &Arc<Model>, settings: TrackSettings) -> ferncap_core::eval::EvalReport {
     let mut spec = PerformanceSpec::parse("seed=7").unwrap();
     spec.frames = 150;
     let perf = Performance::generate(
@@ -309,7 +313,7 @@ fn eval_seed7(m: &Arc<Model>) -> ferncap_core::eval::EvalReport {
         &perf,
         &Lighting::load("studio").unwrap(),
         &RenderSettings::default(),
-        TrackSettings::default(),
+        settings,
         FilterSettings::default(),
         &|_, _| {},
     )
@@ -474,4 +478,43 @@ fn appearance_templates_average_the_stage_light_renders_alone() {
         .map(|(a, b)| (a - b).abs())
         .fold(0f32, f32::max);
     assert!(moved > 5.0, "largest change {moved}");
+}
+
+/// The appearance check keeps the best score over the templates of the nearest expressions
+/// (`check_templates`): a performance's combinations score at least as high as against the
+/// nearest template alone, higher on some frames, and tracking itself does not change.
+#[test]
+fn the_appearance_check_keeps_the_best_of_the_nearest_templates() {
+    let m = model();
+    let with = |k: usize| {
+        eval_seed7_with(
+            &m,
+            TrackSettings {
+                check_templates: k,
+                // no restarts from neutral, which depend on the lost frames
+                reseed_frames: 0,
+                ..TrackSettings::default()
+            },
+        )
+    };
+    let (one, three) = (with(1), with(3));
+    assert_eq!(one.raw.mean_mm, three.raw.mean_mm);
+    let (mut higher, mut gain) = (0, 0f32);
+    for (a, b) in one.per_frame.iter().zip(&three.per_frame) {
+        assert!(
+            b.appearance >= a.appearance,
+            "{} < {}",
+            b.appearance,
+            a.appearance
+        );
+        if b.appearance > a.appearance + 1e-4 {
+            higher += 1;
+        }
+        gain = gain.max(b.appearance - a.appearance);
+    }
+    println!("higher on {higher} of 150 frames, by up to {gain:.3}");
+    assert!(
+        higher > 0 && gain > 0.005,
+        "higher on {higher}, by up to {gain}"
+    );
 }
