@@ -38,6 +38,12 @@ use crate::rng::Rng;
 use crate::state::{FaceState, Flat, flat_quat_mut};
 use crate::{Error, Result};
 
+/// The revision of what training writes beyond the model format and the settings: raised
+/// when the same set and settings train a different model under the same format, so that
+/// caches keyed on it (`ferncap demo`'s built-in actor model) are retrained. 1 (stop 26): the
+/// appearance check's templates average the stage-light renders alone.
+pub const TRAINING_REVISION: u32 = 1;
+
 /// Where training is, for progress reports.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrainProgress {

@@ -125,7 +125,7 @@ fn cache_dir() -> PathBuf {
 
 /// The cached model for the built-in actor `rig` on `cameras`, trained with `design`: its name
 /// changes with anything that changes training (ferncap's version, the model format, the
-/// camera rig, the design, the environments of its light pool, the default regressor
+/// trainer's revision, the camera rig, the design, the environments of its light pool, the default regressor
 /// settings such as the sampling level, and every training pair's state, light and render
 /// settings, so that a change of the design's draws is seen too), so a stale file is never
 /// reused.
@@ -149,9 +149,10 @@ fn cached_model_path(
         .collect();
     let lights = format!("{:?}", design.lightings(rig)?);
     let key = format!(
-        "{}-{}-{cameras}-{}-pool={}-{:?}-pairs={:08x}-lights={:08x}",
+        "{}-{}-r{}-{cameras}-{}-pool={}-{:?}-pairs={:08x}-lights={:08x}",
         env!("CARGO_PKG_VERSION"),
         model_file::FORMAT_VERSION,
+        ferncap_core::regress::train::TRAINING_REVISION,
         design.kind,
         design.pool().join(","),
         TrainSettings::default(),
