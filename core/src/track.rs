@@ -21,8 +21,8 @@
 //! - appearance: the appearance check's score ([`crate::regress::check`]: the lowest
 //!   per-camera correlation of what the cameras show at the tracked state with the training
 //!   template of a nearby expression, relit for the stage light; the best of the
-//!   [`CHECK_TEMPLATES`] nearest) through a linear ramp, 0 at or below `appearance_lost` and 1 at
-//!   or above `appearance_good`. A face that is not there, or not where the state says (the
+//!   [`CHECK_TEMPLATES`] nearest) through a linear ramp, 0 at or below `appearance_lost`
+//!   and 1 at or above `appearance_good`. A face that is not there, or not where the state says (the
 //!   wrong camera rig, a covered camera), correlates poorly in at least one view;
 //! - freshness: 0 while a view is frozen, 1 otherwise. A stalled camera repeats its last frame
 //!   (multicamsync does exactly that), and a repeated view correlates perfectly with the face
@@ -382,6 +382,27 @@ impl SeedTables {
             spread_pts: vec![Vec3::ZERO; (regressions + 1) * SPREAD_POINTS.min(v)],
         }
     }
+
+    /// Ranks the tables' expressions (the appearance check's, by template index) by the sum
+    /// of sparse-point distances of their displacements from that of `weights` (`b`
+    /// blendshapes, `v` metric points): the `k` nearest first in `order` ([`nearest_first`]).
+    fn rank_expressions(
+        &mut self,
+        weights: &[f32],
+        b: usize,
+        v: usize,
+        k: usize,
+        order: &mut Vec<(f32, usize)>,
+    ) {
+        let vp = self.vp;
+        displacement_soa(&self.deltas, b, weights, v, &mut self.disp);
+        order.clear();
+        order.extend(
+            (self.expr.chunks(3 * vp).enumerate())
+                .map(|(t, ex)| (sum_distances(&self.disp, ex, vp), t)),
+        );
+        nearest_first(order, k);
+    }
 }
 
 /// The displacement of `v` metric points under weights `a` (`deltas[v][j]`, `b` blendshapes)
@@ -638,24 +659,17 @@ impl Tracker {
         // actor's `rom` went 7 mm wrong on some frames) ...
         let le = self.settings.le.min(model.check.expressions.len());
         let lt = self.settings.lt.min(model.transforms.len());
-        let vp = st.vp;
-        displacement_soa(&st.deltas, b, &prev.weights, nv, &mut st.disp);
-        self.order.clear();
-        self.order.extend(
-            (model.check.expressions.iter())
-                .zip(st.expr.chunks(3 * vp))
-                .map(|(&e, ex)| (sum_distances(&st.disp, ex, vp), e as usize)),
-        );
-        nearest_first(&mut self.order, le);
+        st.rank_expressions(&prev.weights, b, nv, le, &mut self.order);
         let mut k = 0;
-        for &(_, i) in self.order.iter().take(le) {
+        for &(_, t) in self.order.iter().take(le) {
             let s = &mut self.states[k];
-            s[..b].copy_from_slice(&model.expressions[i]);
+            s[..b].copy_from_slice(&model.expressions[model.check.expressions[t] as usize]);
             s[b..b + 4].copy_from_slice(&prev.rotation.to_array());
             s[b + 4..b + 7].copy_from_slice(&prev.translation.to_array());
             k += 1;
         }
         // ... and the lT nearest training transforms.
+        let vp = st.vp;
         moved_soa(&st.points, prev.rotation, prev.translation, &mut st.moved);
         self.order.clear();
         self.order.extend(
@@ -760,15 +774,8 @@ impl Tracker {
         let spread = spread / n as f32;
         // Appearance check against the templates of the `check_templates` nearest training
         // expressions that have one.
-        let vp = st.vp;
-        displacement_soa(&st.deltas, b, &self.mean[..b], nv, &mut st.disp);
-        self.order.clear();
-        self.order.extend(
-            (st.expr.chunks(3 * vp).enumerate())
-                .map(|(k, ex)| (sum_distances(&st.disp, ex, vp), k)),
-        );
         let kt = self.settings.check_templates.max(1);
-        nearest_first(&mut self.order, kt);
+        st.rank_expressions(&self.mean[..b], b, nv, kt, &mut self.order);
         let nearest = self.order.first().map_or(0, |&(_, e)| e);
         let mut appearance = model.check.check(
             &self.check_cams,

@@ -125,10 +125,10 @@ fn cache_dir() -> PathBuf {
 
 /// The cached model for the built-in actor `rig` on `cameras`, trained with `design`: its name
 /// changes with anything that changes training (ferncap's version, the model format, the
-/// trainer's revision, the camera rig, the design, the environments of its light pool, the default regressor
-/// settings such as the sampling level, and every training pair's state, light and render
-/// settings, so that a change of the design's draws is seen too), so a stale file is never
-/// reused.
+/// trainer's revision, the camera rig, the design, the environments of its light pool, the
+/// default regressor settings such as the sampling level, and every training pair's state,
+/// light and render settings, so that a change of the design's draws is seen too), so a stale
+/// file is never reused.
 fn cached_model_path(
     rig: &Rig,
     cameras: &str,
