@@ -94,6 +94,17 @@ pub const CHECK_TEMPLATES: usize = 3;
 pub const APPEARANCE_LOST: f32 = 0.75;
 /// Default [`TrackSettings::appearance_good`].
 pub const APPEARANCE_GOOD: f32 = 0.9;
+/// Default [`TrackSettings::noise_floor_scale`]: the gate is 1.25 × the floor the model
+/// measured. The floors are measured on static validation holds tracked from a fresh start;
+/// a performance tracked frame after frame reads more noise than that, most of all under a
+/// light the training never saw. Measured with the default design (ict-actor-b, training
+/// seeds 1 / 2; README, "Weights an animator sees"), against 1.0: the largest spurious
+/// weight of `seed=1` 0.044 / 0.050 against 0.053 / 0.060, of `rom` 0.008 / 0.008 against
+/// 0.013 / 0.013, under the studio probe 0.087 / 0.076 against 0.106 / 0.095, and that
+/// probe's neutral hold sums 0.004 / 0.000 against 0.029 / 0.001; the weight MAE and the
+/// held error the same to within 0.001, the mean vertex error of `seed=1` 0.149 / 0.156 mm
+/// against 0.142 / 0.153 (small true weights read 0 more often).
+pub const NOISE_FLOOR_SCALE: f32 = 1.25;
 /// Stride, in pixels, of the sample of each view that frozen-view detection compares with
 /// the previous frame (a prime, so that the sample walks across columns: 15,100 pixels of a
 /// 1280×720 view).
@@ -154,6 +165,10 @@ pub struct TrackSettings {
     /// 0 up to τ, unchanged from 2τ; [`crate::regress::observe`]), so a shape the actor
     /// does not make reads 0 instead of the regression's noise. False: raw weights.
     pub noise_floor: bool,
+    /// The gate's τ is this multiple of the floor the model measured (≥ 0;
+    /// [`NOISE_FLOOR_SCALE`]): higher streams fewer spurious weights and reads small real
+    /// ones as 0 more often.
+    pub noise_floor_scale: f32,
     /// Under a closed eyelid, stream no eyeWide and hold the eye's gaze where it was while
     /// open ([`crate::closed_eyes`]): the cameras cannot see either. False: the weights as
     /// regressed.
@@ -188,6 +203,7 @@ impl TrackSettings {
         passes: DEFAULT_PASSES,
         refine: 0,
         noise_floor: true,
+        noise_floor_scale: NOISE_FLOOR_SCALE,
         closed_eyes: true,
     };
 }
@@ -519,6 +535,13 @@ impl Tracker {
                 format!("the frozen-view tolerance must be a finite DN ≥ 0, not {tol}"),
             ));
         }
+        let scale = settings.noise_floor_scale;
+        if !(scale.is_finite() && scale >= 0.0) {
+            return Err(Error::invalid(
+                "tracking",
+                format!("the noise-floor scale must be finite and ≥ 0, not {scale}"),
+            ));
+        }
         let mut check_cams = model.cameras.cameras.clone();
         let fast = if settings.undistorted_input {
             let mut pinhole = (*model).clone();
@@ -752,7 +775,7 @@ impl Tracker {
         }
         if self.settings.noise_floor {
             for (w, o) in self.mean[..b].iter_mut().zip(&self.model.observability) {
-                *w = noise_gate(*w, o.floor);
+                *w = noise_gate(*w, o.floor * self.settings.noise_floor_scale);
             }
         }
         // Spread: mean distance of each regression's sparse points from the mean's.

@@ -518,3 +518,62 @@ fn the_appearance_check_keeps_the_best_of_the_nearest_templates() {
         "higher on {higher}, by up to {gain}"
     );
 }
+
+#[test]
+fn the_noise_floor_scale_sets_the_gate_and_is_checked() {
+    // the small model measures no observability: give every blendshape a floor of 0.05
+    let mut m = (*model()).clone();
+    m.observability = m
+        .blendshapes
+        .iter()
+        .map(|name| ferncap_core::regress::observe::Observability {
+            name: name.clone(),
+            response: 1.0,
+            pearson: 1.0,
+            observed: true,
+            floor: 0.05,
+        })
+        .collect();
+    let m = Arc::new(m);
+    let with = |noise_floor: bool, noise_floor_scale: f32| {
+        eval_seed7_with(
+            &m,
+            TrackSettings {
+                noise_floor,
+                noise_floor_scale,
+                ..TrackSettings::default()
+            },
+        )
+    };
+    // a scale of 0 gates nothing: the raw weights
+    let (raw, zero) = (with(false, 1.0), with(true, 0.0));
+    assert_eq!(raw.raw.mean_mm, zero.raw.mean_mm);
+    assert_eq!(raw.weights.spurious, zero.weights.spurious);
+    // a higher gate streams less of what the performance does not hold
+    let (one, default, two) = (
+        with(true, 1.0),
+        with(true, TrackSettings::DEFAULT.noise_floor_scale),
+        with(true, 2.0),
+    );
+    let s = [
+        zero.weights.spurious,
+        one.weights.spurious,
+        default.weights.spurious,
+        two.weights.spurious,
+    ];
+    println!("spurious at scales 0, 1, default, 2: {s:?}");
+    assert!(s.windows(2).all(|w| w[1] <= w[0]), "{s:?}");
+    assert!(s[3] < s[0], "{s:?}");
+    // a negative or non-finite scale is refused
+    for bad in [-0.5, f32::NAN, f32::INFINITY] {
+        let settings = TrackSettings {
+            noise_floor_scale: bad,
+            ..TrackSettings::default()
+        };
+        let err = ferncap_core::track::Tracker::new(m.clone(), settings).err();
+        assert!(
+            err.is_some_and(|e| e.to_string().contains("noise-floor scale")),
+            "{bad}"
+        );
+    }
+}

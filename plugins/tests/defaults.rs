@@ -116,6 +116,7 @@ fn fernregress_defaults_are_cores() {
             ("transform-seeds", n(t.lt as u32)),
             ("min-confidence", n(t.min_confidence)),
             ("noise-floor", n(t.noise_floor as u8)),
+            ("noise-floor-scale", n(t.noise_floor_scale)),
             ("closed-eyes", n(t.closed_eyes as u8)),
         ],
     );

@@ -79,6 +79,10 @@ pub struct EvalArgs {
     /// Stream raw weights, without shrinking each by the model's noise floor.
     #[arg(long)]
     no_noise_floor: bool,
+    /// The noise gate's τ as a multiple of each blendshape's measured floor (higher: fewer
+    /// spurious weights, small real ones read 0 more often).
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.noise_floor_scale)]
+    noise_floor_scale: f32,
     /// Stream eyeWide and gaze as regressed under a closed eyelid, instead of no eyeWide and
     /// the gaze held from while the eye was open.
     #[arg(long)]
@@ -264,6 +268,7 @@ impl EvalArgs {
             refine: self.refine,
             passes: self.passes,
             noise_floor: !self.no_noise_floor,
+            noise_floor_scale: self.noise_floor_scale,
             closed_eyes: !self.no_closed_eyes,
             ..TrackSettings::default()
         }

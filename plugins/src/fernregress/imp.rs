@@ -50,6 +50,7 @@ const DEFAULT_MIN_CONFIDENCE: f32 = TrackSettings::DEFAULT.min_confidence;
 const DEFAULT_PROCESSING_LATENCY: u64 = 5_000_000;
 const DEFAULT_LEAKY: Leaky = Leaky::Auto;
 const DEFAULT_NOISE_FLOOR: bool = TrackSettings::DEFAULT.noise_floor;
+const DEFAULT_NOISE_FLOOR_SCALE: f32 = TrackSettings::DEFAULT.noise_floor_scale;
 const DEFAULT_CLOSED_EYES: bool = TrackSettings::DEFAULT.closed_eyes;
 const DEFAULT_QUEUE_SIZE: u32 = 2;
 const MAX_QUEUE_SIZE: u32 = 64;
@@ -77,6 +78,7 @@ struct Settings {
     queue_size: u32,
     undistorted: bool,
     noise_floor: bool,
+    noise_floor_scale: f32,
     closed_eyes: bool,
     timecode_rate: gst::Fraction,
     timecode_start: String,
@@ -96,6 +98,7 @@ impl Default for Settings {
             queue_size: DEFAULT_QUEUE_SIZE,
             undistorted: false,
             noise_floor: DEFAULT_NOISE_FLOOR,
+            noise_floor_scale: DEFAULT_NOISE_FLOOR_SCALE,
             closed_eyes: DEFAULT_CLOSED_EYES,
             timecode_rate: DEFAULT_TIMECODE_RATE,
             timecode_start: DEFAULT_TIMECODE_START.to_string(),
@@ -112,6 +115,7 @@ impl Settings {
             min_confidence: self.min_confidence,
             undistorted_input: self.undistorted,
             noise_floor: self.noise_floor,
+            noise_floor_scale: self.noise_floor_scale,
             closed_eyes: self.closed_eyes,
             ..TrackSettings::default()
         }
@@ -308,6 +312,20 @@ impl ObjectImpl for FernRegress {
                     .default_value(DEFAULT_NOISE_FLOOR)
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecFloat::builder("noise-floor-scale")
+                    .nick("Noise floor scale")
+                    .blurb(
+                        "With noise-floor, the gate's floor as a multiple of the floor the model \
+                         measured for each blend weight on static held-out renders (1.25 by \
+                         default: tracked frame after frame, and under a new light, the weights \
+                         read more noise than there). Higher streams fewer weights the actor did \
+                         not make and reads small real ones as 0 more often",
+                    )
+                    .minimum(0.0)
+                    .maximum(10.0)
+                    .default_value(DEFAULT_NOISE_FLOOR_SCALE)
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecBoolean::builder("closed-eyes")
                     .nick("Closed eyes")
                     .blurb(
@@ -496,6 +514,15 @@ impl ObjectImpl for FernRegress {
                 settings.noise_floor = value.get().unwrap_or(DEFAULT_NOISE_FLOOR);
                 gst::info!(CAT, imp = self, "noise-floor: {}", settings.noise_floor);
             }
+            "noise-floor-scale" => {
+                settings.noise_floor_scale = value.get().unwrap_or(DEFAULT_NOISE_FLOOR_SCALE);
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "noise-floor-scale: {}",
+                    settings.noise_floor_scale
+                );
+            }
             "closed-eyes" => {
                 settings.closed_eyes = value.get().unwrap_or(DEFAULT_CLOSED_EYES);
                 gst::info!(CAT, imp = self, "closed-eyes: {}", settings.closed_eyes);
@@ -582,6 +609,7 @@ impl ObjectImpl for FernRegress {
             "cameras" => common::path_to_value(settings.cameras.as_deref()),
             "undistorted" => settings.undistorted.to_value(),
             "noise-floor" => settings.noise_floor.to_value(),
+            "noise-floor-scale" => settings.noise_floor_scale.to_value(),
             "closed-eyes" => settings.closed_eyes.to_value(),
             "expression-seeds" => settings.expression_seeds.to_value(),
             "transform-seeds" => settings.transform_seeds.to_value(),
