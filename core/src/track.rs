@@ -528,19 +528,19 @@ impl Tracker {
                 ),
             ));
         }
-        let tol = settings.frozen_tolerance_dn;
-        if !(tol.is_finite() && tol >= 0.0) {
-            return Err(Error::invalid(
-                "tracking",
-                format!("the frozen-view tolerance must be a finite DN ≥ 0, not {tol}"),
-            ));
-        }
-        let scale = settings.noise_floor_scale;
-        if !(scale.is_finite() && scale >= 0.0) {
-            return Err(Error::invalid(
-                "tracking",
-                format!("the noise-floor scale must be finite and ≥ 0, not {scale}"),
-            ));
+        for (what, v) in [
+            (
+                "the frozen-view tolerance must be a finite DN ≥ 0",
+                settings.frozen_tolerance_dn,
+            ),
+            (
+                "the noise-floor scale must be finite and ≥ 0",
+                settings.noise_floor_scale,
+            ),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::invalid("tracking", format!("{what}, not {v}")));
+            }
         }
         let mut check_cams = model.cameras.cameras.clone();
         let fast = if settings.undistorted_input {
