@@ -3,7 +3,13 @@
 //! Each training pair (I_n, Ŝ_n) yields M/N samples (I_n, Ŝ_n, S_m) with initial states:
 //! - `me` expression states (a_m, r̂_n, t̂_n): the me closest *distinct* expressions of the
 //!   training set to â_n, including â_n itself, by the sum of 3D distances over the sparse
-//!   points ([`ShapeMetric`]);
+//!   points ([`ShapeMetric`]). When the set holds expressions that tracking never seeds
+//!   from (the lit design's sampled combinations), [`SEED_EXPRESSION_SHARE`] of the me are
+//!   first the closest of the seed expressions
+//!   ([`crate::dataset::design::TrainingSet::seed_expressions`]), then the rest the closest
+//!   of all not yet chosen. Without that, a set of mostly combinations starts nearly every
+//!   pair from combinations, the cascade learns few of the moves it makes online from the
+//!   seeds, and ict-actor-b's reading of a full jawOpen fell to 0.78;
 //! - 6·mr rotation states: r̂_n composed with ±k·sr about each rig axis, k = 1..mr;
 //! - 6·mt translation states: t̂_n ± k·st along each rig axis, k = 1..mt.
 //!
@@ -114,6 +120,15 @@ impl Augmentation {
     }
 }
 
+/// The share of each pair's `me` initial expressions drawn from the seed expressions when
+/// the training set holds expressions that are not seeds: 5 of the paper's 20 (README,
+/// "Training that transfers", stops 28 and 29; the lit design at NI 10 and a combination
+/// share of 0.75). With none, ict-actor-b's `rom` read a full jawOpen at 0.78 and 0.7 held at
+/// 0.58; with all of them it read 0.999, but `seed=1` scored 0.166 mm against 0.142; with
+/// half, the suite lost most of what NI 10 had gained; with a quarter, the jaw reads 1.000 /
+/// 0.992 at training seeds 1 / 2 and the suite keeps the gain.
+pub const SEED_EXPRESSION_SHARE: f32 = 0.25;
+
 /// One training sample: a pair index and an initial state.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sample {
@@ -148,14 +163,17 @@ pub fn nearest_expressions(
     d.into_iter().take(k).map(|x| x.1).collect()
 }
 
-/// All augmented samples for the training pairs `states`; `seed` drives the weight noise.
+/// All augmented samples for the training pairs `states`; `seeds`: the distinct expressions
+/// tracking seeds from (all of the set's when every one is a seed); `seed` drives the weight
+/// noise.
 pub fn augment(
     states: &[FaceState],
+    seeds: &[Vec<f32>],
     metric: &ShapeMetric,
     aug: &Augmentation,
     seed: u64,
 ) -> Vec<Sample> {
-    let mut out = clean_samples(states, metric, aug);
+    let mut out = clean_samples(states, seeds, metric, aug);
     if aug.noise_shapes > 0 && aug.noise_max > 0.0 {
         let mut rng = crate::rng::Rng::new(seed ^ 0x0090_15E5);
         for s in out.iter_mut().skip(1).step_by(2) {
@@ -170,17 +188,40 @@ pub fn augment(
 }
 
 /// The paper's initial states (no weight noise).
-fn clean_samples(states: &[FaceState], metric: &ShapeMetric, aug: &Augmentation) -> Vec<Sample> {
-    let pool = distinct_expressions(states);
-    let me = aug.me.min(pool.len());
+fn clean_samples(
+    states: &[FaceState],
+    seeds: &[Vec<f32>],
+    metric: &ShapeMetric,
+    aug: &Augmentation,
+) -> Vec<Sample> {
+    let all = distinct_expressions(states);
+    let me = aug.me.min(all.len());
+    // every expression a seed: the paper's me closest, in the order they always were
+    let me_seed = if all.iter().all(|e| seeds.contains(e)) {
+        0
+    } else {
+        ((me as f32 * SEED_EXPRESSION_SHARE).round() as usize).min(seeds.len())
+    };
     let axes = [Vec3::X, Vec3::Y, Vec3::Z];
-    let mut out = Vec::with_capacity(states.len() * aug.per_pair(pool.len()));
+    let mut out = Vec::with_capacity(states.len() * aug.per_pair(all.len()));
     for (n, s) in states.iter().enumerate() {
-        for i in nearest_expressions(metric, &pool, &s.weights, me) {
+        let mut chosen: Vec<&Vec<f32>> = nearest_expressions(metric, seeds, &s.weights, me_seed)
+            .into_iter()
+            .map(|i| &seeds[i])
+            .collect();
+        for i in nearest_expressions(metric, &all, &s.weights, me) {
+            if chosen.len() >= me {
+                break;
+            }
+            if !chosen.contains(&&all[i]) {
+                chosen.push(&all[i]);
+            }
+        }
+        for w in chosen {
             out.push(Sample {
                 pair: n,
                 init: FaceState {
-                    weights: pool[i].clone(),
+                    weights: w.clone(),
                     ..s.clone()
                 },
             });
@@ -261,7 +302,7 @@ mod tests {
             noise_shapes: 0,
             ..Augmentation::default()
         };
-        let samples = augment(&states, &metric(b), &aug, 1);
+        let samples = augment(&states, &distinct_expressions(&states), &metric(b), &aug, 1);
         assert_eq!(samples.len(), (4 + 6 * 2 + 6 * 3) * states.len());
         // expression neighbours of a pair are distinct, and include the pair's own expression
         for (n, st) in states.iter().enumerate() {
@@ -302,6 +343,104 @@ mod tests {
     }
 
     #[test]
+    fn a_share_of_the_initial_expressions_are_seeds_when_some_targets_are_not() {
+        // seeds: neutral and each blendshape at 1; the targets also hold combinations near
+        // them (as the lit design's sampled combinations), which tracking never seeds from
+        // (three blendshapes: one metric point each)
+        let b = 3;
+        let mut seeds = vec![FaceState::neutral(b)];
+        for j in 0..b {
+            let mut s = FaceState::neutral(b);
+            s.weights[j] = 1.0;
+            seeds.push(s);
+        }
+        let mut states = seeds.clone();
+        for j in 0..b {
+            let mut s = FaceState::neutral(b);
+            s.weights[j] = 0.75;
+            s.weights[(j + 1) % b] = 0.25;
+            states.push(s);
+            let mut s = FaceState::neutral(b);
+            s.weights[j] = 0.5;
+            s.weights[(j + 1) % b] = 0.5;
+            states.push(s);
+        }
+        let pool = distinct_expressions(&seeds);
+        let aug = Augmentation {
+            me: 8,
+            mr: 0,
+            mt: 0,
+            noise_shapes: 0,
+            ..Augmentation::default()
+        };
+        // the share's seeds first: 2 of 8 at a quarter
+        let k = (8.0 * SEED_EXPRESSION_SHARE).round() as usize;
+        assert!(
+            (1..4).contains(&k),
+            "the test needs 1 to 3 seeds first, not {k}"
+        );
+        let m = metric(b);
+        let samples = augment(&states, &pool, &m, &aug, 1);
+        assert_eq!(samples.len(), 8 * states.len());
+        let all = distinct_expressions(&states);
+        for (n, st) in states.iter().enumerate() {
+            let init: Vec<&Vec<f32>> = samples
+                .iter()
+                .filter(|s| s.pair == n)
+                .map(|s| &s.init.weights)
+                .collect();
+            // the k closest seeds first ...
+            let near_seeds: Vec<&Vec<f32>> = nearest_expressions(&m, &pool, &st.weights, k)
+                .into_iter()
+                .map(|i| &pool[i])
+                .collect();
+            assert_eq!(init[..k], near_seeds[..], "pair {n}");
+            // ... then the closest of all not yet chosen, the pair's own expression among
+            // them when it is not a seed
+            let rest: Vec<&Vec<f32>> = nearest_expressions(&m, &all, &st.weights, all.len())
+                .into_iter()
+                .map(|i| &all[i])
+                .filter(|e| !near_seeds.contains(e))
+                .take(8 - k)
+                .collect();
+            assert_eq!(init[k..], rest[..], "pair {n}");
+            assert!(
+                init.contains(&&st.weights),
+                "pair {n} does not start from itself"
+            );
+            for i in 0..init.len() {
+                for j in i + 1..init.len() {
+                    assert_ne!(init[i], init[j], "pair {n} has duplicate initial states");
+                }
+            }
+        }
+        // a combination's closest seed is the shape it is mostly made of
+        let first = samples
+            .iter()
+            .find(|s| s.pair == seeds.len())
+            .expect("sample");
+        assert_eq!(first.init.weights, seeds[1].weights);
+        // every expression a seed: the me closest of all, the pair's own first
+        let own = augment(&states, &all, &m, &aug, 1);
+        for (n, st) in states.iter().enumerate() {
+            let init: Vec<usize> = own
+                .iter()
+                .filter(|s| s.pair == n)
+                .map(|s| {
+                    all.iter()
+                        .position(|e| *e == s.init.weights)
+                        .expect("in the set")
+                })
+                .collect();
+            assert_eq!(
+                init,
+                nearest_expressions(&m, &all, &st.weights, 8),
+                "pair {n}"
+            );
+        }
+    }
+
+    #[test]
     fn me_is_limited_by_distinct_expressions() {
         let states = vec![FaceState::neutral(3); 4];
         let aug = Augmentation {
@@ -312,6 +451,9 @@ mod tests {
             st_mm: 1.0,
             ..Augmentation::default()
         };
-        assert_eq!(augment(&states, &metric(3), &aug, 1).len(), 4);
+        assert_eq!(
+            augment(&states, &distinct_expressions(&states), &metric(3), &aug, 1).len(),
+            4
+        );
     }
 }

@@ -41,20 +41,25 @@ pub const DEFAULT_STEPS: &str = "*:2";
 /// light (README, the robustness suite).
 pub const DEFAULT_KIND: DesignKind = DesignKind::Lit;
 
-/// The lit design's illuminations by default (the production design; measured in the README's
-/// robustness suite: with appearance variation, 30 of its 40 perturbations stay within 1.5 × the
-/// clean error, against 19 for `basic`; ict-actor-b stereo trains in 105 s on the 2-core
-/// development machine).
-pub const LIT_ILLUMINATIONS: usize = 6;
+/// The lit design's illuminations by default (the production design; README, "Training that
+/// transfers"). 10 since stop 29, with [`LIT_COMBINATION_SHARE`] 0.75 and a quarter of each
+/// pair's initial expressions from the seeds ([`crate::dataset::augment::SEED_EXPRESSION_SHARE`]):
+/// 1142 pairs for ict-actor-b against 714 at 6, and 136–165 s to train stereo on the 2-core
+/// development machine against 80–100 s. The suite's rows but calibration at training seeds
+/// 1 to 5: 0.174 / 0.184 / 0.212 / 0.183 / 0.191 mm against 0.205 / 0.172 / 0.227 / 0.198 /
+/// 0.231 at NI 6 and share 0.5, their weight MAE 0.0077 / 0.0079 / 0.0076 / 0.0080 / 0.0077
+/// against 0.0084 / 0.0079 / 0.0072 / 0.0088 / 0.0101.
+pub const LIT_ILLUMINATIONS: usize = 10;
 /// The lit design's per-pair appearance variation by default ([`super::variation`]).
 pub const LIT_VARIATION: f32 = 0.5;
 /// The share of the lit design's drawn-light pairs whose expression is a sampled combination
-/// by default ([`Design::combination_share`]). Measured on the robustness suite (README,
-/// "Training that transfers") at training seeds 1 to 5 against none: all rows but
+/// by default ([`Design::combination_share`]). Stop 25 measured 0.5 on the robustness suite
+/// (README, "Training that transfers") at training seeds 1 to 5 against none: all rows but
 /// calibration 0.191 / 0.171 / 0.222 / 0.197 / 0.226 mm against 0.215 / 0.187 / 0.223 /
 /// 0.213 / 0.243, their weight MAE 0.0087 / 0.0082 / 0.0074 / 0.0094 / 0.0107 against
-/// 0.0097 / 0.0085 / 0.0088 / 0.0096 / 0.0109; the same renders, so the same training time.
-pub const LIT_COMBINATION_SHARE: f32 = 0.5;
+/// 0.0097 / 0.0085 / 0.0088 / 0.0096 / 0.0109. 0.75 since stop 29, with
+/// [`LIT_ILLUMINATIONS`] 10 ([`LIT_ILLUMINATIONS`] has the figures).
+pub const LIT_COMBINATION_SHARE: f32 = 0.75;
 
 /// Parses stepped weights, `name:steps,…` (`jawOpen:4` adds jawOpen at 0.25, 0.5 and 0.75;
 /// `*` steps every blendshape; `none` or empty: no steps).
@@ -458,6 +463,24 @@ impl TrainingSet {
         }
     }
 
+    /// Whether pair `i` shows an expression tracking seeds from: rendered under the stage
+    /// light, or any pair when none is marked (a stream that does not say). The sampled
+    /// combinations, rendered under drawn lights only, are training targets, not seeds.
+    pub fn is_seed_pair(&self, i: usize) -> bool {
+        !self.stage_light.iter().any(|&s| s) || self.stage_light.get(i).copied().unwrap_or(false)
+    }
+
+    /// The distinct expressions of the seed pairs ([`Self::is_seed_pair`]), first occurrence
+    /// order: the tracker's expression seeds, and the pool of the training samples' initial
+    /// expressions ([`super::augment`]).
+    pub fn seed_expressions(&self) -> Vec<Vec<f32>> {
+        let seeds: Vec<FaceState> = (0..self.states.len())
+            .filter(|&i| self.is_seed_pair(i))
+            .map(|i| self.states[i].clone())
+            .collect();
+        super::augment::distinct_expressions(&seeds)
+    }
+
     /// Adds one full-resolution stacked frame with its true state; `stage_light`: rendered
     /// under the stage light ([`Self::stage_light`]).
     pub fn push_frame(
@@ -673,6 +696,36 @@ fn render_views(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_seed_expressions_are_the_stage_light_pairs() {
+        let b = 3;
+        let mut one = FaceState::neutral(b);
+        one.weights[0] = 1.0;
+        let mut combo = FaceState::neutral(b);
+        combo.weights[1] = 0.5;
+        combo.weights[2] = 0.25;
+        let mut set = TrainingSet::new(Sampling::level(1), 8, 8);
+        set.states = vec![
+            FaceState::neutral(b),
+            one.clone(),
+            combo.clone(),
+            one.clone(),
+        ];
+        // the combination under a drawn light only; `one` under both
+        set.stage_light = vec![true, false, false, true];
+        assert!(set.is_seed_pair(0) && !set.is_seed_pair(1) && !set.is_seed_pair(2));
+        assert_eq!(
+            set.seed_expressions(),
+            vec![FaceState::neutral(b).weights, one.weights.clone()]
+        );
+        // a set that marks no pair: every expression is a seed
+        set.stage_light = vec![false; 4];
+        assert!((0..4).all(|i| set.is_seed_pair(i)));
+        assert_eq!(set.seed_expressions().len(), 3);
+        set.stage_light.clear();
+        assert_eq!(set.seed_expressions().len(), 3);
+    }
 
     #[test]
     fn a_share_of_the_drawn_light_pairs_render_sampled_combinations() {

@@ -41,8 +41,10 @@ use crate::{Error, Result};
 /// The revision of what training writes beyond the model format and the settings: raised
 /// when the same set and settings train a different model under the same format, so that
 /// caches keyed on it (`ferncap demo`'s built-in actor model) are retrained. 1 (stop 26): the
-/// appearance check's templates average the stage-light renders alone.
-pub const TRAINING_REVISION: u32 = 1;
+/// appearance check's templates average the stage-light renders alone. 2 (stop 29): a share
+/// of the samples' initial expressions is drawn from the seed expressions alone
+/// ([`crate::dataset::augment::SEED_EXPRESSION_SHARE`]).
+pub const TRAINING_REVISION: u32 = 2;
 
 /// Where training is, for progress reports.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -387,7 +389,13 @@ impl Samples {
     fn new(rig: &Rig, set: &TrainingSet, settings: &TrainSettings) -> Self {
         let dim = FaceState::dim(rig.blendshape_count());
         let metric = ShapeMetric::new(rig, settings.metric_points, settings.seed ^ 0x3E7);
-        let samples = augment(&set.states, &metric, &settings.augmentation, settings.seed);
+        let samples = augment(
+            &set.states,
+            &set.seed_expressions(),
+            &metric,
+            &settings.augmentation,
+            settings.seed,
+        );
         let m = samples.len();
         let mut cur = vec![0f32; m * dim];
         let mut target = vec![0f32; m * dim];
@@ -836,8 +844,7 @@ fn finish_model(
         .collect();
     // Templates for the expressions shown under the stage light, from those renders alone
     // (every pair when none is marked: a stream that does not say).
-    let any_stage = set.stage_light.iter().any(|&s| s);
-    let template_pair = |i: usize| !any_stage || set.stage_light.get(i).copied().unwrap_or(false);
+    let template_pair = |i: usize| set.is_seed_pair(i);
     let mut templated = vec![false; expressions.len()];
     for (i, &e) in expr_of.iter().enumerate() {
         if template_pair(i) {

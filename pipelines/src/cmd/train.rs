@@ -25,7 +25,7 @@ pub struct DesignArgs {
     /// sampled blendshape combinations).
     #[arg(long, default_value_t = ferncap_core::dataset::design::DEFAULT_KIND)]
     pub design: DesignKind,
-    /// NI: illuminations of the lit design (default 6; 1 to 10000).
+    /// NI: illuminations of the lit design (default 10; 1 to 10000).
     #[arg(long, allow_negative_numbers = true, value_parser = args::count(1usize, 10_000))]
     pub illuminations: Option<usize>,
     /// NV: sampled rig transforms (default 72; 0 to 1000000).
@@ -68,7 +68,7 @@ pub struct DesignArgs {
     pub variation: Option<f32>,
     /// Lit design: the share of the drawn-light pairs (blocks 2 to NI) whose expression is a
     /// sampled combination of 2 to 4 blendshapes instead of the block's own, 0 to 1 (0: every
-    /// block repeats the expressions, as the paper; default: the lit design's 0.5).
+    /// block repeats the expressions, as the paper; default: the lit design's 0.75).
     #[arg(long, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
     pub combination_share: Option<f32>,
 }

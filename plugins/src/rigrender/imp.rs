@@ -30,7 +30,7 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
 const DEFAULT_RIG: &str = "default";
 const DEFAULT_CAMERAS: &str = "helmet-wide";
 const DEFAULT_VIEWPOINTS: u32 = 72;
-/// 0: the design's own (20 for lit, 1 otherwise).
+/// 0: the design's own (10 for lit, 1 otherwise).
 const DEFAULT_ILLUMINATIONS: u32 = 0;
 /// −1: the design's own (100 for extended, 0 otherwise).
 const DEFAULT_COMBINATIONS: i32 = -1;
@@ -51,7 +51,7 @@ const DEFAULT_VALIDATION: bool = true;
 const PERFORMANCE_NOISE_SEED: u64 = 0x5EED_0000;
 /// −1: the design's own per-pair appearance variation (lit 0.5, others 0).
 const DEFAULT_VARIATION: f64 = -1.0;
-/// −1: the design's own share of drawn-light pairs rendering sampled combinations (lit 0.5,
+/// −1: the design's own share of drawn-light pairs rendering sampled combinations (lit 0.75,
 /// others 0).
 const DEFAULT_COMBINATION_SHARE: f64 = -1.0;
 
@@ -429,7 +429,7 @@ impl ObjectImpl for RigRender {
                     .blurb(
                         "design=lit: NI, the number of blocks every expression is rendered \
                          in: the first under the stage light, each of the others with a light \
-                         of its own drawn from the pool per pair (0: the design's default, 6; \
+                         of its own drawn from the pool per pair (0: the design's default, 10; \
                          basic and extended have one)",
                     )
                     .maximum(10_000)
@@ -489,7 +489,7 @@ impl ObjectImpl for RigRender {
                          to NI) whose expression is a sampled combination of 2 to 4 \
                          blendshapes at 1/4, 1/2, 3/4 or 1 instead of the block's own (as \
                          ferncap train --combination-share); 0: every block repeats the \
-                         expressions; -1: the design's own (lit 0.5)",
+                         expressions; -1: the design's own (lit 0.75)",
                     )
                     .minimum(-1.0)
                     .maximum(1.0)
