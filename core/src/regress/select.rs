@@ -83,35 +83,69 @@ pub fn center(ys: &mut [Vec<f32>]) -> Vec<f32> {
 }
 
 /// `out[r * D + d] = Cov(ρ_r, y_d)` for every row r, with the projections `ys` already
-/// centred (so Cov = mean(ρ_r · y_d)). Parallel over rows, 8-wide SIMD over samples. Rows
-/// whose `used` entry is false (a point in a camera that does not see it, which no candidate
-/// reads) are skipped and left at zero; `None` computes every row.
+/// centred (so Cov = mean(ρ_r · y_d)). Parallel over rows, 8-wide SIMD over samples, up to
+/// [`FUSED`] projections per pass over a row ([`dots`]). Rows whose `used` entry is false (a
+/// point in a camera that does not see it, which no candidate reads) are skipped and left at
+/// zero; `None` computes every row.
 pub fn covariances(rows: Rows<'_>, ys: &[Vec<f32>], used: Option<&[bool]>, out: &mut Vec<f32>) {
     let d = ys.len();
     let m = rows.m;
     out.resize(rows.count() * d, 0.0);
     let inv = 1.0 / m.max(1) as f32;
-    out.par_chunks_mut(d).enumerate().for_each(|(r, o)| {
+    out.par_chunks_mut(d.max(1)).enumerate().for_each(|(r, o)| {
         if used.is_some_and(|u| !u[r]) {
             o.iter_mut().for_each(|v| *v = 0.0);
             return;
         }
         let row = rows.row(r);
-        let chunks = m / 8;
-        for (k, y) in ys.iter().enumerate() {
-            let mut acc = f32x8::splat(0.0);
-            for i in 0..chunks {
-                let a = f32x8::new(row[i * 8..i * 8 + 8].try_into().unwrap_or([0.0; 8]));
-                let b = f32x8::new(y[i * 8..i * 8 + 8].try_into().unwrap_or([0.0; 8]));
-                acc = a.mul_add(b, acc);
+        for (o, y) in o.chunks_mut(FUSED).zip(ys.chunks(FUSED)) {
+            match y.len() {
+                1 => dots::<1>(row, y, o),
+                2 => dots::<2>(row, y, o),
+                3 => dots::<3>(row, y, o),
+                4 => dots::<4>(row, y, o),
+                5 => dots::<5>(row, y, o),
+                6 => dots::<6>(row, y, o),
+                7 => dots::<7>(row, y, o),
+                _ => dots::<8>(row, y, o),
             }
-            let mut s = acc.reduce_add();
-            for i in chunks * 8..m {
-                s += row[i] * y[i];
-            }
-            o[k] = s * inv;
+            o.iter_mut().for_each(|v| *v *= inv);
         }
     });
+}
+
+/// The most projections [`covariances`] reads a row for in one pass: each has its own
+/// accumulator, so their FMA chains overlap (one projection at a time waited out every FMA's
+/// latency: 36 % of the built-in actor's training, stop 29).
+pub const FUSED: usize = 8;
+
+/// `out[k] = Σ_i row[i] · ys[k][i]` for the N projections `ys`, in one pass over `row`. Each
+/// sum is accumulated in the same order as a dot product of its own (8 lanes, then the tail),
+/// so the result does not depend on N.
+#[inline]
+fn dots<const N: usize>(row: &[f32], ys: &[Vec<f32>], out: &mut [f32]) {
+    let ys: [&[f32]; N] = std::array::from_fn(|k| &ys[k][..row.len()]);
+    let mut acc = [f32x8::splat(0.0); N];
+    let chunks = row.len() / 8;
+    for i in 0..chunks {
+        let a = f32x8::new(lanes(&row[i * 8..]));
+        for k in 0..N {
+            acc[k] = a.mul_add(f32x8::new(lanes(&ys[k][i * 8..])), acc[k]);
+        }
+    }
+    for k in 0..N {
+        let mut s = acc[k].reduce_add();
+        for i in chunks * 8..row.len() {
+            s += row[i] * ys[k][i];
+        }
+        out[k] = s;
+    }
+}
+
+/// The first 8 values of `v` (at least 8 long).
+#[inline(always)]
+fn lanes(v: &[f32]) -> [f32; 8] {
+    v[..8].try_into().unwrap_or([0.0; 8])
 }
 
 /// The candidate with the highest |corr| with projection `d`, skipping `exclude`d indices
@@ -306,6 +340,50 @@ mod tests {
         // the covariance kernel matches a plain computation
         let plain: f32 = (0..m).map(|k| data[3 * m + k] * ys[0][k]).sum::<f32>() / m as f32;
         assert!((cov[3] - plain).abs() < 1e-2 * plain.abs().max(1.0));
+    }
+
+    #[test]
+    fn fused_covariances_equal_one_row_and_projection_at_a_time_bit_for_bit() {
+        // 7 rows over 203 samples (not a multiple of 8: the tail too), in pairs with both,
+        // one or the other row used and a last row alone; 1 to 15 projections (one to three
+        // passes of FUSED). Each covariance must be exactly what the row alone and the
+        // projection alone give, so fusing changes no trained model
+        let (r, m) = (7, 203);
+        let mut rng = Rng::new(11);
+        let data: Vec<f32> = (0..r * m).map(|_| rng.range(0.0, 255.0)).collect();
+        let rows = Rows { data: &data, m };
+        let used = [true, false, false, true, true, true, true];
+        for d in [1, 2, 5, FUSED, FUSED + 3, 2 * FUSED + 3] {
+            let ys: Vec<Vec<f32>> = (0..d)
+                .map(|_| (0..m).map(|_| rng.normal()).collect())
+                .collect();
+            let mut cov = Vec::new();
+            covariances(rows, &ys, Some(&used), &mut cov);
+            assert_eq!(cov.len(), r * d);
+            for row in 0..r {
+                let alone = Rows {
+                    data: rows.row(row),
+                    m,
+                };
+                for (k, y) in ys.iter().enumerate() {
+                    let got = cov[row * d + k];
+                    if !used[row] {
+                        assert_eq!(got, 0.0, "unused row {row}");
+                        continue;
+                    }
+                    let mut one = Vec::new();
+                    covariances(alone, std::slice::from_ref(y), None, &mut one);
+                    assert_eq!(
+                        got.to_bits(),
+                        one[0].to_bits(),
+                        "row {row}, projection {k} of {d}"
+                    );
+                    // and it is the covariance
+                    let plain = (0..m).map(|i| data[row * m + i] * y[i]).sum::<f32>() / m as f32;
+                    assert!((got - plain).abs() < 1e-3 * plain.abs().max(1.0));
+                }
+            }
+        }
     }
 
     #[test]
