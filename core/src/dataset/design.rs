@@ -44,11 +44,12 @@ pub const DEFAULT_KIND: DesignKind = DesignKind::Lit;
 /// The lit design's illuminations by default (the production design; README, "Training that
 /// transfers"). 10 since stop 29, with [`LIT_COMBINATION_SHARE`] 0.75 and a quarter of each
 /// pair's initial expressions from the seeds ([`crate::dataset::augment::SEED_EXPRESSION_SHARE`]):
-/// 1142 pairs for ict-actor-b against 714 at 6, and 136–165 s to train stereo on the 2-core
-/// development machine against 80–100 s. The suite's rows but calibration at training seeds
-/// 1 to 5: 0.174 / 0.184 / 0.212 / 0.183 / 0.191 mm against 0.205 / 0.172 / 0.227 / 0.198 /
-/// 0.231 at NI 6 and share 0.5, their weight MAE 0.0077 / 0.0079 / 0.0076 / 0.0080 / 0.0077
-/// against 0.0084 / 0.0079 / 0.0072 / 0.0088 / 0.0101.
+/// 1142 pairs for ict-actor-b against 714 at 6, and 115 s to train stereo on the 2-core
+/// development machine at seed 1 (136–165 s over five seeds before stop 29's covariance
+/// kernel, [`crate::regress::select::covariances`]; 80–100 s at 6). The suite's rows but
+/// calibration at training seeds 1 to 5: 0.174 / 0.184 / 0.212 / 0.183 / 0.191 mm against
+/// 0.205 / 0.172 / 0.227 / 0.198 / 0.231 at NI 6 and share 0.5, their weight MAE 0.0077 /
+/// 0.0079 / 0.0076 / 0.0080 / 0.0077 against 0.0084 / 0.0079 / 0.0072 / 0.0088 / 0.0101.
 pub const LIT_ILLUMINATIONS: usize = 10;
 /// The lit design's per-pair appearance variation by default ([`super::variation`]).
 pub const LIT_VARIATION: f32 = 0.5;
