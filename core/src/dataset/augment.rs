@@ -26,6 +26,7 @@
 //! gaze) random-walk upward. Noisy initial states teach the regressor to remove them.
 
 use glam::{Quat, Vec3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::ShapeMetric;
@@ -138,13 +139,24 @@ pub struct Sample {
 
 /// The distinct expressions among `states` (first occurrence order).
 pub fn distinct_expressions(states: &[FaceState]) -> Vec<Vec<f32>> {
+    distinct_with_index(states).0
+}
+
+/// The distinct expressions among `states` (first occurrence order), and the index of each
+/// state's expression among them.
+fn distinct_with_index(states: &[FaceState]) -> (Vec<Vec<f32>>, Vec<usize>) {
     let mut out: Vec<Vec<f32>> = Vec::new();
+    let mut index = Vec::with_capacity(states.len());
     for s in states {
-        if !out.contains(&s.weights) {
-            out.push(s.weights.clone());
+        match out.iter().position(|e| *e == s.weights) {
+            Some(i) => index.push(i),
+            None => {
+                index.push(out.len());
+                out.push(s.weights.clone());
+            }
         }
     }
-    out
+    (out, index)
 }
 
 /// Indices of the `k` expressions of `pool` closest to `a` (closest first).
@@ -187,14 +199,17 @@ pub fn augment(
     out
 }
 
-/// The paper's initial states (no weight noise).
+/// The paper's initial states (no weight noise). The me expressions depend on the pair's
+/// expression alone, so they are found once per distinct expression, in parallel (a search
+/// of every distinct expression for each: quadratic in the set, serial it took 10 s of the
+/// built-in actor's training at NI = 14); the samples are the same, in the same order.
 fn clean_samples(
     states: &[FaceState],
     seeds: &[Vec<f32>],
     metric: &ShapeMetric,
     aug: &Augmentation,
 ) -> Vec<Sample> {
-    let all = distinct_expressions(states);
+    let (all, expression) = distinct_with_index(states);
     let me = aug.me.min(all.len());
     // every expression a seed: the paper's me closest, in the order they always were
     let me_seed = if all.iter().all(|e| seeds.contains(e)) {
@@ -202,22 +217,29 @@ fn clean_samples(
     } else {
         ((me as f32 * SEED_EXPRESSION_SHARE).round() as usize).min(seeds.len())
     };
+    // per distinct expression, its me initial expressions
+    let initial: Vec<Vec<&Vec<f32>>> = all
+        .par_iter()
+        .map(|a| {
+            let mut chosen: Vec<&Vec<f32>> = nearest_expressions(metric, seeds, a, me_seed)
+                .into_iter()
+                .map(|i| &seeds[i])
+                .collect();
+            for i in nearest_expressions(metric, &all, a, me) {
+                if chosen.len() >= me {
+                    break;
+                }
+                if !chosen.contains(&&all[i]) {
+                    chosen.push(&all[i]);
+                }
+            }
+            chosen
+        })
+        .collect();
     let axes = [Vec3::X, Vec3::Y, Vec3::Z];
     let mut out = Vec::with_capacity(states.len() * aug.per_pair(all.len()));
     for (n, s) in states.iter().enumerate() {
-        let mut chosen: Vec<&Vec<f32>> = nearest_expressions(metric, seeds, &s.weights, me_seed)
-            .into_iter()
-            .map(|i| &seeds[i])
-            .collect();
-        for i in nearest_expressions(metric, &all, &s.weights, me) {
-            if chosen.len() >= me {
-                break;
-            }
-            if !chosen.contains(&&all[i]) {
-                chosen.push(&all[i]);
-            }
-        }
-        for w in chosen {
+        for &w in &initial[expression[n]] {
             out.push(Sample {
                 pair: n,
                 init: FaceState {

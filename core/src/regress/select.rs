@@ -18,7 +18,7 @@
 //! ([`best_multi`]) over per-camera rows instead.
 
 use rayon::prelude::*;
-use wide::f32x8;
+use wide::{f32x8, i32x8, u16x8};
 
 /// A candidate feature: two rows of the ρ matrix, the points they belong to, and the cameras
 /// whose differences the feature uses.
@@ -82,36 +82,176 @@ pub fn center(ys: &mut [Vec<f32>]) -> Vec<f32> {
         .collect()
 }
 
+/// Rows of M samples stored as 16-bit codes: value = lo + step · code, with lo and step per
+/// row (the row's minimum and range / 65535), so a value is off by at most step / 2: for
+/// intensities in DN, about 0.002 DN per 255 DN of range. Feature selection reads the
+/// covariances from these (half the memory traffic of f32 rows, which is what the kernel
+/// waits on: the built-in actor's 2400 × 69 080 rows at NI = 14 are 663 MB as f32, read once
+/// per fern); the splits and the pair inverses read the f32 rows.
+pub struct QuantizedRows {
+    codes: Vec<u16>,
+    lo: Vec<f32>,
+    step: Vec<f32>,
+    m: usize,
+}
+
+impl QuantizedRows {
+    /// Quantizes every row of `rows`; rows whose `used` entry is false are left at code 0
+    /// (the covariances skip them). A constant row has step 0 and reads back exactly.
+    pub fn new(rows: Rows<'_>, used: Option<&[bool]>) -> Self {
+        let (n, m) = (rows.count(), rows.m);
+        let mut codes = vec![0u16; n * m];
+        let mut lo = vec![0f32; n];
+        let mut step = vec![0f32; n];
+        codes
+            .par_chunks_mut(m.max(1))
+            .zip(lo.par_iter_mut().zip(step.par_iter_mut()))
+            .enumerate()
+            .for_each(|(r, (q, (lo, step)))| {
+                if used.is_some_and(|u| !u[r]) {
+                    return;
+                }
+                let row = rows.row(r);
+                let (min, max) = row
+                    .iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+                        (a.min(v), b.max(v))
+                    });
+                if !(min.is_finite() && max.is_finite()) {
+                    return;
+                }
+                *lo = min;
+                *step = (max - min) / u16::MAX as f32;
+                if *step > 0.0 {
+                    let inv = 1.0 / *step;
+                    for (c, &v) in q.iter_mut().zip(row) {
+                        *c = ((v - min) * inv).round() as u16;
+                    }
+                }
+            });
+        QuantizedRows { codes, lo, step, m }
+    }
+
+    /// The value of row `r` at sample `i` as stored.
+    pub fn value(&self, r: usize, i: usize) -> f32 {
+        self.lo[r] + self.step[r] * self.codes[r * self.m + i] as f32
+    }
+}
+
+/// What [`covariances`] reads: rows of M samples, each 8 at a time as f32 lanes.
+pub trait CovarianceRows: Sync {
+    type Elem: Copy + Sync;
+    fn m(&self) -> usize;
+    fn count(&self) -> usize;
+    fn row_of(&self, r: usize) -> &[Self::Elem];
+    /// Samples `v[..8]` as f32 lanes.
+    fn load8(v: &[Self::Elem]) -> f32x8;
+    fn one(v: Self::Elem) -> f32;
+    /// Cov(ρ_r, y) from the row's dot product with y and Σ y.
+    fn finish(&self, r: usize, dot: f32, sum_y: f32, inv_m: f32) -> f32;
+}
+
+impl CovarianceRows for Rows<'_> {
+    type Elem = f32;
+    fn m(&self) -> usize {
+        self.m
+    }
+    fn count(&self) -> usize {
+        Rows::count(self)
+    }
+    fn row_of(&self, r: usize) -> &[f32] {
+        self.row(r)
+    }
+    #[inline(always)]
+    fn load8(v: &[f32]) -> f32x8 {
+        f32x8::new(lanes(v))
+    }
+    #[inline(always)]
+    fn one(v: f32) -> f32 {
+        v
+    }
+    fn finish(&self, _r: usize, dot: f32, _sum_y: f32, inv_m: f32) -> f32 {
+        dot * inv_m
+    }
+}
+
+impl CovarianceRows for QuantizedRows {
+    type Elem = u16;
+    fn m(&self) -> usize {
+        self.m
+    }
+    fn count(&self) -> usize {
+        self.lo.len()
+    }
+    fn row_of(&self, r: usize) -> &[u16] {
+        &self.codes[r * self.m..(r + 1) * self.m]
+    }
+    #[inline(always)]
+    fn load8(v: &[u16]) -> f32x8 {
+        let q: [u16; 8] = v[..8].try_into().unwrap_or([0; 8]);
+        f32x8::from_i32x8(i32x8::from_u16x8(u16x8::new(q)))
+    }
+    #[inline(always)]
+    fn one(v: u16) -> f32 {
+        v as f32
+    }
+    fn finish(&self, r: usize, dot: f32, sum_y: f32, inv_m: f32) -> f32 {
+        (self.step[r] * dot + self.lo[r] * sum_y) * inv_m
+    }
+}
+
 /// `out[r * D + d] = Cov(ρ_r, y_d)` for every row r, with the projections `ys` already
-/// centred (so Cov = mean(ρ_r · y_d)). Parallel over rows, 8-wide SIMD over samples, up to
-/// [`FUSED`] projections per pass over a row ([`dots`]). Rows whose `used` entry is false (a
-/// point in a camera that does not see it, which no candidate reads) are skipped and left at
-/// zero; `None` computes every row.
-pub fn covariances(rows: Rows<'_>, ys: &[Vec<f32>], used: Option<&[bool]>, out: &mut Vec<f32>) {
+/// centred (so Cov = mean(ρ_r · y_d)). Parallel over blocks of [`ROW_BLOCK`] rows, 8-wide
+/// SIMD over samples, up to [`FUSED`] projections per pass over a row ([`dots`]), the samples
+/// in blocks of [`SAMPLE_BLOCK`] so that the projections' block stays in L1 while the block's
+/// rows read it. Rows whose `used` entry is false (a point in a camera that does not see it,
+/// which no candidate reads) are skipped and left at zero; `None` computes every row. Each
+/// covariance is summed in the same order whatever the blocks and the number of projections.
+pub fn covariances<R: CovarianceRows>(
+    rows: &R,
+    ys: &[Vec<f32>],
+    used: Option<&[bool]>,
+    out: &mut Vec<f32>,
+) {
     let d = ys.len();
-    let m = rows.m;
+    let m = rows.m();
     out.resize(rows.count() * d, 0.0);
+    if d == 0 {
+        return;
+    }
     let inv = 1.0 / m.max(1) as f32;
-    out.par_chunks_mut(d.max(1)).enumerate().for_each(|(r, o)| {
-        if used.is_some_and(|u| !u[r]) {
+    let sum_y: Vec<f32> = ys
+        .iter()
+        .map(|y| y.iter().map(|&v| v as f64).sum::<f64>() as f32)
+        .collect();
+    out.par_chunks_mut(d * ROW_BLOCK)
+        .enumerate()
+        .for_each(|(b, o)| {
+            let first = b * ROW_BLOCK;
+            let block: Vec<usize> = (first..first + o.len() / d)
+                .filter(|&r| used.is_none_or(|u| u[r]))
+                .collect();
             o.iter_mut().for_each(|v| *v = 0.0);
-            return;
-        }
-        let row = rows.row(r);
-        for (o, y) in o.chunks_mut(FUSED).zip(ys.chunks(FUSED)) {
-            match y.len() {
-                1 => dots::<1>(row, y, o),
-                2 => dots::<2>(row, y, o),
-                3 => dots::<3>(row, y, o),
-                4 => dots::<4>(row, y, o),
-                5 => dots::<5>(row, y, o),
-                6 => dots::<6>(row, y, o),
-                7 => dots::<7>(row, y, o),
-                _ => dots::<8>(row, y, o),
+            for (g, y) in ys.chunks(FUSED).enumerate() {
+                let k0 = g * FUSED;
+                match y.len() {
+                    1 => dots::<R, 1>(rows, &block, y, first, k0, d, o),
+                    2 => dots::<R, 2>(rows, &block, y, first, k0, d, o),
+                    3 => dots::<R, 3>(rows, &block, y, first, k0, d, o),
+                    4 => dots::<R, 4>(rows, &block, y, first, k0, d, o),
+                    5 => dots::<R, 5>(rows, &block, y, first, k0, d, o),
+                    6 => dots::<R, 6>(rows, &block, y, first, k0, d, o),
+                    7 => dots::<R, 7>(rows, &block, y, first, k0, d, o),
+                    _ => dots::<R, 8>(rows, &block, y, first, k0, d, o),
+                }
             }
-            o.iter_mut().for_each(|v| *v *= inv);
-        }
-    });
+            for &r in &block {
+                for k in 0..d {
+                    let v = &mut o[(r - first) * d + k];
+                    *v = rows.finish(r, *v, sum_y[k], inv);
+                }
+            }
+        });
 }
 
 /// The most projections [`covariances`] reads a row for in one pass: each has its own
@@ -119,26 +259,53 @@ pub fn covariances(rows: Rows<'_>, ys: &[Vec<f32>], used: Option<&[bool]>, out: 
 /// latency: 36 % of the built-in actor's training, stop 29).
 pub const FUSED: usize = 8;
 
-/// `out[k] = Σ_i row[i] · ys[k][i]` for the N projections `ys`, in one pass over `row`. Each
-/// sum is accumulated in the same order as a dot product of its own (8 lanes, then the tail),
-/// so the result does not depend on N.
+/// Rows per task of [`covariances`].
+pub const ROW_BLOCK: usize = 8;
+
+/// Samples per block of [`covariances`] (a multiple of 8): 8 projections' block is 32 KiB.
+pub const SAMPLE_BLOCK: usize = 1024;
+
+/// For the N projections `ys` (projections k0.. of D), `out[(r − first)·D + k0 + k] =
+/// Σ_i row_r[i] · ys[k][i]` for every row r of `block`. Each sum is accumulated in the same
+/// order as a dot product of its own (8 lanes, then the tail), so the result depends neither
+/// on N nor on the blocks.
 #[inline]
-fn dots<const N: usize>(row: &[f32], ys: &[Vec<f32>], out: &mut [f32]) {
-    let ys: [&[f32]; N] = std::array::from_fn(|k| &ys[k][..row.len()]);
-    let mut acc = [f32x8::splat(0.0); N];
-    let chunks = row.len() / 8;
-    for i in 0..chunks {
-        let a = f32x8::new(lanes(&row[i * 8..]));
-        for k in 0..N {
-            acc[k] = a.mul_add(f32x8::new(lanes(&ys[k][i * 8..])), acc[k]);
+fn dots<R: CovarianceRows, const N: usize>(
+    rows: &R,
+    block: &[usize],
+    ys: &[Vec<f32>],
+    first: usize,
+    k0: usize,
+    d: usize,
+    out: &mut [f32],
+) {
+    let m = rows.m();
+    let ys: [&[f32]; N] = std::array::from_fn(|k| &ys[k][..m]);
+    let chunks = m / 8;
+    let mut acc = [[f32x8::splat(0.0); N]; ROW_BLOCK];
+    for c0 in (0..chunks).step_by(SAMPLE_BLOCK / 8) {
+        let c1 = (c0 + SAMPLE_BLOCK / 8).min(chunks);
+        for (a, &r) in acc.iter_mut().zip(block) {
+            let row = rows.row_of(r);
+            let mut s = *a;
+            for i in c0..c1 {
+                let x = R::load8(&row[i * 8..]);
+                for k in 0..N {
+                    s[k] = x.mul_add(f32x8::new(lanes(&ys[k][i * 8..])), s[k]);
+                }
+            }
+            *a = s;
         }
     }
-    for k in 0..N {
-        let mut s = acc[k].reduce_add();
-        for i in chunks * 8..row.len() {
-            s += row[i] * ys[k][i];
+    for (a, &r) in acc.iter().zip(block) {
+        let row = rows.row_of(r);
+        for k in 0..N {
+            let mut s = a[k].reduce_add();
+            for i in chunks * 8..m {
+                s += R::one(row[i]) * ys[k][i];
+            }
+            out[(r - first) * d + k0 + k] = s;
         }
-        out[k] = s;
     }
 }
 
@@ -331,7 +498,7 @@ mod tests {
         let mut ys = vec![std::mem::take(&mut y)];
         let var_y = center(&mut ys);
         let mut cov = Vec::new();
-        covariances(rows, &ys, None, &mut cov);
+        covariances(&rows, &ys, None, &mut cov);
         let i = best(&cands, &vp, &cov, 0, 1, var_y[0], &[]).unwrap();
         assert_eq!((cands[i].u, cands[i].s), (7, 23));
         // excluding it, the next best is a pair sharing one of the planted rows
@@ -344,21 +511,22 @@ mod tests {
 
     #[test]
     fn fused_covariances_equal_one_row_and_projection_at_a_time_bit_for_bit() {
-        // 7 rows over 203 samples (not a multiple of 8: the tail too), in pairs with both,
-        // one or the other row used and a last row alone; 1 to 15 projections (one to three
-        // passes of FUSED). Each covariance must be exactly what the row alone and the
-        // projection alone give, so fusing changes no trained model
-        let (r, m) = (7, 203);
+        // 19 rows (two blocks of ROW_BLOCK and a part) over 2 203 samples (two sample
+        // blocks, a part and a tail: not a multiple of 8), some rows unused; 1 to 19
+        // projections (one to three passes of FUSED). Each covariance must be exactly what
+        // the row alone and the projection alone give, so neither fusing nor blocking
+        // changes a trained model
+        let (r, m) = (19, 2 * SAMPLE_BLOCK + 155);
         let mut rng = Rng::new(11);
         let data: Vec<f32> = (0..r * m).map(|_| rng.range(0.0, 255.0)).collect();
         let rows = Rows { data: &data, m };
-        let used = [true, false, false, true, true, true, true];
+        let used: Vec<bool> = (0..r).map(|i| !matches!(i, 1 | 2 | 9 | 16)).collect();
         for d in [1, 2, 5, FUSED, FUSED + 3, 2 * FUSED + 3] {
             let ys: Vec<Vec<f32>> = (0..d)
                 .map(|_| (0..m).map(|_| rng.normal()).collect())
                 .collect();
             let mut cov = Vec::new();
-            covariances(rows, &ys, Some(&used), &mut cov);
+            covariances(&rows, &ys, Some(&used), &mut cov);
             assert_eq!(cov.len(), r * d);
             for row in 0..r {
                 let alone = Rows {
@@ -372,7 +540,7 @@ mod tests {
                         continue;
                     }
                     let mut one = Vec::new();
-                    covariances(alone, std::slice::from_ref(y), None, &mut one);
+                    covariances(&alone, std::slice::from_ref(y), None, &mut one);
                     assert_eq!(
                         got.to_bits(),
                         one[0].to_bits(),
@@ -424,7 +592,7 @@ mod tests {
         let g_rows = Rows { data: &g, m };
         let inv = pair_inverses(g_rows, &md, nc);
         let mut cov = Vec::new();
-        covariances(g_rows, &ys, None, &mut cov);
+        covariances(&g_rows, &ys, None, &mut cov);
         let i = best_multi(&inv, &cov, 0, 1, var_y, &[]).unwrap();
         assert_eq!((md[i].u, md[i].s), (7, 23));
         // the foreshortening projection (α = 1 in both views) does not rank it first
@@ -435,13 +603,13 @@ mod tests {
         let rho_rows = Rows { data: &rho, m };
         let vp = pair_variances(rho_rows, &md);
         let mut cov1 = Vec::new();
-        covariances(rho_rows, &ys, None, &mut cov1);
+        covariances(&rho_rows, &ys, None, &mut cov1);
         let j = best(&md, &vp, &cov1, 0, 1, var_y, &[]).unwrap();
         assert_ne!((md[j].u, md[j].s), (7, 23));
         // skipped rows stay zero and do not change the used ones
         let used: Vec<bool> = (0..np * nc).map(|r| r % 3 != 0).collect();
         let mut cov2 = Vec::new();
-        covariances(g_rows, &ys, Some(&used), &mut cov2);
+        covariances(&g_rows, &ys, Some(&used), &mut cov2);
         for r in 0..np * nc {
             assert_eq!(cov2[r], if used[r] { cov[r] } else { 0.0 });
         }
@@ -473,7 +641,7 @@ mod tests {
             }
         }
         let mut cov = Vec::new();
-        covariances(rows, &ys, None, &mut cov);
+        covariances(&rows, &ys, None, &mut cov);
         let inv = pair_inverses(rows, &cands, 1);
         let vp = pair_variances(rows, &cands);
         let a = best_multi(&inv, &cov, 0, 1, var_y, &[]).unwrap();

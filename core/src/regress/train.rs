@@ -503,12 +503,26 @@ fn stage_rows(
                 g,
             )
         });
+    // the transpose, in tiles of 16 rows (one cache line of a sample's values) × 256
+    // samples, so that each line read is used whole
+    const TILE_ROWS: usize = 16;
+    const TILE_SAMPLES: usize = 256;
     let mut g_rows = vec![0f32; gw * m];
-    g_rows.par_chunks_mut(m).enumerate().for_each(|(r, row)| {
-        for (k, v) in row.iter_mut().enumerate() {
-            *v = by_sample[k * gw + r];
-        }
-    });
+    g_rows
+        .par_chunks_mut(TILE_ROWS * m)
+        .enumerate()
+        .for_each(|(t, tile)| {
+            let r0 = t * TILE_ROWS;
+            let nr = tile.len() / m;
+            for k0 in (0..m).step_by(TILE_SAMPLES) {
+                for k in k0..(k0 + TILE_SAMPLES).min(m) {
+                    let src = &by_sample[k * gw + r0..k * gw + r0 + nr];
+                    for (i, &v) in src.iter().enumerate() {
+                        tile[i * m + k] = v;
+                    }
+                }
+            }
+        });
     drop(by_sample);
     let foreshortening = settings.features == FeatureKind::Multiview
         && settings.selection == Selection::Foreshortening;
@@ -655,7 +669,7 @@ fn train_fern(
         });
     let var_y = center(&mut scratch.ys);
     covariances(
-        fit.rows.selection(),
+        &fit.rows.selection(),
         &scratch.ys,
         fit.rows.used.as_deref(),
         &mut scratch.cov,
