@@ -555,6 +555,60 @@ mod tests {
     }
 
     #[test]
+    fn quantized_rows_read_back_within_half_a_step_and_give_the_covariances() {
+        // 19 rows over 2 203 samples in DN, one constant and one unused; the 16-bit rows'
+        // covariances against the f32 rows' (the values off by at most step / 2)
+        let (r, m) = (19, 2 * SAMPLE_BLOCK + 155);
+        let mut rng = Rng::new(5);
+        let mut data: Vec<f32> = (0..r * m).map(|_| rng.range(0.0, 255.0)).collect();
+        data[4 * m..5 * m].iter_mut().for_each(|v| *v = 17.25);
+        let rows = Rows { data: &data, m };
+        let used: Vec<bool> = (0..r).map(|i| i != 11).collect();
+        let q = QuantizedRows::new(rows, Some(&used));
+        for row in (0..r).filter(|&i| used[i]) {
+            let max_err = (0..m)
+                .map(|i| (q.value(row, i) - data[row * m + i]).abs())
+                .fold(0f32, f32::max);
+            // step = range / 65535 ≤ 255 / 65535; half of it, and f32 rounding
+            assert!(
+                max_err <= 0.5 * 255.0 / 65535.0 + 1e-4,
+                "row {row}: {max_err}"
+            );
+        }
+        assert_eq!(q.value(4, 7), 17.25, "a constant row reads back exactly");
+        // projections with a mean of 0.5 (the row minimum's term matters) and centred ones
+        let mut ys: Vec<Vec<f32>> = (0..5)
+            .map(|_| (0..m).map(|_| 0.5 + rng.normal()).collect())
+            .collect();
+        for centred in [false, true] {
+            if centred {
+                center(&mut ys);
+            }
+            let (mut exact, mut coded) = (Vec::new(), Vec::new());
+            covariances(&rows, &ys, Some(&used), &mut exact);
+            covariances(&q, &ys, Some(&used), &mut coded);
+            for (i, (a, b)) in exact.iter().zip(&coded).enumerate() {
+                // the code errors are uniform within ±step / 2 and independent of y: their
+                // mean product with y ~ step / √12 / √M ≈ 3e-5, plus f32 summation
+                assert!(
+                    (a - b).abs() < 3e-4,
+                    "row {}, projection {}: {a} vs {b} (centred: {centred})",
+                    i / 5,
+                    i % 5
+                );
+            }
+            assert!(
+                coded[11 * 5..12 * 5].iter().all(|&v| v == 0.0),
+                "the unused row"
+            );
+            if centred {
+                // the constant row's covariance with centred projections is ~0
+                assert!(coded[4 * 5..5 * 5].iter().all(|v| v.abs() < 1e-4));
+            }
+        }
+    }
+
+    #[test]
     fn multiple_correlation_finds_what_the_views_disagree_on() {
         // 30 points seen by two cameras that agree up to a small per-point disagreement e;
         // y is the disagreement of points 7 and 23. The foreshortening projection (a sum over

@@ -23,8 +23,8 @@ use super::cascade::{appearance, normalize_quat};
 use super::hyperplane;
 use super::points::{StagePoints, SurfaceSampler, balanced_beta};
 use super::select::{
-    Candidate, PairInverses, Rows, best, best_multi, center, covariances, pair_inverses,
-    pair_variances,
+    Candidate, PairInverses, QuantizedRows, Rows, best, best_multi, center, covariances,
+    pair_inverses, pair_variances,
 };
 use super::{
     Feature, FeatureKind, Model, Selection, ShakeRange, Split, Stage, TrainReport, TrainSettings,
@@ -43,8 +43,9 @@ use crate::{Error, Result};
 /// caches keyed on it (`ferncap demo`'s built-in actor model) are retrained. 1 (stop 26): the
 /// appearance check's templates average the stage-light renders alone. 2 (stop 29): a share
 /// of the samples' initial expressions is drawn from the seed expressions alone
-/// ([`crate::dataset::augment::SEED_EXPRESSION_SHARE`]).
-pub const TRAINING_REVISION: u32 = 2;
+/// ([`crate::dataset::augment::SEED_EXPRESSION_SHARE`]). 3 (stop 30): feature selection
+/// reads 16-bit rows ([`QuantizedRows`]).
+pub const TRAINING_REVISION: u32 = 3;
 
 /// Where training is, for progress reports.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -460,6 +461,8 @@ struct StageRows {
     foreshortening: bool,
     /// Per-camera rows only matter where the camera sees the point (`None` for ρ rows).
     used: Option<Vec<bool>>,
+    /// The selection rows in 16 bits, which the covariances read.
+    quantized: QuantizedRows,
     m: usize,
 }
 
@@ -550,11 +553,19 @@ fn stage_rows(
             .map(|r| stage.visibility[r / nc] & (1 << (r % nc)) != 0)
             .collect()
     });
+    let quantized = QuantizedRows::new(
+        Rows {
+            data: if foreshortening { &rho } else { &g_rows },
+            m,
+        },
+        used.as_deref(),
+    );
     StageRows {
         g: g_rows,
         rho,
         foreshortening,
         used,
+        quantized,
         m,
     }
 }
@@ -669,7 +680,7 @@ fn train_fern(
         });
     let var_y = center(&mut scratch.ys);
     covariances(
-        &fit.rows.selection(),
+        &fit.rows.quantized,
         &scratch.ys,
         fit.rows.used.as_deref(),
         &mut scratch.cov,
