@@ -42,15 +42,17 @@ pub const DEFAULT_STEPS: &str = "*:2";
 pub const DEFAULT_KIND: DesignKind = DesignKind::Lit;
 
 /// The lit design's illuminations by default (the production design; README, "Training that
-/// transfers"). 10 since stop 29, with [`LIT_COMBINATION_SHARE`] 0.75 and a quarter of each
-/// pair's initial expressions from the seeds ([`crate::dataset::augment::SEED_EXPRESSION_SHARE`]):
-/// 1142 pairs for ict-actor-b against 714 at 6, and 115 s to train stereo on the 2-core
-/// development machine at seed 1 (136–165 s over five seeds before stop 29's covariance
-/// kernel, [`crate::regress::select::covariances`]; 80–100 s at 6). The suite's rows but
-/// calibration at training seeds 1 to 5: 0.174 / 0.184 / 0.212 / 0.183 / 0.191 mm against
-/// 0.205 / 0.172 / 0.227 / 0.198 / 0.231 at NI 6 and share 0.5, their weight MAE 0.0077 /
-/// 0.0079 / 0.0076 / 0.0080 / 0.0077 against 0.0084 / 0.0079 / 0.0072 / 0.0088 / 0.0101.
-pub const LIT_ILLUMINATIONS: usize = 10;
+/// transfers"). 14 since stop 30 (10 at stop 29, 6 before), with [`LIT_COMBINATION_SHARE`]
+/// 0.75 and a quarter of each pair's initial expressions from the seeds
+/// ([`crate::dataset::augment::SEED_EXPRESSION_SHARE`]): 1570 pairs for ict-actor-b against
+/// 1142 at 10, and 99–142 s to train stereo on the 2-core development machine over training
+/// seeds 1 to 5 (75–91 s at 10), after stop 30's 16-bit selection rows
+/// ([`crate::regress::select::QuantizedRows`]). The suite at seeds 1 to 5, the same trainer:
+/// all rows but calibration 0.173 / 0.169 / 0.189 / 0.180 / 0.192 mm against 0.177 / 0.176
+/// / 0.216 / 0.186 / 0.196 at 10; their weight MAE 0.0063 / 0.0071 / 0.0076 / 0.0084 /
+/// 0.0084 against 0.0083 / 0.0081 / 0.0081 / 0.0083 / 0.0081; the unseen studio probe 0.197
+/// / 0.179 / 0.195 / 0.183 / 0.192 mm against 0.210 / 0.195 / 0.196 / 0.208 / 0.227.
+pub const LIT_ILLUMINATIONS: usize = 14;
 /// The lit design's per-pair appearance variation by default ([`super::variation`]).
 pub const LIT_VARIATION: f32 = 0.5;
 /// The share of the lit design's drawn-light pairs whose expression is a sampled combination
@@ -59,7 +61,7 @@ pub const LIT_VARIATION: f32 = 0.5;
 /// calibration 0.191 / 0.171 / 0.222 / 0.197 / 0.226 mm against 0.215 / 0.187 / 0.223 /
 /// 0.213 / 0.243, their weight MAE 0.0087 / 0.0082 / 0.0074 / 0.0094 / 0.0107 against
 /// 0.0097 / 0.0085 / 0.0088 / 0.0096 / 0.0109. 0.75 since stop 29, with
-/// [`LIT_ILLUMINATIONS`] 10 ([`LIT_ILLUMINATIONS`] has the figures).
+/// [`LIT_ILLUMINATIONS`] 10, now 14 ([`LIT_ILLUMINATIONS`] has the figures).
 pub const LIT_COMBINATION_SHARE: f32 = 0.75;
 
 /// Parses stepped weights, `name:steps,…` (`jawOpen:4` adds jawOpen at 0.25, 0.5 and 0.75;

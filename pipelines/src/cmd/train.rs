@@ -25,7 +25,7 @@ pub struct DesignArgs {
     /// sampled blendshape combinations).
     #[arg(long, default_value_t = ferncap_core::dataset::design::DEFAULT_KIND)]
     pub design: DesignKind,
-    /// NI: illuminations of the lit design (default 10; 1 to 10000).
+    /// NI: illuminations of the lit design (default 14; 1 to 10000).
     #[arg(long, allow_negative_numbers = true, value_parser = args::count(1usize, 10_000))]
     pub illuminations: Option<usize>,
     /// NV: sampled rig transforms (default 72; 0 to 1000000).

@@ -429,7 +429,7 @@ impl ObjectImpl for RigRender {
                     .blurb(
                         "design=lit: NI, the number of blocks every expression is rendered \
                          in: the first under the stage light, each of the others with a light \
-                         of its own drawn from the pool per pair (0: the design's default, 10; \
+                         of its own drawn from the pool per pair (0: the design's default, 14; \
                          basic and extended have one)",
                     )
                     .maximum(10_000)
