@@ -364,6 +364,10 @@ pub struct SuiteRow {
     /// Spearman ρ of per-frame confidence with per-frame error (−1: confidence knows).
     pub spearman: Option<f32>,
     pub lost_frames: usize,
+    /// Frames on which one view was scored over its visible part
+    /// ([`crate::eval::EvalReport::occluded_frames`]).
+    #[serde(default)]
+    pub occluded_frames: usize,
     /// Calibration rows: the error of an ideal geometric tracker, the state that best
     /// reprojects the truth through the model's cameras ([`crate::calibration_floor`]): mean
     /// vertex error and depth error, mm.
@@ -538,6 +542,7 @@ impl SuiteRow {
             confidence: report.confidence.mean,
             spearman: report.confidence.spearman_error,
             lost_frames: report.lost_frames,
+            occluded_frames: report.occluded_frames,
             floor_mm: None,
             floor_depth_mm: None,
             refined: None,
@@ -549,12 +554,12 @@ impl SuiteRow {
 /// The rows as a Markdown table.
 pub fn table(rows: &[SuiteRow]) -> String {
     let mut s = String::from(
-        "| perturbation | parameter | mean mm | × clean | depth mm | × clean | weight MAE | × clean | spurious | confidence | ρ(conf, err) | lost |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| perturbation | parameter | mean mm | × clean | depth mm | × clean | weight MAE | × clean | spurious | confidence | ρ(conf, err) | lost | occluded |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.4} | {:.2} | {:.3} | {:.3} | {} | {} |\n",
+            "| {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.4} | {:.2} | {:.3} | {:.3} | {} | {} | {} |\n",
             r.perturbation,
             match &r.measured {
                 Some(m) => format!("{} ({m})", r.parameter),
@@ -569,7 +574,8 @@ pub fn table(rows: &[SuiteRow]) -> String {
             r.spurious,
             r.confidence,
             r.spearman.map_or_else(|| "-".into(), |v| format!("{v:.2}")),
-            r.lost_frames
+            r.lost_frames,
+            r.occluded_frames
         ));
     }
     let clean = rows.first().map_or(0.0, |r| r.mean_mm);

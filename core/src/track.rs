@@ -23,7 +23,11 @@
 //!   template of a nearby expression, relit for the stage light; the best of the
 //!   [`CHECK_TEMPLATES`] nearest) through a linear ramp, 0 at or below `appearance_lost`
 //!   and 1 at or above `appearance_good`. A face that is not there, or not where the state says (the
-//!   wrong camera rig, a covered camera), correlates poorly in at least one view;
+//!   wrong camera rig, a covered camera), correlates poorly in at least one view. One view
+//!   that fits poorly while the others fit well is scored over its visible part
+//!   ([`TrackSettings::partial_occlusion`], the check's "Partial occlusion"): a hand over
+//!   one cheek lowers the confidence, [`TrackResult::occluded`] says how much of the view it
+//!   hides, and the frames are still tracked;
 //! - freshness: 0 while a view is frozen, 1 otherwise. A stalled camera repeats its last frame
 //!   (multicamsync does exactly that), and a repeated view correlates perfectly with the face
 //!   it showed. [`Tracker::track_frame`] compares each view with the previous frame on a
@@ -36,8 +40,8 @@
 //! trained range (every weight in [−0.5, 1.5], the rotation and translation within
 //! `range_factor` × the trained shake range). A frame that is not good is reported with
 //! `tracking = false`. Its state still seeds the next frame while it is in the trained range:
-//! a light the training never saw, or a hand in front of one camera, lowers confidence
-//! without making the solution wrong, and starting every such frame from neutral had doubled
+//! a light the training never saw, or an occluder the check cannot see past, lowers
+//! confidence without making the solution wrong, and starting every such frame from neutral had doubled
 //! the error under new light (README, the robustness suite). A state out of range, or a run
 //! of [`TrackSettings::reseed_frames`] lost frames, starts the next frame from neutral at
 //! identity, as the first frame does: recovery is automatic. After a loss, `tracking` comes back only after
@@ -173,6 +177,11 @@ pub struct TrackSettings {
     /// open ([`crate::closed_eyes`]): the cameras cannot see either. False: the weights as
     /// regressed.
     pub closed_eyes: bool,
+    /// The appearance check scores one view that fits poorly, while the others fit well,
+    /// over its visible part, so a hand over one camera's view lowers the confidence
+    /// instead of losing tracking ([`crate::regress::check`], "Partial occlusion"). False:
+    /// every view whole, as before.
+    pub partial_occlusion: bool,
 }
 
 impl Default for TrackSettings {
@@ -205,6 +214,7 @@ impl TrackSettings {
         noise_floor: true,
         noise_floor_scale: NOISE_FLOOR_SCALE,
         closed_eyes: true,
+        partial_occlusion: true,
     };
 }
 
@@ -223,8 +233,15 @@ pub struct TrackResult {
     pub spread_mm: f32,
     /// The appearance check's score ([`crate::regress::check`]): the lowest per-camera
     /// correlation, in [−1, 1], of what the cameras show at the tracked state with the
-    /// training template of the nearest training expression.
+    /// training template of the nearest training expression; for a partially occluded
+    /// view, its visible part's score ([`crate::regress::check`], "Partial occlusion").
     pub appearance: f32,
+    /// The share of one view's check points the appearance check left out as not matching
+    /// the face, in [0, 0.5]; 0 when every view was scored whole. A hand over one cheek
+    /// leaves out about 45 %; a light far from the training's can leave out a region it
+    /// shades beyond the relit templates (10–15 %, on 4 % of the frames under the studio
+    /// probe).
+    pub occluded: f32,
 }
 
 /// The online tracker. Buffers are allocated once; a frame allocates nothing in the steady
@@ -572,6 +589,7 @@ impl Tracker {
                 tracking: false,
                 spread_mm: 0.0,
                 appearance: 0.0,
+                occluded: 0.0,
                 frozen: false,
             },
             views: Views::default(),
@@ -800,20 +818,28 @@ impl Tracker {
         let kt = self.settings.check_templates.max(1);
         st.rank_expressions(&self.mean[..b], b, nv, kt, &mut self.order);
         let nearest = self.order.first().map_or(0, |&(_, e)| e);
-        let mut appearance = model.check.check(
+        let partial = self.settings.partial_occlusion;
+        let mut check = model.check.check(
             &self.check_cams,
             self.sampling.level,
             model.settings.intensity,
             &self.mean,
             views,
             nearest,
+            partial,
             &mut self.check_pos,
             &mut self.check_g,
         );
         // the same samples against the next nearest templates: the best fit counts
         for &(_, e) in self.order.iter().take(kt).skip(1) {
-            appearance = appearance.max(model.check.score(&self.check_g, e, self.check_cams.len()));
+            let other = model
+                .check
+                .score(&self.check_g, e, self.check_cams.len(), partial);
+            if other.score > check.score {
+                check = other;
+            }
         }
+        let appearance = check.score;
         if self.settings.closed_eyes {
             self.closed_eyes.apply(&mut self.mean[..b]);
         }
@@ -825,6 +851,7 @@ impl Tracker {
         self.result.tracking = tracking;
         self.result.spread_mm = spread;
         self.result.appearance = appearance;
+        self.result.occluded = check.occluded;
         self.result.frozen = frozen;
         // A good frame seeds the next one even while recovery is being confirmed. A lost
         // frame does too while its state is in the trained range (a new light or a hand

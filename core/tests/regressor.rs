@@ -12,7 +12,7 @@ use ferncap_core::imgproc::Views;
 use ferncap_core::regress::cascade::{Compiled, Scratch, feature_value, fern_bin, normalize_quat};
 use ferncap_core::regress::runtime::FastModel;
 use ferncap_core::regress::{Model, TrainSettings, model_file};
-use ferncap_core::render::{Lighting, RenderSettings};
+use ferncap_core::render::{Lighting, Occluder, OccluderKind, RenderSettings};
 use ferncap_core::rig::Rig;
 use ferncap_core::state::FaceState;
 use ferncap_core::test_support::{basic_design, train_small};
@@ -299,6 +299,14 @@ fn eval_seed7(m: &Arc<Model>) -> ferncap_core::eval::EvalReport {
 }
 
 fn eval_seed7_with(m: &Arc<Model>, settings: TrackSettings) -> ferncap_core::eval::EvalReport {
+    eval_seed7_rendered(m, settings, &RenderSettings::default())
+}
+
+fn eval_seed7_rendered(
+    m: &Arc<Model>,
+    settings: TrackSettings,
+    render: &RenderSettings,
+) -> ferncap_core::eval::EvalReport {
     let mut spec = PerformanceSpec::parse("seed=7").unwrap();
     spec.frames = 150;
     let perf = Performance::generate(
@@ -312,7 +320,7 @@ fn eval_seed7_with(m: &Arc<Model>, settings: TrackSettings) -> ferncap_core::eva
         rig(),
         &perf,
         &Lighting::load("studio").unwrap(),
-        &RenderSettings::default(),
+        render,
         settings,
         FilterSettings::default(),
         &|_, _| {},
@@ -343,7 +351,74 @@ fn regressor_beats_the_rest_pose_on_a_test_performance() {
         "the temporal filter must lower jitter"
     );
     assert_eq!(r.lost_frames, 0);
+    assert_eq!(
+        r.occluded_frames, 0,
+        "no view of a clean render is occluded"
+    );
     assert_eq!(r.per_frame.len(), 150);
+}
+
+/// A hand over one camera's view (the robustness suite's `occlusion hand`) is a face partly
+/// hidden: the appearance check scores that view over its visible part, which raises the
+/// appearance score of exactly the frames it calls occluded, leaves the tracked states as
+/// they are, and keeps the confidence below a clean run's. (On ict-actor-b every frame of
+/// the suite's hand was lost when the view was scored whole; this small model of the
+/// built-in actor keeps the hand's frames above the loss threshold either way.)
+#[test]
+fn a_hand_over_one_view_is_scored_over_the_visible_part() {
+    let m = model();
+    let hand = RenderSettings {
+        occluder: Some(Occluder {
+            kind: OccluderKind::Hand,
+            scale: 1.0,
+        }),
+        ..RenderSettings::default()
+    };
+    let with = |partial: bool| {
+        eval_seed7_rendered(
+            &m,
+            TrackSettings {
+                partial_occlusion: partial,
+                // no restarts from neutral, which depend on the lost frames
+                reseed_frames: 0,
+                ..TrackSettings::default()
+            },
+            &hand,
+        )
+    };
+    let (whole, part) = (with(false), with(true));
+    let clean = eval_seed7(&m);
+    println!(
+        "scored whole: lost {} of 150, appearance {:.3}; partial: lost {}, occluded {}, \
+         confidence {:.3} (clean {:.3}); {:.3} mm (clean {:.3})",
+        whole.lost_frames,
+        whole.per_frame.iter().map(|f| f.appearance).sum::<f32>() / 150.0,
+        part.lost_frames,
+        part.occluded_frames,
+        part.confidence.mean,
+        clean.confidence.mean,
+        part.raw.mean_mm,
+        clean.raw.mean_mm
+    );
+    assert_eq!(whole.occluded_frames, 0);
+    assert!(
+        part.occluded_frames >= 60,
+        "{} occluded",
+        part.occluded_frames
+    );
+    assert_eq!(whole.raw.mean_mm, part.raw.mean_mm, "the same states");
+    for (w, p) in whole.per_frame.iter().zip(&part.per_frame) {
+        if p.occluded > 0.0 {
+            assert!(
+                p.occluded <= 0.5 && p.appearance > w.appearance,
+                "{w:?} {p:?}"
+            );
+        } else {
+            assert_eq!(p.appearance, w.appearance);
+        }
+    }
+    assert!(part.lost_frames <= whole.lost_frames);
+    assert!(part.confidence.mean < clean.confidence.mean - 0.1);
 }
 
 /// Local normalisation (`ferncap train --local-norm`): a model trained with it tracks as the

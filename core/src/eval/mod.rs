@@ -258,6 +258,10 @@ pub struct FrameRow {
     pub confidence: f32,
     /// The appearance check's score ([`crate::track::TrackResult::appearance`]).
     pub appearance: f32,
+    /// The share of one view's check points found hidden
+    /// ([`crate::track::TrackResult::occluded`]).
+    #[serde(default)]
+    pub occluded: f32,
     pub tracking: bool,
 }
 
@@ -276,6 +280,10 @@ pub struct EvalReport {
     pub rest: Summary,
     /// Frames on which tracking was lost.
     pub lost_frames: usize,
+    /// Frames on which the appearance check scored one view over its visible part (a hand,
+    /// a microphone; [`crate::track::TrackResult::occluded`] > 0).
+    #[serde(default)]
+    pub occluded_frames: usize,
     /// Mean tracking time per frame in this run (pyramid + regressions), ms.
     pub track_ms: f64,
     /// Weight scores of the raw and the filtered states.
@@ -306,11 +314,11 @@ impl EvalReport {
     /// The per-frame CSV, with a header.
     pub fn csv(&self) -> String {
         let mut s = String::from(
-            "frame,raw_mm,filtered_mm,rest_mm,rotation_deg,depth_mm,lateral_mm,confidence,appearance,tracking\n",
+            "frame,raw_mm,filtered_mm,rest_mm,rotation_deg,depth_mm,lateral_mm,confidence,appearance,occluded,tracking\n",
         );
         for r in &self.per_frame {
             s.push_str(&format!(
-                "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{}\n",
+                "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{}\n",
                 r.frame,
                 r.raw_mm,
                 r.filtered_mm,
@@ -320,6 +328,7 @@ impl EvalReport {
                 r.lateral_mm,
                 r.confidence,
                 r.appearance,
+                r.occluded,
                 r.tracking
             ));
         }
@@ -416,7 +425,7 @@ pub fn evaluate_frames(
         WeightFrames::new(names.clone()),
         WeightFrames::new(names),
     );
-    let mut lost = 0;
+    let (mut lost, mut occluded) = (0, 0);
     let gaze = rig.gaze().cloned();
     let mut gz = GazeErrors::default();
     let mut track_time = 0.0;
@@ -439,6 +448,7 @@ pub fn evaluate_frames(
                 lost += 1;
                 filt.reset();
             }
+            occluded += (res.occluded > 0.0) as usize;
             let filtered = filt.push(&res.state).clone();
             region.positions(&truth, &mut p_true);
             region.positions(&res.state, &mut p_est);
@@ -474,6 +484,7 @@ pub fn evaluate_frames(
                 lateral_mm: fe.lateral_mm,
                 confidence: res.confidence,
                 appearance: res.appearance,
+                occluded: res.occluded,
                 tracking: res.tracking,
             });
         }
@@ -499,6 +510,7 @@ pub fn evaluate_frames(
         filtered: acc_filt.summary(),
         rest,
         lost_frames: lost,
+        occluded_frames: occluded,
         track_ms: 1e3 * track_time / perf.len().max(1) as f64,
         gaze_deg: gaze.map(|_| {
             let n = perf.len().max(1) as f32;

@@ -87,6 +87,10 @@ pub struct EvalArgs {
     /// the gaze held from while the eye was open.
     #[arg(long)]
     no_closed_eyes: bool,
+    /// Score every view whole in the appearance check, so that a hand over one camera's
+    /// view loses tracking, instead of scoring that view over its visible part.
+    #[arg(long)]
+    no_partial_occlusion: bool,
     /// Write the summary as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -270,6 +274,7 @@ impl EvalArgs {
             noise_floor: !self.no_noise_floor,
             noise_floor_scale: self.noise_floor_scale,
             closed_eyes: !self.no_closed_eyes,
+            partial_occlusion: !self.no_partial_occlusion,
             ..TrackSettings::default()
         }
     }
@@ -397,7 +402,7 @@ pub fn run(a: EvalArgs) -> CliResult {
     );
     let lag = ferncap_core::filter::lag(filter);
     outln!(
-        "filtered ({}; lag in frames: step {:.1} / {:.1}, ramp {:.1} / {:.1} for weights / translation): mean {:.3} mm, jitter {:.3} mm; lost {} frames; tracking {:.2} ms/frame; weight error {:.3} (rest {:.3})",
+        "filtered ({}; lag in frames: step {:.1} / {:.1}, ramp {:.1} / {:.1} for weights / translation): mean {:.3} mm, jitter {:.3} mm; lost {} frames, {} partially occluded; tracking {:.2} ms/frame; weight error {:.3} (rest {:.3})",
         filter.method,
         lag.step_weight,
         lag.step_translation,
@@ -406,6 +411,7 @@ pub fn run(a: EvalArgs) -> CliResult {
         r.filtered.mean_mm,
         r.filtered.jitter_mm,
         r.lost_frames,
+        r.occluded_frames,
         r.track_ms,
         r.raw.weight_mae,
         r.rest.weight_mae

@@ -52,6 +52,7 @@ const DEFAULT_LEAKY: Leaky = Leaky::Auto;
 const DEFAULT_NOISE_FLOOR: bool = TrackSettings::DEFAULT.noise_floor;
 const DEFAULT_NOISE_FLOOR_SCALE: f32 = TrackSettings::DEFAULT.noise_floor_scale;
 const DEFAULT_CLOSED_EYES: bool = TrackSettings::DEFAULT.closed_eyes;
+const DEFAULT_PARTIAL_OCCLUSION: bool = TrackSettings::DEFAULT.partial_occlusion;
 const DEFAULT_QUEUE_SIZE: u32 = 2;
 const MAX_QUEUE_SIZE: u32 = 64;
 /// 0/1: the clock timecode runs at the stream's frame rate.
@@ -80,6 +81,7 @@ struct Settings {
     noise_floor: bool,
     noise_floor_scale: f32,
     closed_eyes: bool,
+    partial_occlusion: bool,
     timecode_rate: gst::Fraction,
     timecode_start: String,
     timecode_take: Option<PathBuf>,
@@ -100,6 +102,7 @@ impl Default for Settings {
             noise_floor: DEFAULT_NOISE_FLOOR,
             noise_floor_scale: DEFAULT_NOISE_FLOOR_SCALE,
             closed_eyes: DEFAULT_CLOSED_EYES,
+            partial_occlusion: DEFAULT_PARTIAL_OCCLUSION,
             timecode_rate: DEFAULT_TIMECODE_RATE,
             timecode_start: DEFAULT_TIMECODE_START.to_string(),
             timecode_take: None,
@@ -117,6 +120,7 @@ impl Settings {
             noise_floor: self.noise_floor,
             noise_floor_scale: self.noise_floor_scale,
             closed_eyes: self.closed_eyes,
+            partial_occlusion: self.partial_occlusion,
             ..TrackSettings::default()
         }
     }
@@ -337,6 +341,14 @@ impl ObjectImpl for FernRegress {
                     .default_value(DEFAULT_CLOSED_EYES)
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecBoolean::builder("partial-occlusion")
+                    .nick("Partial occlusion")
+                    .blurb(
+                        "When one camera's view fits the expected face poorly while the others                          fit well, score that view over its visible part: the regions that fit                          worst (at most half its points) are left out while the rest then fits                          as well as a clean view, and the score is lowered by the share left                          out. A hand over one cheek lowers the confidence (to about 0.6)                          instead of losing tracking; a covered or misplaced camera, or another                          camera rig, is still lost. False scores every view whole",
+                    )
+                    .default_value(DEFAULT_PARTIAL_OCCLUSION)
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecUInt::builder("expression-seeds")
                     .nick("Expression seeds (le)")
                     .blurb(
@@ -527,6 +539,15 @@ impl ObjectImpl for FernRegress {
                 settings.closed_eyes = value.get().unwrap_or(DEFAULT_CLOSED_EYES);
                 gst::info!(CAT, imp = self, "closed-eyes: {}", settings.closed_eyes);
             }
+            "partial-occlusion" => {
+                settings.partial_occlusion = value.get().unwrap_or(DEFAULT_PARTIAL_OCCLUSION);
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "partial-occlusion: {}",
+                    settings.partial_occlusion
+                );
+            }
             "cameras" => {
                 settings.cameras = common::path_from_value(value);
                 gst::info!(CAT, imp = self, "cameras: {:?}", settings.cameras);
@@ -611,6 +632,7 @@ impl ObjectImpl for FernRegress {
             "noise-floor" => settings.noise_floor.to_value(),
             "noise-floor-scale" => settings.noise_floor_scale.to_value(),
             "closed-eyes" => settings.closed_eyes.to_value(),
+            "partial-occlusion" => settings.partial_occlusion.to_value(),
             "expression-seeds" => settings.expression_seeds.to_value(),
             "transform-seeds" => settings.transform_seeds.to_value(),
             "min-confidence" => settings.min_confidence.to_value(),
