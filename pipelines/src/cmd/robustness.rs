@@ -194,7 +194,10 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
 const H264_KBPS: [u32; 2] = [8000, 2000];
 
 /// The clean renders through x264enc (`tune=zerolatency`, `speed-preset=veryfast`, a key
-/// frame a second) into a Matroska file, decoded back and scored.
+/// frame a second) into a Matroska file, decoded back and scored. The encoder runs on one
+/// thread: with its default thread count the same frames came out differently from run to
+/// run (seed-4 production model, 2000 kbit/s: 0.224 to 0.238 mm over four runs), which no
+/// comparison of two models could see past.
 #[allow(clippy::too_many_arguments)]
 fn h264_row(
     model: &Arc<Model>,
@@ -214,7 +217,7 @@ fn h264_row(
         "appsrc name=src format=time block=true max-bytes=50000000 \
            caps=video/x-raw,format=GRAY8,width={w},height={},framerate={fps}/1 \
          ! videoconvert ! x264enc bitrate={kbps} speed-preset=veryfast tune=zerolatency \
-           key-int-max={fps} ! matroskamux ! filesink name=sink",
+           key-int-max={fps} threads=1 ! matroskamux ! filesink name=sink",
         h * cams.len() as u32
     ))?
     .downcast::<gst::Pipeline>()
