@@ -159,6 +159,16 @@ pub struct TrackSettings {
     /// ARKit-style consumers). Never applied mid-cascade, only to the final fused state.
     pub clamp_weights: bool,
     pub fusion: Fusion,
+    /// Fuse the rig transform over the le expression seeds alone, which start at the
+    /// previous solution's pose, while the weights fuse over every regression. The lT
+    /// transform seeds start at training transforms, up to the shake range away, and their
+    /// poses converge less far: on the default design's `seed=1` (ict-actor-b), fusing the
+    /// transform over every regression left 0.067° / 0.073° of rotation error (training
+    /// seeds 1 / 2) against 0.032° / 0.037° (README, "Measured performance"). Their weights,
+    /// started at the previous solution's, are what the transform seeds add. A frame
+    /// without a previous solution (the first, or after a reset) fuses every regression.
+    /// False: every regression for both, the paper's.
+    pub pose_from_expression_seeds: bool,
     /// Cascade passes of every regression, each from the previous pass's result (1: the
     /// paper's).
     pub passes: usize,
@@ -209,6 +219,7 @@ impl TrackSettings {
         undistorted_input: false,
         clamp_weights: true,
         fusion: Fusion::Mean,
+        pose_from_expression_seeds: true,
         passes: DEFAULT_PASSES,
         refine: 0,
         noise_floor: true,
@@ -709,6 +720,7 @@ impl Tracker {
             s[b + 4..b + 7].copy_from_slice(&prev.translation.to_array());
             k += 1;
         }
+        let expression_seeds = k;
         // ... and the lT nearest training transforms.
         let vp = st.vp;
         moved_soa(&st.points, prev.rotation, prev.translation, &mut st.moved);
@@ -729,6 +741,14 @@ impl Tracker {
             k += 1;
         }
         let n = k;
+        // The rig transform is fused over the expression seeds alone where they start at a
+        // previous solution's pose (TrackSettings::pose_from_expression_seeds).
+        let pose_n =
+            if self.settings.pose_from_expression_seeds && self.has_prev && expression_seeds > 0 {
+                expression_seeds
+            } else {
+                n
+            };
         for s in &mut self.states[..n] {
             for &j in &self.unobserved {
                 s[j] = 0.0;
@@ -746,24 +766,32 @@ impl Tracker {
                     fast.run_batch(views, batch, work)
                 }
             });
-        // Fusion: per-variable mean, quaternions sign-aligned first.
+        // Fusion: per-variable mean, quaternions sign-aligned first; the weights over every
+        // regression, the rig transform over the first pose_n.
         self.mean.iter_mut().for_each(|v| *v = 0.0);
         let q0 = Quat::from_slice(&self.states[0][b..b + 4]);
-        for s in &self.states[..n] {
+        for (r, s) in self.states[..n].iter().enumerate() {
             let sign = if Quat::from_slice(&s[b..b + 4]).dot(q0) < 0.0 {
                 -1.0
             } else {
                 1.0
             };
-            for (i, (m, &v)) in self.mean.iter_mut().zip(s.iter()).enumerate() {
-                let v = if (b..b + 4).contains(&i) { sign * v } else { v };
+            for (m, &v) in self.mean[..b].iter_mut().zip(&s[..b]) {
                 *m += v / n as f32;
+            }
+            if r < pose_n {
+                for (i, (m, &v)) in self.mean[b..].iter_mut().zip(&s[b..]).enumerate() {
+                    let v = if i < 4 { sign * v } else { v };
+                    *m += v / pose_n as f32;
+                }
             }
         }
         if self.settings.fusion == Fusion::Median {
             for i in (0..b).chain(b + 4..b + 7) {
+                let count = if i < b { n } else { pose_n };
                 self.column.clear();
-                self.column.extend(self.states[..n].iter().map(|s| s[i]));
+                self.column
+                    .extend(self.states[..count].iter().map(|s| s[i]));
                 self.column.sort_by(f32::total_cmp);
                 let h = self.column.len() / 2;
                 self.mean[i] = if self.column.len() % 2 == 1 {

@@ -424,6 +424,46 @@ fn a_hand_over_one_view_is_scored_over_the_visible_part() {
     assert!(part.confidence.mean < clean.confidence.mean - 0.1);
 }
 
+/// The rig transform fused over the expression seeds alone (which start at the previous
+/// pose) against the paper's fusion over every regression: the weights are fused the same
+/// way in both, so they differ only through the pose each frame hands the next; the pose is
+/// closer to the truth.
+#[test]
+fn the_pose_fused_over_the_expression_seeds_is_closer() {
+    let m = model();
+    let with = |expr: bool| {
+        eval_seed7_with(
+            &m,
+            TrackSettings {
+                pose_from_expression_seeds: expr,
+                ..TrackSettings::default()
+            },
+        )
+    };
+    let (all, expr) = (with(false), with(true));
+    println!(
+        "all seeds: {:.3} mm, rotation {:.4}°, lateral {:.4} mm, depth {:.4} mm, MAE {:.4}; \
+         expression seeds: {:.3} mm, rotation {:.4}°, lateral {:.4} mm, depth {:.4} mm, MAE {:.4}",
+        all.raw.mean_mm,
+        all.raw.rotation_deg,
+        all.raw.lateral_mm,
+        all.raw.depth_mm,
+        all.raw.weight_mae,
+        expr.raw.mean_mm,
+        expr.raw.rotation_deg,
+        expr.raw.lateral_mm,
+        expr.raw.depth_mm,
+        expr.raw.weight_mae,
+    );
+    assert_ne!(
+        all.raw.mean_mm, expr.raw.mean_mm,
+        "the setting must change the fusion"
+    );
+    assert!(expr.raw.rotation_deg < all.raw.rotation_deg);
+    assert!(expr.raw.mean_mm < all.raw.mean_mm);
+    assert!(expr.raw.weight_mae < all.raw.weight_mae * 1.1);
+}
+
 /// Local normalisation (`ferncap train --local-norm`): a model trained with it tracks as the
 /// plain model does, and its appearance check reads the views before normalisation, so
 /// clean frames score as high as the plain model's and none is lost.

@@ -91,6 +91,10 @@ pub struct EvalArgs {
     /// view loses tracking, instead of scoring that view over its visible part.
     #[arg(long)]
     no_partial_occlusion: bool,
+    /// Fuse the rig transform over every regression, as the weights are (the paper's),
+    /// instead of over the expression seeds alone, which start at the previous pose.
+    #[arg(long)]
+    pose_from_all_seeds: bool,
     /// Write the summary as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -275,6 +279,7 @@ impl EvalArgs {
             noise_floor_scale: self.noise_floor_scale,
             closed_eyes: !self.no_closed_eyes,
             partial_occlusion: !self.no_partial_occlusion,
+            pose_from_expression_seeds: !self.pose_from_all_seeds,
             ..TrackSettings::default()
         }
     }
