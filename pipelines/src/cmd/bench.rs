@@ -31,6 +31,10 @@ pub struct BenchArgs {
     le: usize,
     #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     lt: usize,
+    /// Fuse the rig transform over every regression (the paper's), as `ferncap eval
+    /// --pose-from-all-seeds` does, instead of over the expression seeds alone.
+    #[arg(long)]
+    pose_from_all_seeds: bool,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -70,6 +74,7 @@ pub fn run(a: BenchArgs) -> CliResult {
         TrackSettings {
             le: a.le,
             lt: a.lt,
+            pose_from_expression_seeds: !a.pose_from_all_seeds,
             ..TrackSettings::default()
         },
     )?;

@@ -53,6 +53,7 @@ const DEFAULT_NOISE_FLOOR: bool = TrackSettings::DEFAULT.noise_floor;
 const DEFAULT_NOISE_FLOOR_SCALE: f32 = TrackSettings::DEFAULT.noise_floor_scale;
 const DEFAULT_CLOSED_EYES: bool = TrackSettings::DEFAULT.closed_eyes;
 const DEFAULT_PARTIAL_OCCLUSION: bool = TrackSettings::DEFAULT.partial_occlusion;
+const DEFAULT_POSE_FROM_EXPRESSION_SEEDS: bool = TrackSettings::DEFAULT.pose_from_expression_seeds;
 const DEFAULT_QUEUE_SIZE: u32 = 2;
 const MAX_QUEUE_SIZE: u32 = 64;
 /// 0/1: the clock timecode runs at the stream's frame rate.
@@ -82,6 +83,7 @@ struct Settings {
     noise_floor_scale: f32,
     closed_eyes: bool,
     partial_occlusion: bool,
+    pose_from_expression_seeds: bool,
     timecode_rate: gst::Fraction,
     timecode_start: String,
     timecode_take: Option<PathBuf>,
@@ -103,6 +105,7 @@ impl Default for Settings {
             noise_floor_scale: DEFAULT_NOISE_FLOOR_SCALE,
             closed_eyes: DEFAULT_CLOSED_EYES,
             partial_occlusion: DEFAULT_PARTIAL_OCCLUSION,
+            pose_from_expression_seeds: DEFAULT_POSE_FROM_EXPRESSION_SEEDS,
             timecode_rate: DEFAULT_TIMECODE_RATE,
             timecode_start: DEFAULT_TIMECODE_START.to_string(),
             timecode_take: None,
@@ -121,6 +124,7 @@ impl Settings {
             noise_floor_scale: self.noise_floor_scale,
             closed_eyes: self.closed_eyes,
             partial_occlusion: self.partial_occlusion,
+            pose_from_expression_seeds: self.pose_from_expression_seeds,
             ..TrackSettings::default()
         }
     }
@@ -344,9 +348,28 @@ impl ObjectImpl for FernRegress {
                 glib::ParamSpecBoolean::builder("partial-occlusion")
                     .nick("Partial occlusion")
                     .blurb(
-                        "When one camera's view fits the expected face poorly while the others                          fit well, score that view over its visible part: the regions that fit                          worst (at most half its points) are left out while the rest then fits                          as well as a clean view, and the score is lowered by the share left                          out. A hand over one cheek lowers the confidence (to about 0.6)                          instead of losing tracking; a covered or misplaced camera, or another                          camera rig, is still lost. False scores every view whole",
+                        "When one camera's view fits the expected face poorly while the others \
+                         fit well, score that view over its visible part: the regions that fit \
+                         worst (at most half its points) are left out while the rest then fits as \
+                         well as a clean view, and the score is lowered by the share left out. A \
+                         hand over one cheek lowers the confidence (to about 0.6) instead of \
+                         losing tracking; a covered or misplaced camera, or another camera rig, \
+                         is still lost. False scores every view whole",
                     )
                     .default_value(DEFAULT_PARTIAL_OCCLUSION)
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecBoolean::builder("pose-from-expression-seeds")
+                    .nick("Pose from expression seeds")
+                    .blurb(
+                        "Fuse the rig transform over the expression seeds alone, which start \
+                         at the previous solution's pose, and the weights over every \
+                         regression: the transform seeds start at training poses up to the \
+                         shake range away and converge less far (about half the rotation \
+                         error). A frame without a previous solution fuses every regression. \
+                         False fuses both over every regression (the paper's)",
+                    )
+                    .default_value(DEFAULT_POSE_FROM_EXPRESSION_SEEDS)
                     .mutable_ready()
                     .build(),
                 glib::ParamSpecUInt::builder("expression-seeds")
@@ -548,6 +571,16 @@ impl ObjectImpl for FernRegress {
                     settings.partial_occlusion
                 );
             }
+            "pose-from-expression-seeds" => {
+                settings.pose_from_expression_seeds =
+                    value.get().unwrap_or(DEFAULT_POSE_FROM_EXPRESSION_SEEDS);
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "pose-from-expression-seeds: {}",
+                    settings.pose_from_expression_seeds
+                );
+            }
             "cameras" => {
                 settings.cameras = common::path_from_value(value);
                 gst::info!(CAT, imp = self, "cameras: {:?}", settings.cameras);
@@ -633,6 +666,7 @@ impl ObjectImpl for FernRegress {
             "noise-floor-scale" => settings.noise_floor_scale.to_value(),
             "closed-eyes" => settings.closed_eyes.to_value(),
             "partial-occlusion" => settings.partial_occlusion.to_value(),
+            "pose-from-expression-seeds" => settings.pose_from_expression_seeds.to_value(),
             "expression-seeds" => settings.expression_seeds.to_value(),
             "transform-seeds" => settings.transform_seeds.to_value(),
             "min-confidence" => settings.min_confidence.to_value(),
