@@ -159,15 +159,19 @@ pub struct TrackSettings {
     /// ARKit-style consumers). Never applied mid-cascade, only to the final fused state.
     pub clamp_weights: bool,
     pub fusion: Fusion,
-    /// Fuse the rig transform over the le expression seeds alone, which start at the
-    /// previous solution's pose, while the weights fuse over every regression. The lT
-    /// transform seeds start at training transforms, up to the shake range away, and their
-    /// poses converge less far: on the default design's `seed=1` (ict-actor-b), fusing the
-    /// transform over every regression left 0.067° / 0.073° of rotation error (training
-    /// seeds 1 / 2) against 0.032° / 0.037° (README, "Measured performance"). Their weights,
-    /// started at the previous solution's, are what the transform seeds add. A frame
-    /// without a previous solution (the first, or after a reset) fuses every regression.
-    /// False: every regression for both, the paper's.
+    /// Take the rig transform from the le expression seeds, which start at the previous
+    /// solution's pose. The lT transform seeds start at training transforms, up to the shake
+    /// range away, and their poses converge less far: on the default design's `seed=1`
+    /// (ict-actor-b), fusing the transform over every regression as it converged left
+    /// 0.067° / 0.072° of rotation error (training seeds 1 / 2), against 0.034° / 0.038°
+    /// fused over the expression seeds alone and 0.029° / 0.032° as below (README, "Measured
+    /// performance"). What the transform seeds add is their weights, started at the previous
+    /// solution's. With two or more
+    /// [`passes`](Self::passes), every transform seed starts its later passes at the
+    /// expression seeds' mean pose after the first, and both the weights and the transform
+    /// are fused over every regression; with one pass, the weights over every regression and
+    /// the transform over the expression seeds. A frame without a previous solution (the
+    /// first, or after a reset) fuses every regression as the paper does. False: the paper's.
     pub pose_from_expression_seeds: bool,
     /// Cascade passes of every regression, each from the previous pass's result (1: the
     /// paper's).
@@ -466,6 +470,52 @@ fn displacement_soa(deltas: &[Vec3], b: usize, a: &[f32], v: usize, out: &mut [f
     }
 }
 
+/// `passes` cascade passes of every regression in `states`, in parallel: one batch per
+/// thread (per `work` entry), each run stage by stage from the previous pass's result.
+fn run_passes(
+    fast: &FastModel,
+    views: &Views,
+    states: &mut [Vec<f32>],
+    work: &mut [Work],
+    passes: usize,
+) {
+    let per = states.len().div_ceil(work.len().max(1)).max(1);
+    states
+        .par_chunks_mut(per)
+        .zip(work.par_iter_mut())
+        .for_each(|(batch, work)| {
+            for _ in 0..passes {
+                fast.run_batch(views, batch, work)
+            }
+        });
+}
+
+/// The mean rig transform of flat states (blend weights `..b`, then the rotation quaternion
+/// x, y, z, w and the translation in mm), each quaternion sign-aligned with the first
+/// state's before averaging and the mean normalised.
+fn mean_pose(states: &[Vec<f32>], b: usize) -> [f32; 7] {
+    let mut pose = [0f32; 7];
+    let Some(first) = states.first() else {
+        return pose;
+    };
+    let q0 = Quat::from_slice(&first[b..b + 4]);
+    let inv = 1.0 / states.len() as f32;
+    for s in states {
+        let sign = if Quat::from_slice(&s[b..b + 4]).dot(q0) < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        for (i, (p, &v)) in pose.iter_mut().zip(&s[b..b + 7]).enumerate() {
+            let v = if i < 4 { sign * v } else { v };
+            *p += v * inv;
+        }
+    }
+    let q = Quat::from_slice(&pose[..4]).normalize();
+    pose[..4].copy_from_slice(&q.to_array());
+    pose
+}
+
 /// `points` moved by the rig transform (q, t) into `out`, `[axis][v]` as
 /// [`displacement_soa`].
 fn moved_soa(points: &[Vec3], q: Quat, t: Vec3, out: &mut [f32]) {
@@ -741,31 +791,36 @@ impl Tracker {
             k += 1;
         }
         let n = k;
-        // The rig transform is fused over the expression seeds alone where they start at a
-        // previous solution's pose (TrackSettings::pose_from_expression_seeds).
-        let pose_n =
-            if self.settings.pose_from_expression_seeds && self.has_prev && expression_seeds > 0 {
-                expression_seeds
-            } else {
-                n
-            };
+        // The rig transform from the expression seeds where they start at a previous
+        // solution's pose (TrackSettings::pose_from_expression_seeds).
+        let from_expression = self.settings.pose_from_expression_seeds
+            && self.has_prev
+            && expression_seeds > 0
+            && expression_seeds < n;
         for s in &mut self.states[..n] {
             for &j in &self.unobserved {
                 s[j] = 0.0;
             }
         }
         // Regressions in parallel: one batch per thread, each run stage by stage.
-        let fast = &self.fast;
         let passes = self.settings.passes.max(1);
-        let per = n.div_ceil(self.work.len());
-        self.states[..n]
-            .par_chunks_mut(per)
-            .zip(self.work.par_iter_mut())
-            .for_each(|(batch, work)| {
-                for _ in 0..passes {
-                    fast.run_batch(views, batch, work)
-                }
-            });
+        let (states, work) = (&mut self.states[..n], &mut self.work[..]);
+        if from_expression && passes > 1 {
+            run_passes(&self.fast, views, states, work, 1);
+            let pose = mean_pose(&states[..expression_seeds], b);
+            for s in &mut states[expression_seeds..] {
+                s[b..b + 7].copy_from_slice(&pose);
+            }
+            run_passes(&self.fast, views, states, work, passes - 1);
+        } else {
+            run_passes(&self.fast, views, states, work, passes);
+        }
+        // With one pass the transform seeds' poses are left out of the fusion.
+        let pose_n = if from_expression && passes == 1 {
+            expression_seeds
+        } else {
+            n
+        };
         // Fusion: per-variable mean, quaternions sign-aligned first; the weights over every
         // regression, the rig transform over the first pose_n.
         self.mean.iter_mut().for_each(|v| *v = 0.0);
@@ -929,6 +984,31 @@ pub fn noise_gate(w: f32, tau: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The mean pose sign-aligns each quaternion with the first (q and −q are one rotation),
+    /// normalises the mean and averages the translations; the weights are not read.
+    #[test]
+    fn the_mean_pose_aligns_quaternion_signs() {
+        let b = 2;
+        let state = |w: f32, q: Quat, t: [f32; 3]| {
+            let mut s = vec![w, w];
+            s.extend_from_slice(&q.to_array());
+            s.extend_from_slice(&t);
+            s
+        };
+        let (qa, qb) = (Quat::from_rotation_y(0.02), Quat::from_rotation_y(0.04));
+        let states = vec![
+            state(0.1, qa, [1.0, 2.0, 3.0]),
+            state(0.9, -qb, [3.0, 4.0, 5.0]),
+        ];
+        let pose = mean_pose(&states, b);
+        let q = Quat::from_slice(&pose[..4]);
+        assert!((q.length() - 1.0).abs() < 1e-6);
+        let want = Quat::from_rotation_y(0.03);
+        assert!(q.dot(want).abs() > 1.0 - 1e-7, "{q:?} against {want:?}");
+        assert_eq!(&pose[4..], &[2.0, 3.0, 4.0]);
+        assert_eq!(mean_pose(&[], b), [0.0; 7]);
+    }
 
     /// The seed tables' SIMD distances and partial selection give what the plain sums and a
     /// full sort give.

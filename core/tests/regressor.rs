@@ -424,12 +424,12 @@ fn a_hand_over_one_view_is_scored_over_the_visible_part() {
     assert!(part.confidence.mean < clean.confidence.mean - 0.1);
 }
 
-/// The rig transform fused over the expression seeds alone (which start at the previous
-/// pose) against the paper's fusion over every regression: the weights are fused the same
-/// way in both, so they differ only through the pose each frame hands the next; the pose is
-/// closer to the truth.
+/// The rig transform taken from the expression seeds (which start at the previous pose:
+/// the transform seeds take their mean pose after the first pass) against the paper's
+/// fusion over every regression: the pose is closer to the truth, and so is the vertex
+/// error, while the weights read at least about as well.
 #[test]
-fn the_pose_fused_over_the_expression_seeds_is_closer() {
+fn the_pose_from_the_expression_seeds_is_closer() {
     let m = model();
     let with = |expr: bool| {
         eval_seed7_with(

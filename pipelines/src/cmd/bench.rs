@@ -31,8 +31,8 @@ pub struct BenchArgs {
     le: usize,
     #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
     lt: usize,
-    /// Fuse the rig transform over every regression (the paper's), as `ferncap eval
-    /// --pose-from-all-seeds` does, instead of over the expression seeds alone.
+    /// The paper's fusion, as `ferncap eval --pose-from-all-seeds`: the rig transform over
+    /// every regression as it converged, instead of from the expression seeds.
     #[arg(long)]
     pose_from_all_seeds: bool,
     /// Print JSON.

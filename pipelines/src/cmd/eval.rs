@@ -91,8 +91,8 @@ pub struct EvalArgs {
     /// view loses tracking, instead of scoring that view over its visible part.
     #[arg(long)]
     no_partial_occlusion: bool,
-    /// Fuse the rig transform over every regression, as the weights are (the paper's),
-    /// instead of over the expression seeds alone, which start at the previous pose.
+    /// The paper's fusion: the rig transform over every regression as it converged,
+    /// instead of from the expression seeds, which start at the previous pose.
     #[arg(long)]
     pose_from_all_seeds: bool,
     /// Write the summary as JSON here.

@@ -362,12 +362,13 @@ impl ObjectImpl for FernRegress {
                 glib::ParamSpecBoolean::builder("pose-from-expression-seeds")
                     .nick("Pose from expression seeds")
                     .blurb(
-                        "Fuse the rig transform over the expression seeds alone, which start \
-                         at the previous solution's pose, and the weights over every \
-                         regression: the transform seeds start at training poses up to the \
-                         shake range away and converge less far (about half the rotation \
-                         error). A frame without a previous solution fuses every regression. \
-                         False fuses both over every regression (the paper's)",
+                        "Take the rig transform from the expression seeds, which start at the \
+                         previous solution's pose: after the first cascade pass every \
+                         transform seed (started at a training pose up to the shake range \
+                         away) takes their mean pose, keeping its weights, and the results \
+                         are fused over every regression (about half the rotation error). A \
+                         frame without a previous solution fuses as the paper does. False: \
+                         the paper's fusion",
                     )
                     .default_value(DEFAULT_POSE_FROM_EXPRESSION_SEEDS)
                     .mutable_ready()
