@@ -171,7 +171,10 @@ pub struct TrackSettings {
     /// expression seeds' mean pose after the first, and both the weights and the transform
     /// are fused over every regression; with one pass, the weights over every regression and
     /// the transform over the expression seeds. A frame without a previous solution (the
-    /// first, or after a reset) fuses every regression as the paper does. False: the paper's.
+    /// first, or after a reset) or after a lost frame fuses every regression as the paper
+    /// does: while the face is gone the expression seeds' pose drifts, and the transform
+    /// seeds bring it back (`frames_without_a_face_lose_tracking_and_a_face_brings_it_back`
+    /// lost the returning face for five frames without that). False: the paper's.
     pub pose_from_expression_seeds: bool,
     /// Cascade passes of every regression, each from the previous pass's result (1: the
     /// paper's).
@@ -791,10 +794,13 @@ impl Tracker {
             k += 1;
         }
         let n = k;
-        // The rig transform from the expression seeds where they start at a previous
-        // solution's pose (TrackSettings::pose_from_expression_seeds).
+        // The rig transform from the expression seeds where they start at a previous good
+        // solution's pose (TrackSettings::pose_from_expression_seeds). After a lost frame
+        // the transform seeds keep their own poses, as in the paper, so that they can pull
+        // a pose that drifted while the face was gone back into the trained range.
         let from_expression = self.settings.pose_from_expression_seeds
             && self.has_prev
+            && self.lost_run == 0
             && expression_seeds > 0
             && expression_seeds < n;
         for s in &mut self.states[..n] {
@@ -804,16 +810,16 @@ impl Tracker {
         }
         // Regressions in parallel: one batch per thread, each run stage by stage.
         let passes = self.settings.passes.max(1);
-        let (states, work) = (&mut self.states[..n], &mut self.work[..]);
+        let (states, work, fast) = (&mut self.states[..n], &mut self.work[..], &self.fast);
         if from_expression && passes > 1 {
-            run_passes(&self.fast, views, states, work, 1);
+            run_passes(fast, views, states, work, 1);
             let pose = mean_pose(&states[..expression_seeds], b);
             for s in &mut states[expression_seeds..] {
                 s[b..b + 7].copy_from_slice(&pose);
             }
-            run_passes(&self.fast, views, states, work, passes - 1);
+            run_passes(fast, views, states, work, passes - 1);
         } else {
-            run_passes(&self.fast, views, states, work, passes);
+            run_passes(fast, views, states, work, passes);
         }
         // With one pass the transform seeds' poses are left out of the fusion.
         let pose_n = if from_expression && passes == 1 {

@@ -367,8 +367,9 @@ impl ObjectImpl for FernRegress {
                          transform seed (started at a training pose up to the shake range \
                          away) takes their mean pose, keeping its weights, and the results \
                          are fused over every regression (about half the rotation error). A \
-                         frame without a previous solution fuses as the paper does. False: \
-                         the paper's fusion",
+                         frame without a previous solution, or after a lost frame, fuses as \
+                         the paper does, so that the transform seeds can bring back a pose \
+                         that drifted while the face was gone. False: the paper's fusion",
                     )
                     .default_value(DEFAULT_POSE_FROM_EXPRESSION_SEEDS)
                     .mutable_ready()
