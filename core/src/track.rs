@@ -164,7 +164,7 @@ pub struct TrackSettings {
     /// range away, and their poses converge less far: on the default design's `seed=1`
     /// (ict-actor-b), fusing the transform over every regression as it converged left
     /// 0.067° / 0.072° of rotation error (training seeds 1 / 2), against 0.034° / 0.038°
-    /// fused over the expression seeds alone and 0.029° / 0.032° as below (README, "Measured
+    /// fused over the expression seeds alone and 0.030° / 0.034° as below (README, "Measured
     /// performance"). What the transform seeds add is their weights, started at the previous
     /// solution's. With two or more
     /// [`passes`](Self::passes), every transform seed starts its later passes at the
