@@ -573,14 +573,7 @@ mod tests {
         let mut rng = crate::rng::Rng::new(7);
         // normals spread over a hemisphere facing the camera, an albedo texture, shading
         // under the training light from the upper left
-        let normals: Vec<f32> = (0..u)
-            .flat_map(|_| {
-                let (x, y) = (rng.symmetric(0.7), rng.symmetric(0.7));
-                let z = (1.0f32 - x * x - y * y).max(0.05).sqrt();
-                let l = (x * x + y * y + z * z).sqrt();
-                [x / l, y / l, z / l]
-            })
-            .collect();
+        let normals = facing_normals(&mut rng, u, 0.7);
         let albedo: Vec<f32> = (0..u).map(|_| rng.range(0.4, 0.9)).collect();
         let shade = |k: usize, l: [f32; 3], amb: f32| {
             let n = &normals[3 * k..3 * k + 3];
@@ -621,6 +614,19 @@ mod tests {
         assert!(worst < 0.4, "noise scores {worst}");
     }
 
+    /// `u` unit normals (`[u][3]`) spread over a hemisphere facing the camera: x and y drawn
+    /// in ±`spread`, z towards the camera.
+    fn facing_normals(rng: &mut crate::rng::Rng, u: usize, spread: f32) -> Vec<f32> {
+        (0..u)
+            .flat_map(|_| {
+                let (x, y) = (rng.symmetric(spread), rng.symmetric(spread));
+                let z = (1.0f32 - x * x - y * y).max(0.05).sqrt();
+                let l = (x * x + y * y + z * z).sqrt();
+                [x / l, y / l, z / l]
+            })
+            .collect()
+    }
+
     /// A stage of `side`² points on a grid 10 mm apart in head-frame x and y, seen by
     /// cameras `vis`.
     fn grid_stage(side: usize, vis: u8) -> Stage {
@@ -643,14 +649,7 @@ mod tests {
         let side = 12;
         let u = side * side;
         let mut rng = crate::rng::Rng::new(11);
-        let normals: Vec<f32> = (0..u)
-            .flat_map(|_| {
-                let (x, y) = (rng.symmetric(0.6), rng.symmetric(0.6));
-                let z = (1.0f32 - x * x - y * y).max(0.05).sqrt();
-                let l = (x * x + y * y + z * z).sqrt();
-                [x / l, y / l, z / l]
-            })
-            .collect();
+        let normals = facing_normals(&mut rng, u, 0.6);
         let templates: Vec<f32> = (0..2 * u).map(|_| rng.range(40.0, 140.0)).collect();
         let check = AppearanceCheck {
             points: grid_stage(side, 0b11),
