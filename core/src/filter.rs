@@ -28,6 +28,14 @@
 //!   cost in mean error: at the same jitter (0.37 × raw) the acceleration model's mean error
 //!   is 1.03 × raw against 1.09 × (README, "Weights an animator can trust").
 //!   `acceleration = false` keeps the constant-velocity filter.
+//! - The pose filter runs in two stages by default: a second α-β-γ filter, with its own
+//!   state and gain ([`FilterSettings::pose_second_gain`]), filters the first's output. Each
+//!   stage follows a steady acceleration without lag, so the cascade does too, and its
+//!   response falls off twice as steeply above the head's motion: at the same jitter, less
+//!   lag than one stage. On ict-actor-b's default design (`seed=1`, training seeds 1 / 2)
+//!   one stage at α = 0.39 cost 1.30 / 1.28 × the raw mean error at 0.355 / 0.354 × its
+//!   jitter; two stages at 0.5 and 0.75 cost 1.07 / 1.06 × at 0.342 / 0.340 × (README, "The
+//!   filter"). A second gain of 1 is one stage.
 //!
 //! Time comes from the frames' timestamps where known, else from `fps`.
 //!
@@ -117,6 +125,10 @@ pub struct FilterSettings {
     /// Adaptive: the pose filter models acceleration too (an α-β-γ filter: no lag on a
     /// steady acceleration); false: constant velocity (α-β).
     pub acceleration: bool,
+    /// Adaptive: the position gain α of the pose filter's second stage, in (0, 1], on the
+    /// translation and the rotation alike: the same filter, with its own state, run on the
+    /// first stage's output (see the module documentation). 1: one stage.
+    pub pose_second_gain: f32,
     /// Frame rate assumed when frames carry no timestamps, Hz.
     pub fps: f32,
 }
@@ -139,8 +151,11 @@ pub const ONE_EURO_ROTATION: OneEuro = OneEuro {
 };
 
 /// The pose filter's position gain α, measured on ict-actor-b with the acceleration model
-/// (see the README).
-pub const POSE_GAIN: f32 = 0.39;
+/// and two stages (see the README, "The filter"; 0.39 with one stage until stop 33).
+pub const POSE_GAIN: f32 = 0.5;
+
+/// The position gain α of the pose filter's second stage (see [`POSE_GAIN`]).
+pub const POSE_SECOND_GAIN: f32 = 0.75;
 
 impl Default for FilterSettings {
     fn default() -> Self {
@@ -149,6 +164,7 @@ impl Default for FilterSettings {
             translation_gain: POSE_GAIN,
             rotation_gain: POSE_GAIN,
             acceleration: true,
+            pose_second_gain: POSE_SECOND_GAIN,
             sigma_t: 3.5,
             sigma_v: 0.05,
             weights: ONE_EURO_WEIGHTS,
@@ -182,6 +198,7 @@ impl FilterSettings {
         for (what, g) in [
             ("translation gain", self.translation_gain),
             ("rotation gain", self.rotation_gain),
+            ("pose second gain", self.pose_second_gain),
         ] {
             if !(g > 0.0 && g <= 1.0) {
                 return bad(format!("{what} must be in (0, 1], got {g}"));
@@ -242,12 +259,54 @@ struct EuroState {
     dt_speed: f32,
     q: Vec4,
     dq_speed: f32,
-    /// Adaptive: velocities of the translation (mm/s) and of the quaternion (1/s).
+    /// Adaptive: the pose filter's two stages (the second unused at a second gain of 1).
+    pose: [PoseStage; 2],
+}
+
+/// One stage of the adaptive pose filter: position, velocity and acceleration of the
+/// translation (mm, mm/s, mm/s²) and of the rotation quaternion (per second, per second²).
+#[derive(Clone, Copy, Debug, Default)]
+struct PoseStage {
+    t: Vec3,
     vt: Vec3,
-    vq: Vec4,
-    /// Adaptive with acceleration: accelerations of the translation and the quaternion.
     at: Vec3,
+    q: Vec4,
+    vq: Vec4,
     aq: Vec4,
+}
+
+impl PoseStage {
+    /// A stage at rest at the pose `(t, q)`.
+    fn at_rest(t: Vec3, q: Vec4) -> Self {
+        PoseStage {
+            t,
+            q,
+            ..PoseStage::default()
+        }
+    }
+
+    /// Filters the pose `(t, q)` (q sign-aligned here with the stage's quaternion) with
+    /// position gains `gt` and `gq`, into the stage's pose.
+    fn step(&mut self, t: Vec3, q: Vec4, gt: f32, gq: f32, acceleration: bool, dt: f32) {
+        alpha_beta(
+            &mut self.t,
+            &mut self.vt,
+            acceleration.then_some(&mut self.at),
+            t,
+            gt,
+            dt,
+        );
+        let q = if q.dot(self.q) < 0.0 { -q } else { q };
+        alpha_beta(
+            &mut self.q,
+            &mut self.vq,
+            acceleration.then_some(&mut self.aq),
+            q,
+            gq,
+            dt,
+        );
+        self.q = self.q.normalize_or(Vec4::W);
+    }
 }
 
 /// One α-β step: predict `x + v·dt`, correct by the residual to `z`. With an acceleration
@@ -366,10 +425,7 @@ impl TemporalFilter {
             e.dt_speed = 0.0;
             e.q = Vec4::from(s.rotation);
             e.dq_speed = 0.0;
-            e.vt = Vec3::ZERO;
-            e.vq = Vec4::ZERO;
-            e.at = Vec3::ZERO;
-            e.aq = Vec4::ZERO;
+            e.pose = [PoseStage::at_rest(e.t, e.q); 2];
             self.primed = true;
             self.out.clone_from(s);
             return &self.out;
@@ -384,29 +440,21 @@ impl TemporalFilter {
             *o = f.step(x, dt, &st.weights);
         }
         if st.method == FilterMethod::Adaptive {
-            alpha_beta(
-                &mut e.t,
-                &mut e.vt,
-                st.acceleration.then_some(&mut e.at),
-                s.translation,
-                st.translation_gain,
-                dt,
-            );
-            let mut q = Vec4::from(s.rotation);
-            if q.dot(e.q) < 0.0 {
-                q = -q;
-            }
-            alpha_beta(
-                &mut e.q,
-                &mut e.vq,
-                st.acceleration.then_some(&mut e.aq),
-                q,
-                st.rotation_gain,
-                dt,
-            );
-            e.q = e.q.normalize_or(Vec4::W);
-            self.out.translation = e.t;
-            self.out.rotation = Quat::from_vec4(e.q);
+            let (gt, gq) = (st.translation_gain, st.rotation_gain);
+            let (t, q) = (s.translation, Vec4::from(s.rotation));
+            e.pose[0].step(t, q, gt, gq, st.acceleration, dt);
+            let [first, second] = &mut e.pose;
+            // A second gain of 1 is a pass-through: skipped, so that one stage is bit for
+            // bit the filter of before.
+            let out = if st.pose_second_gain < 1.0 {
+                let g = st.pose_second_gain;
+                second.step(first.t, first.q, g, g, st.acceleration, dt);
+                second
+            } else {
+                first
+            };
+            self.out.translation = out.t;
+            self.out.rotation = Quat::from_vec4(out.q);
             return &self.out;
         }
         // translation: one cutoff from the speed of the whole vector
@@ -712,9 +760,10 @@ mod tests {
     fn the_acceleration_model_follows_a_steady_acceleration_that_constant_velocity_trails() {
         // x = a t² / 2, a = 100 mm/s², at 60 fps
         let (a, dt) = (100.0f32, 1.0 / 60.0);
-        let run = |acceleration: bool| {
+        let run = |acceleration: bool, second: f32| {
             let mut f = TemporalFilter::new(FilterSettings {
                 acceleration,
+                pose_second_gain: second,
                 ..FilterSettings::default()
             });
             let mut err = 0.0;
@@ -725,14 +774,117 @@ mod tests {
             }
             err
         };
-        let alpha = POSE_GAIN;
-        let beta = alpha * alpha / (2.0 - alpha);
-        // the constant-velocity filter's steady bias a·dt²·(1 − α)/β
-        let bias = a * dt * dt * (1.0 - alpha) / beta;
-        let cv = run(false);
-        assert!((cv - bias).abs() < 0.05 * bias, "{cv} against {bias}");
-        let ca = run(true);
-        assert!(ca.abs() < 0.01 * bias, "{ca}");
+        // the constant-velocity filter's steady bias a·dt²·(1 − α)/β, β = α²/(2 − α)
+        let bias = |alpha: f32| a * dt * dt * (1.0 - alpha) / (alpha * alpha / (2.0 - alpha));
+        let cv = run(false, 1.0);
+        let one = bias(POSE_GAIN);
+        assert!((cv - one).abs() < 0.05 * one, "{cv} against {one}");
+        // two stages: the second sees the first's output, the acceleration lagged by a
+        // constant, and adds its own bias
+        let two = bias(POSE_GAIN) + bias(POSE_SECOND_GAIN);
+        let cv2 = run(false, POSE_SECOND_GAIN);
+        assert!((cv2 - two).abs() < 0.05 * two, "{cv2} against {two}");
+        for second in [1.0, POSE_SECOND_GAIN] {
+            let ca = run(true, second);
+            assert!(ca.abs() < 0.01 * one, "{ca}");
+        }
+    }
+
+    #[test]
+    fn two_pose_stages_trail_a_moving_head_less_than_one_at_no_more_jitter() {
+        // The pose filter is linear, so its error on a tracked head is the sum of what it does
+        // to the motion (lag) and to the tracker's noise (jitter), measured apart here. The
+        // motion: a head wobbling as the test performances do, three sines of 0.13 to 1.2 Hz,
+        // 3 mm in all (the default shake range's 2.1° at a 100 mm lever arm); the noise:
+        // white, σ = 0.06 mm, on a still head. At 60 fps; after a second of settling.
+        let mut seed = 7u64;
+        let mut noise = || {
+            // the sum of four uniforms: near Gaussian, σ = 1
+            (0..4)
+                .map(|_| {
+                    seed = seed
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    (seed >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+                })
+                .sum::<f32>()
+                * 3f32.sqrt()
+        };
+        let wobble = |i: usize| {
+            let (t, tau) = (i as f32 / 60.0, std::f32::consts::TAU);
+            3.0 * (0.5 * (tau * 0.13 * t + 0.4).sin()
+                + 0.3 * (tau * 0.55 * t + 2.0).sin()
+                + 0.2 * (tau * 1.2 * t + 5.0).sin())
+        };
+        let motion: Vec<f32> = (0..1800).map(wobble).collect();
+        let noisy: Vec<f32> = (0..1800).map(|_| 1.0 + 0.06 * noise()).collect();
+        // mean |filtered − input| on the motion; mean |second difference| on the noise
+        let score = |settings: FilterSettings| {
+            let filtered = |xs: &[f32]| -> Vec<f32> {
+                let mut f = TemporalFilter::new(settings);
+                xs.iter()
+                    .map(|&x| f.push(&state(0.5, x)).translation.x)
+                    .collect()
+            };
+            let lag = filtered(&motion)
+                .iter()
+                .zip(&motion)
+                .skip(60)
+                .map(|(a, b)| (a - b).abs())
+                .sum::<f32>()
+                / (motion.len() - 60) as f32;
+            let jitter = |v: &[f32]| {
+                v.windows(3)
+                    .skip(60)
+                    .map(|w| (w[2] - 2.0 * w[1] + w[0]).abs())
+                    .sum::<f32>()
+            };
+            (lag, jitter(&filtered(&noisy)) / jitter(&noisy))
+        };
+        let one = score(FilterSettings {
+            translation_gain: 0.39,
+            pose_second_gain: 1.0,
+            ..FilterSettings::default()
+        });
+        let two = score(FilterSettings::default());
+        assert_eq!(FilterSettings::default().pose_second_gain, POSE_SECOND_GAIN);
+        assert!(
+            two.1 <= one.1,
+            "jitter × raw: two stages {two:?}, one {one:?}"
+        );
+        assert!(
+            two.0 < 0.5 * one.0,
+            "lag, mm: two stages {two:?}, one {one:?}"
+        );
+        // a second gain of 1 is one stage, bit for bit
+        let mut a = TemporalFilter::new(FilterSettings {
+            pose_second_gain: 1.0,
+            ..FilterSettings::default()
+        });
+        let tracked = |i: usize| motion[i] + noisy[i] - 1.0;
+        let mut stage = PoseStage::at_rest(Vec3::new(tracked(0), 0.0, 0.0), Vec4::W);
+        for i in 0..100 {
+            let s = state(0.5, tracked(i));
+            if i > 0 {
+                stage.step(
+                    s.translation,
+                    Vec4::W,
+                    POSE_GAIN,
+                    POSE_GAIN,
+                    true,
+                    1.0 / 60.0,
+                );
+            }
+            assert_eq!(a.push(&s).translation, stage.t, "frame {i}");
+        }
+        assert!(
+            FilterSettings {
+                pose_second_gain: 0.0,
+                ..FilterSettings::default()
+            }
+            .validate()
+            .is_err()
+        );
     }
 
     #[test]

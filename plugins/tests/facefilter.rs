@@ -277,7 +277,8 @@ fn one_euro_follows_a_step_faster_than_the_gaussian_and_off_passes_through() {
 #[test]
 fn the_adaptive_default_follows_a_moving_head_without_trailing() {
     // A head moving at 1 mm per frame: the default pose filter predicts the
-    // motion, the One Euro low-pass trails it; translation-gain=1 passes it unfiltered.
+    // motion, the One Euro low-pass trails it; translation-gain=1 with pose-second-gain=1
+    // passes it unfiltered.
     let ramp = |props: &[(&str, &str)]| {
         let mut r = rig(props);
         let mut last = 0.0;
@@ -294,7 +295,7 @@ fn the_adaptive_default_follows_a_moving_head_without_trailing() {
         euro > 2.0 * adaptive.abs() + 0.1,
         "one-euro {euro}, adaptive {adaptive}"
     );
-    let unfiltered = ramp(&[("translation-gain", "1")]);
+    let unfiltered = ramp(&[("translation-gain", "1"), ("pose-second-gain", "1")]);
     assert!(unfiltered.abs() < 1e-4, "{unfiltered}");
     // A head speeding up (x = 0.02 f² mm): the default acceleration model keeps up, the
     // constant-velocity filter (pose-acceleration=false) trails by a steady bias.

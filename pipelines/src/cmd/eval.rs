@@ -203,6 +203,10 @@ pub struct FilterArgs {
     /// constant-acceleration one (α-β-γ).
     #[arg(long)]
     pub constant_velocity: bool,
+    /// adaptive: position gain α of the pose filter's second stage, which filters the
+    /// first's output, in (0, 1] (1: one stage).
+    #[arg(long, default_value_t = FilterSettings::default().pose_second_gain)]
+    pub pose_second_gain: f32,
 }
 
 impl FilterArgs {
@@ -230,6 +234,7 @@ impl FilterArgs {
             translation_gain: self.translation_gain,
             rotation_gain: self.rotation_gain,
             acceleration: !self.constant_velocity,
+            pose_second_gain: self.pose_second_gain,
             ..d
         };
         s.validate()?;

@@ -97,6 +97,8 @@ struct Settings {
     rotation_gain: f32,
     /// Adaptive: the pose filter models acceleration (α-β-γ) or only velocity (α-β).
     pose_acceleration: bool,
+    /// Adaptive: position gain α of the pose filter's second stage (1: one stage).
+    pose_second_gain: f32,
     skip_bad_lines: bool,
 }
 
@@ -111,6 +113,7 @@ impl Default for Settings {
             translation_gain: d.translation_gain,
             rotation_gain: d.rotation_gain,
             pose_acceleration: d.acceleration,
+            pose_second_gain: d.pose_second_gain,
             skip_bad_lines: DEFAULT_SKIP_BAD_LINES,
         }
     }
@@ -128,6 +131,7 @@ impl Settings {
             translation_gain: self.translation_gain,
             rotation_gain: self.rotation_gain,
             acceleration: self.pose_acceleration,
+            pose_second_gain: self.pose_second_gain,
             ..FilterSettings::default()
         }
     }
@@ -252,6 +256,20 @@ impl ObjectImpl for FaceFilter {
                     .default_value(d.pose_acceleration)
                     .mutable_playing()
                     .build(),
+                glib::ParamSpecFloat::builder("pose-second-gain")
+                    .nick("Pose second-stage gain")
+                    .blurb(
+                        "method=adaptive: position gain alpha of the pose filter's second \
+                         stage, the same filter with its own state run on the first stage's \
+                         output (translation and rotation alike). Two stages follow a moving \
+                         head with less lag than one at the same smoothing; 1: one stage. A \
+                         change restarts the filter",
+                    )
+                    .minimum(MIN_GAIN)
+                    .maximum(1.0)
+                    .default_value(d.pose_second_gain)
+                    .mutable_playing()
+                    .build(),
                 glib::ParamSpecBoolean::builder("skip-bad-lines")
                     .nick("Skip bad lines")
                     .blurb(
@@ -330,6 +348,15 @@ impl ObjectImpl for FaceFilter {
                     settings.pose_acceleration
                 );
             }
+            "pose-second-gain" => {
+                settings.pose_second_gain = value.get().expect("type checked upstream");
+                gst::info!(
+                    CAT,
+                    imp = self,
+                    "pose-second-gain: {}",
+                    settings.pose_second_gain
+                );
+            }
             "skip-bad-lines" => {
                 settings.skip_bad_lines = value.get().unwrap_or(DEFAULT_SKIP_BAD_LINES);
                 gst::info!(
@@ -362,6 +389,7 @@ impl ObjectImpl for FaceFilter {
             "translation-gain" => settings.translation_gain.to_value(),
             "rotation-gain" => settings.rotation_gain.to_value(),
             "pose-acceleration" => settings.pose_acceleration.to_value(),
+            "pose-second-gain" => settings.pose_second_gain.to_value(),
             "skip-bad-lines" => settings.skip_bad_lines.to_value(),
             "bad-lines" => self.bad_lines.total().to_value(),
             name => match EURO_PROPERTIES.iter().find(|p| p.0 == name) {

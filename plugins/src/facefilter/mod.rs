@@ -5,8 +5,9 @@
 //! timestamps, flags and metas (the ground-truth meta included) stay. The filter is
 //! [`TemporalFilter`], chosen by `method`: `adaptive` (default), a One Euro low-pass per
 //! blend weight and a constant-acceleration α-β-γ filter on the translation and the rotation
-//! (`translation-gain`, `rotation-gain`: α; `pose-acceleration=false`: constant velocity,
-//! α-β); `one-euro`, an adaptive low-pass per
+//! in two stages (`translation-gain`, `rotation-gain`: the first stage's α;
+//! `pose-second-gain`: the second's, 1 for one stage; `pose-acceleration=false`: constant
+//! velocity, α-β); `one-euro`, an adaptive low-pass per
 //! blend weight, on the translation and on the rotation, whose cutoff rises with speed, so
 //! jitter is smoothed when still and fast changes are followed without trailing (time from
 //! the buffers' PTS, in whole frames at the caps' frame rate); `gaussian`, the paper's (§4.2): causal, over the last ⌈3σt⌉ frames, a
@@ -41,8 +42,8 @@ pub enum Method {
     #[default]
     #[enum_value(
         name = "Adaptive: One Euro on the blend weights, an alpha-beta-gamma filter on the head \
-                pose (translation-gain, rotation-gain, pose-acceleration), which follows a \
-                moving head without trailing",
+                pose in two stages (translation-gain, rotation-gain, pose-second-gain, \
+                pose-acceleration), which follows a moving head without trailing",
         nick = "adaptive"
     )]
     Adaptive = 3,
