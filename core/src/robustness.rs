@@ -355,6 +355,13 @@ pub struct SuiteRow {
     pub mean_mm: f32,
     /// mean / the clean run's mean.
     pub mean_ratio: f32,
+    /// Mean vertex error of the streamed states, after the default temporal filter
+    /// ([`crate::filter::FilterSettings::default`]): what an animation tool receives, mm.
+    #[serde(default)]
+    pub streamed_mm: f32,
+    /// streamed / the clean run's streamed mean.
+    #[serde(default)]
+    pub streamed_ratio: f32,
     pub depth_mm: f32,
     pub depth_ratio: f32,
     pub weight_mae: f32,
@@ -534,6 +541,8 @@ impl SuiteRow {
             measured,
             mean_mm: report.raw.mean_mm,
             mean_ratio: ratio(report.raw.mean_mm, |r| r.mean_mm),
+            streamed_mm: report.filtered.mean_mm,
+            streamed_ratio: ratio(report.filtered.mean_mm, |r| r.streamed_mm),
             depth_mm: report.raw.depth_mm,
             depth_ratio: ratio(report.raw.depth_mm, |r| r.depth_mm),
             weight_mae: report.weights.mae,
@@ -554,12 +563,12 @@ impl SuiteRow {
 /// The rows as a Markdown table.
 pub fn table(rows: &[SuiteRow]) -> String {
     let mut s = String::from(
-        "| perturbation | parameter | mean mm | × clean | depth mm | × clean | weight MAE | × clean | spurious | confidence | ρ(conf, err) | lost | occluded |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| perturbation | parameter | mean mm | × clean | streamed mm | × clean | depth mm | × clean | weight MAE | × clean | spurious | confidence | ρ(conf, err) | lost | occluded |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.4} | {:.2} | {:.3} | {:.3} | {} | {} | {} |\n",
+            "| {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.3} | {:.2} | {:.4} | {:.2} | {:.3} | {:.3} | {} | {} | {} |\n",
             r.perturbation,
             match &r.measured {
                 Some(m) => format!("{} ({m})", r.parameter),
@@ -567,6 +576,8 @@ pub fn table(rows: &[SuiteRow]) -> String {
             },
             r.mean_mm,
             r.mean_ratio,
+            r.streamed_mm,
+            r.streamed_ratio,
             r.depth_mm,
             r.depth_ratio,
             r.weight_mae,
@@ -576,6 +587,20 @@ pub fn table(rows: &[SuiteRow]) -> String {
             r.spearman.map_or_else(|| "-".into(), |v| format!("{v:.2}")),
             r.lost_frames,
             r.occluded_frames
+        ));
+    }
+    let perturbed: Vec<&SuiteRow> = rows
+        .iter()
+        .skip(1)
+        .filter(|r| r.perturbation != "calibration")
+        .collect();
+    if !perturbed.is_empty() {
+        let over = |f: fn(&SuiteRow) -> f32| perturbed.iter().filter(|r| f(r) > 1.5).count();
+        s.push_str(&format!(
+            "\nRows over 1.5 × the clean run, of the {} but calibration: {} raw, {} streamed",
+            perturbed.len(),
+            over(|r| r.mean_ratio),
+            over(|r| r.streamed_ratio)
         ));
     }
     let clean = rows.first().map_or(0.0, |r| r.mean_mm);

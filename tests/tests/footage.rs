@@ -264,6 +264,11 @@ fn the_robustness_suite_reports_every_perturbation_against_the_clean_run() {
         let mean = r["mean_mm"].as_f64().unwrap();
         let clean = rows[0]["mean_mm"].as_f64().unwrap();
         assert!((r["mean_ratio"].as_f64().unwrap() - mean / clean).abs() < 1e-3);
+        // the streamed error is the filtered report's, against the clean run's
+        let streamed = r["streamed_mm"].as_f64().unwrap();
+        assert_eq!(Some(streamed), r["report"]["filtered"]["mean_mm"].as_f64());
+        let clean_streamed = rows[0]["streamed_mm"].as_f64().unwrap();
+        assert!((r["streamed_ratio"].as_f64().unwrap() - streamed / clean_streamed).abs() < 1e-3);
         assert_eq!(r["report"]["frames"].as_u64(), Some(12));
         let c = r["confidence"].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&c));
