@@ -111,3 +111,47 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `experiment robustness` tracks with eval's tracking and filter flags (flattened beside
+    /// the training flags: these must reach the suite's, not another group's).
+    #[test]
+    fn the_robustness_suite_takes_the_tracking_flags() {
+        let cli = Cli::try_parse_from([
+            "ferncap",
+            "experiment",
+            "robustness",
+            "--model",
+            "m.ferns",
+            "--le",
+            "3",
+            "--lt",
+            "7",
+            "--pose-second-gain",
+            "1",
+        ])
+        .unwrap();
+        let Command::Experiment(e) = cli.command else {
+            panic!("not an experiment");
+        };
+        let r = &e.robustness;
+        assert_eq!((r.track.settings().le, r.track.settings().lt), (3, 7));
+        assert_eq!(r.filter.settings().unwrap().pose_second_gain, 1.0);
+        let cli = Cli::try_parse_from(["ferncap", "experiment", "robustness", "--model", "m"]);
+        let Command::Experiment(e) = cli.unwrap().command else {
+            panic!("not an experiment");
+        };
+        let r = &e.robustness;
+        assert_eq!(
+            r.track.settings(),
+            ferncap_core::track::TrackSettings::default()
+        );
+        assert_eq!(
+            r.filter.settings().unwrap(),
+            ferncap_core::filter::FilterSettings::default()
+        );
+    }
+}

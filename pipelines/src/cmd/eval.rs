@@ -55,46 +55,14 @@ pub struct EvalArgs {
     /// calibration error).
     #[arg(long)]
     render_cameras: Option<String>,
-    /// le: expression seeds per frame (0 to 1000).
-    #[arg(long, default_value_t = TrackSettings::DEFAULT.le, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
-    le: usize,
-    /// lT: transform seeds per frame (0 to 1000).
-    #[arg(long, default_value_t = TrackSettings::DEFAULT.lt, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
-    lt: usize,
+    #[command(flatten)]
+    track: TrackArgs,
     #[command(flatten)]
     filter: FilterArgs,
-    /// Fusion of the regressions: mean (the paper's) or median.
-    #[arg(long, default_value_t = TrackSettings::DEFAULT.fusion)]
-    fusion: Fusion,
     /// Track every blendshape, ignoring the model's observability (unobserved blendshapes
     /// are otherwise held at 0).
     #[arg(long)]
     all_blendshapes: bool,
-    /// Refinement regressions from the fused state (0: the paper's single pass).
-    #[arg(long, default_value_t = TrackSettings::DEFAULT.refine)]
-    refine: usize,
-    /// Cascade passes of every regression (1: the paper's).
-    #[arg(long, default_value_t = TrackSettings::DEFAULT.passes)]
-    passes: usize,
-    /// Stream raw weights, without shrinking each by the model's noise floor.
-    #[arg(long)]
-    no_noise_floor: bool,
-    /// The noise gate's τ as a multiple of each blendshape's measured floor (higher: fewer
-    /// spurious weights, small real ones read 0 more often).
-    #[arg(long, default_value_t = TrackSettings::DEFAULT.noise_floor_scale)]
-    noise_floor_scale: f32,
-    /// Stream eyeWide and gaze as regressed under a closed eyelid, instead of no eyeWide and
-    /// the gaze held from while the eye was open.
-    #[arg(long)]
-    no_closed_eyes: bool,
-    /// Score every view whole in the appearance check, so that a hand over one camera's
-    /// view loses tracking, instead of scoring that view over its visible part.
-    #[arg(long)]
-    no_partial_occlusion: bool,
-    /// The paper's fusion: the rig transform over every regression as it converged,
-    /// instead of from the expression seeds, which start at the previous pose.
-    #[arg(long)]
-    pose_from_all_seeds: bool,
     /// Write the summary as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -130,13 +98,13 @@ mod tests {
     #[test]
     fn defaults_are_cores() {
         let cli = Cli::try_parse_from(["eval", "--model", "m.ferns"]).unwrap();
-        assert_eq!(cli.eval.track_settings(), TrackSettings::default());
+        assert_eq!(cli.eval.track.settings(), TrackSettings::default());
         assert_eq!(
             cli.eval.filter.settings().unwrap(),
             FilterSettings::default()
         );
         let cli = Cli::try_parse_from(["eval", "--model", "m", "--fusion", "median"]).unwrap();
-        assert_eq!(cli.eval.track_settings().fusion, Fusion::Median);
+        assert_eq!(cli.eval.track.settings().fusion, Fusion::Median);
         assert!(Cli::try_parse_from(["eval", "--model", "m", "--fusion", "mode"]).is_err());
     }
 }
@@ -158,6 +126,65 @@ impl std::str::FromStr for Frames {
             Ok(n) => Frames::Count(n),
             Err(_) => Frames::Footage(PathBuf::from(s)),
         })
+    }
+}
+
+/// The tracker's settings, shared by `eval` and `experiment robustness` (defaults: core's
+/// [`TrackSettings::DEFAULT`]).
+#[derive(Args, Clone, Debug)]
+pub struct TrackArgs {
+    /// le: expression seeds per frame (0 to 1000).
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.le, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
+    pub le: usize,
+    /// lT: transform seeds per frame (0 to 1000).
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.lt, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
+    pub lt: usize,
+    /// Fusion of the regressions: mean (the paper's) or median.
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.fusion)]
+    pub fusion: Fusion,
+    /// Refinement regressions from the fused state (0: the paper's single pass).
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.refine)]
+    pub refine: usize,
+    /// Cascade passes of every regression (1: the paper's).
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.passes)]
+    pub passes: usize,
+    /// Stream raw weights, without shrinking each by the model's noise floor.
+    #[arg(long)]
+    pub no_noise_floor: bool,
+    /// The noise gate's τ as a multiple of each blendshape's measured floor (higher: fewer
+    /// spurious weights, small real ones read 0 more often).
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.noise_floor_scale)]
+    pub noise_floor_scale: f32,
+    /// Stream eyeWide and gaze as regressed under a closed eyelid, instead of no eyeWide and
+    /// the gaze held from while the eye was open.
+    #[arg(long)]
+    pub no_closed_eyes: bool,
+    /// Score every view whole in the appearance check, so that a hand over one camera's
+    /// view loses tracking, instead of scoring that view over its visible part.
+    #[arg(long)]
+    pub no_partial_occlusion: bool,
+    /// The paper's fusion: the rig transform over every regression as it converged,
+    /// instead of from the expression seeds, which start at the previous pose.
+    #[arg(long)]
+    pub pose_from_all_seeds: bool,
+}
+
+impl TrackArgs {
+    /// The tracking settings of the options.
+    pub fn settings(&self) -> TrackSettings {
+        TrackSettings {
+            le: self.le,
+            lt: self.lt,
+            fusion: self.fusion,
+            refine: self.refine,
+            passes: self.passes,
+            noise_floor: !self.no_noise_floor,
+            noise_floor_scale: self.noise_floor_scale,
+            closed_eyes: !self.no_closed_eyes,
+            partial_occlusion: !self.no_partial_occlusion,
+            pose_from_expression_seeds: !self.pose_from_all_seeds,
+            ..TrackSettings::default()
+        }
     }
 }
 
@@ -271,25 +298,6 @@ pub fn performance(
     }
 }
 
-impl EvalArgs {
-    /// The tracking settings of the options.
-    fn track_settings(&self) -> TrackSettings {
-        TrackSettings {
-            le: self.le,
-            lt: self.lt,
-            fusion: self.fusion,
-            refine: self.refine,
-            passes: self.passes,
-            noise_floor: !self.no_noise_floor,
-            noise_floor_scale: self.noise_floor_scale,
-            closed_eyes: !self.no_closed_eyes,
-            partial_occlusion: !self.no_partial_occlusion,
-            pose_from_expression_seeds: !self.pose_from_all_seeds,
-            ..TrackSettings::default()
-        }
-    }
-}
-
 pub fn run(a: EvalArgs) -> CliResult {
     let mut model = model_file::load(&a.model)?;
     if a.all_blendshapes {
@@ -317,7 +325,7 @@ pub fn run(a: EvalArgs) -> CliResult {
         model.cameras = cams;
     }
     let model = Arc::new(model);
-    let track = a.track_settings();
+    let track = a.track.settings();
     let mut filter = a.filter.settings()?;
     let names = rig.blendshape_names();
     let r = match (&a.frames, &a.truth) {

@@ -18,7 +18,7 @@ pub struct ExperimentArgs {
     /// false-positive rate and ROC area over face and no-face frames).
     name: String,
     #[command(flatten)]
-    robustness: super::robustness::RobustnessArgs,
+    pub(crate) robustness: super::robustness::RobustnessArgs,
     /// Rig: a .glb/.gltf file, or `default`.
     #[arg(long, default_value = "default")]
     rig: String,

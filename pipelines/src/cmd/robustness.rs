@@ -40,6 +40,12 @@ pub struct RobustnessArgs {
     /// starts from.
     #[arg(long, default_value = "")]
     clean_options: String,
+    /// robustness: how every row is tracked (eval's tracking flags; core's defaults).
+    #[command(flatten)]
+    pub track: super::eval::TrackArgs,
+    /// robustness: the temporal filter of the streamed columns (eval's filter flags).
+    #[command(flatten)]
+    pub filter: super::eval::FilterArgs,
 }
 
 /// One model's suite.
@@ -97,6 +103,7 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
         found
     };
     let mut all = Vec::new();
+    let (track, filter) = (a.track.settings(), a.filter.settings()?);
     for path in &a.model {
         let model = Arc::new(model_file::load(path)?);
         let rig = Rig::load(&model.rig_source).map_err(|e| {
@@ -115,8 +122,8 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
             &lighting,
             &clean,
             &suite,
-            TrackSettings::default(),
-            FilterSettings::default(),
+            track,
+            filter,
             &|k, n, f, total| {
                 pb.set_message(format!(
                     "{}: {} {} ({}/{n}): frame {f}/{total}",
@@ -132,7 +139,14 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
                 pb.set_message(format!("{}: h264 {kbps} kbit/s", path.display()));
                 let file = dir.join(format!("h264-{kbps}.mkv"));
                 let row = h264_row(
-                    &model, &rig, &perf, &lighting, &clean, kbps, &file, &rows[0],
+                    &model,
+                    &rig,
+                    &perf,
+                    &lighting,
+                    &clean,
+                    (kbps, &file),
+                    (track, filter),
+                    &rows[0],
                 );
                 let _ = std::fs::remove_file(&file);
                 // beside the other codec
@@ -205,8 +219,8 @@ fn h264_row(
     perf: &Performance,
     light: &Lighting,
     clean: &RenderSettings,
-    kbps: u32,
-    file: &std::path::Path,
+    (kbps, file): (u32, &std::path::Path),
+    (track, filter): (TrackSettings, FilterSettings),
     clean_row: &SuiteRow,
 ) -> Result<SuiteRow, Box<dyn std::error::Error>> {
     let perf = perf.for_rig(&rig.blendshape_names())?;
@@ -274,8 +288,8 @@ fn h264_row(
         rig,
         &perf,
         &mut source,
-        TrackSettings::default(),
-        FilterSettings::default(),
+        track,
+        filter,
         &|_, _| {},
     )?;
     let pert = Perturbation {
