@@ -116,6 +116,43 @@ fn main() -> ExitCode {
 mod tests {
     use super::*;
 
+    /// `ferncap bench` times the tracker as fernregress and `ferncap eval` run it by default
+    /// (it used to default to the paper's le = lT = 10, twice today's regressions), takes
+    /// eval's tracking flags, and repeats the frames with `--repeats` (`--passes` is the
+    /// cascade's, as in eval).
+    #[test]
+    fn bench_times_the_default_tracking_and_takes_the_tracking_flags() {
+        let cli = Cli::try_parse_from(["ferncap", "bench", "--model", "m.ferns"]).unwrap();
+        let Command::Bench(b) = cli.command else {
+            panic!("not bench");
+        };
+        assert_eq!(
+            b.track.settings(),
+            ferncap_core::track::TrackSettings::default()
+        );
+        assert_eq!(b.repeats, 4);
+        let cli = Cli::try_parse_from([
+            "ferncap",
+            "bench",
+            "--model",
+            "m",
+            "--le",
+            "4",
+            "--lt",
+            "6",
+            "--passes",
+            "1",
+            "--repeats",
+            "41",
+        ])
+        .unwrap();
+        let Command::Bench(b) = cli.command else {
+            panic!("not bench");
+        };
+        let s = b.track.settings();
+        assert_eq!((s.le, s.lt, s.passes, b.repeats), (4, 6, 1, 41));
+    }
+
     /// `experiment robustness` tracks with eval's tracking and filter flags (flattened beside
     /// the training flags: these must reach the suite's, not another group's).
     #[test]

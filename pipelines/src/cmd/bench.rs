@@ -8,7 +8,7 @@ use clap::Args;
 use ferncap_core::regress::model_file;
 use ferncap_core::render::{Lighting, RenderSettings, Renderer};
 use ferncap_core::rig::{DeformedMesh, Rig};
-use ferncap_core::track::{TrackSettings, Tracker};
+use ferncap_core::track::Tracker;
 
 use super::{CliResult, args};
 
@@ -23,18 +23,14 @@ pub struct BenchArgs {
     /// Distinct frames rendered for the benchmark (1 to 100000).
     #[arg(long, default_value_t = 120, allow_negative_numbers = true, value_parser = args::count(1usize, 100_000))]
     frames: usize,
-    /// Passes over the frames (the first is a warm-up and not counted; 2 to 1000).
+    /// Times the frames are tracked in order (the first is a warm-up and not counted; 2 to
+    /// 1000). `--passes` is the tracker's cascade passes, as in `ferncap eval`.
     #[arg(long, default_value_t = 4, allow_negative_numbers = true, value_parser = args::count(2usize, 1000))]
-    passes: usize,
-    /// le / lT seeds per frame (0 to 1000).
-    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
-    le: usize,
-    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = args::count(0usize, 1000))]
-    lt: usize,
-    /// The paper's fusion, as `ferncap eval --pose-from-all-seeds`: the rig transform over
-    /// every regression as it converged, instead of from the expression seeds.
-    #[arg(long)]
-    pose_from_all_seeds: bool,
+    pub(crate) repeats: usize,
+    /// The tracking settings, as `ferncap eval` takes them (defaults: what fernregress
+    /// tracks with).
+    #[command(flatten)]
+    pub(crate) track: super::eval::TrackArgs,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -69,17 +65,9 @@ pub fn run(a: BenchArgs) -> CliResult {
             out,
         );
     }
-    let mut tracker = Tracker::new(
-        model.clone(),
-        TrackSettings {
-            le: a.le,
-            lt: a.lt,
-            pose_from_expression_seeds: !a.pose_from_all_seeds,
-            ..TrackSettings::default()
-        },
-    )?;
-    let mut times = Vec::with_capacity(perf.len() * a.passes);
-    for pass in 0..a.passes.max(2) {
+    let mut tracker = Tracker::new(model.clone(), a.track.settings())?;
+    let mut times = Vec::with_capacity(perf.len() * a.repeats);
+    for pass in 0..a.repeats.max(2) {
         tracker.reset();
         for f in frames.chunks(len) {
             let t = Instant::now();
@@ -102,6 +90,9 @@ pub fn run(a: BenchArgs) -> CliResult {
         "view_size": [w, h],
         "threads": rayon::current_num_threads(),
         "regressions": tracker.regressions(),
+        "le": a.track.le,
+        "lt": a.track.lt,
+        "cascade_passes": a.track.passes,
         "stages": model.settings.stages,
         "ferns": model.settings.ferns,
         "points": model.settings.points,

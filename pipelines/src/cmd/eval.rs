@@ -129,7 +129,7 @@ impl std::str::FromStr for Frames {
     }
 }
 
-/// The tracker's settings, shared by `eval` and `experiment robustness` (defaults: core's
+/// The tracker's settings, shared by `eval`, `bench` and `experiment robustness` / `loss` (defaults: core's
 /// [`TrackSettings::DEFAULT`]).
 #[derive(Args, Clone, Debug)]
 pub struct TrackArgs {

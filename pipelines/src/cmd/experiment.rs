@@ -43,7 +43,8 @@ pub struct ExperimentArgs {
 /// `ferncap experiment loss`: the loss-of-tracking detector (see `ferncap_core::loss`).
 fn run_loss(a: &ExperimentArgs) -> CliResult {
     use std::sync::Arc;
-    // --model and --performance are shared with `robustness` (its flags).
+    // --model, --performance and the tracking flags (--le, --lt, …) are shared with
+    // `robustness` (its flags).
     let path = match a.robustness.model.as_slice() {
         [p] => p,
         [] => return Err("experiment loss needs --model MODEL (from ferncap train)".into()),
@@ -68,7 +69,7 @@ fn run_loss(a: &ExperimentArgs) -> CliResult {
         &perf,
         &lighting,
         &other,
-        ferncap_core::track::TrackSettings::default(),
+        a.robustness.track.settings(),
     )?;
     pb.finish_and_clear();
     let dir = a
