@@ -77,12 +77,24 @@ pub enum Fusion {
 named_enum!(Fusion, "fusion", "mean" => Mean, "median" => Median);
 
 /// Expression seeds le and transform seeds lT per frame. The paper's are 10 each; ferncap
-/// runs every regression twice ([`TrackSettings::passes`] = 2), so 5 + 5 costs the same
-/// cascade evaluations and reads closer to the truth (the fused mean of unconverged
-/// regressions is biased; see the README's weight measurements).
+/// runs every regression twice ([`TrackSettings::passes`] = 2, the second from the second
+/// stage), so 5 + 5 costs 13/14 of the paper's cascade evaluations and reads closer to the
+/// truth (the fused mean of unconverged regressions is biased; see the README's weight
+/// measurements).
 pub const DEFAULT_SEEDS: usize = 5;
 /// Cascade passes per regression by default.
 pub const DEFAULT_PASSES: usize = 2;
+/// Default [`TrackSettings::later_passes_from`]: the second pass skips the first stage. The
+/// first stage is trained on the augmentation's largest residuals, and on a state the first
+/// pass brought close it undoes part of that pass: on ict-actor-b, started at the truth of a
+/// hold of eyeWide_R 0.64 with eyeLookDown_R 0.81, the first stage alone took them to 0.50 and
+/// 0.68. Measured on the default design (training seeds 1 / 2, README "Training that
+/// transfers"), against the whole cascade again: `seed=1` 0.118 / 0.114 mm against 0.122 /
+/// 0.123, weight MAE 0.0041 / 0.0040 against 0.0046 / 0.0045, `rom`'s lowest r 0.989 / 0.992
+/// against 0.985 / 0.986, the studio probe's `seed=1` 0.139 / 0.134 mm against 0.147 / 0.139;
+/// on the robustness suite at five seeds all rows but calibration lower at every seed, their
+/// weight MAE lower at four and equal at one; and a pass of six stages instead of seven.
+pub const LATER_PASSES_FROM: usize = 1;
 
 /// Default [`TrackSettings::check_templates`]: the appearance check scores a frame against
 /// the templates of this many training expressions nearest the tracked one (sum of
@@ -179,6 +191,10 @@ pub struct TrackSettings {
     /// Cascade passes of every regression, each from the previous pass's result (1: the
     /// paper's).
     pub passes: usize,
+    /// The stage (0-based) every pass after the first starts at: 0 runs the whole cascade
+    /// again; k skips the first k stages, which were trained for the large residuals of a
+    /// start far from the face and move a state that is already close away from it.
+    pub later_passes_from: usize,
     /// Regressions run again from the fused state, each refining the previous one (0: the
     /// paper's single pass).
     pub refine: usize,
@@ -228,6 +244,7 @@ impl TrackSettings {
         fusion: Fusion::Mean,
         pose_from_expression_seeds: true,
         passes: DEFAULT_PASSES,
+        later_passes_from: LATER_PASSES_FROM,
         refine: 0,
         noise_floor: true,
         noise_floor_scale: NOISE_FLOOR_SCALE,
@@ -481,6 +498,7 @@ fn run_passes(
     states: &mut [Vec<f32>],
     work: &mut [Work],
     passes: usize,
+    first: usize,
 ) {
     let per = states.len().div_ceil(work.len().max(1)).max(1);
     states
@@ -488,7 +506,7 @@ fn run_passes(
         .zip(work.par_iter_mut())
         .for_each(|(batch, work)| {
             for _ in 0..passes {
-                fast.run_batch(views, batch, work)
+                fast.run_batch_from(views, batch, work, first)
             }
         });
 }
@@ -811,15 +829,19 @@ impl Tracker {
         // Regressions in parallel: one batch per thread, each run stage by stage.
         let passes = self.settings.passes.max(1);
         let (states, work, fast) = (&mut self.states[..n], &mut self.work[..], &self.fast);
+        let later = self.settings.later_passes_from;
         if from_expression && passes > 1 {
-            run_passes(fast, views, states, work, 1);
+            run_passes(fast, views, states, work, 1, 0);
             let pose = mean_pose(&states[..expression_seeds], b);
             for s in &mut states[expression_seeds..] {
                 s[b..b + 7].copy_from_slice(&pose);
             }
-            run_passes(fast, views, states, work, passes - 1);
+            run_passes(fast, views, states, work, passes - 1, later);
         } else {
-            run_passes(fast, views, states, work, passes);
+            run_passes(fast, views, states, work, 1, 0);
+            if passes > 1 {
+                run_passes(fast, views, states, work, passes - 1, later);
+            }
         }
         // With one pass the transform seeds' poses are left out of the fusion.
         let pose_n = if from_expression && passes == 1 {

@@ -123,9 +123,9 @@ fn model_file_round_trip_and_rejection() {
     std::fs::remove_file(&p).ok();
 }
 
-#[test]
-fn fast_runtime_matches_the_reference_cascade() {
-    let m = model();
+/// The model's views of jawOpen 0.5 at 1 mm lateral, under `studio`, and four regression
+/// starts at the first training expressions, a little off that pose (flat states).
+fn jaw_open_views_and_starts(m: &Model) -> (Views, Vec<Vec<f32>>) {
     let rig = rig();
     let cams = &m.cameras;
     let (w, h) = cams.view_size();
@@ -154,9 +154,7 @@ fn fast_runtime_matches_the_reference_cascade() {
         m.settings.sampling(),
         &mut ferncap_core::imgproc::PyramidScratch::default(),
     );
-    let comp = Compiled::new(&m);
-    let fast = FastModel::new(&m);
-    let mut states: Vec<Vec<f32>> = m
+    let states = m
         .expressions
         .iter()
         .take(4)
@@ -171,6 +169,15 @@ fn fast_runtime_matches_the_reference_cascade() {
             s
         })
         .collect();
+    (views, states)
+}
+
+#[test]
+fn fast_runtime_matches_the_reference_cascade() {
+    let m = model();
+    let (views, mut states) = jaw_open_views_and_starts(&m);
+    let comp = Compiled::new(&m);
+    let fast = FastModel::new(&m);
     let states0 = states.clone();
     // Stage by stage, both runtimes start from the same state (the fast runtime's result of
     // the stages before), so a difference cannot compound. The fast runtime stores bin outputs as i16 (1/32767 of the
@@ -462,6 +469,56 @@ fn the_pose_from_the_expression_seeds_is_closer() {
     assert!(expr.raw.rotation_deg < all.raw.rotation_deg);
     assert!(expr.raw.mean_mm < all.raw.mean_mm);
     assert!(expr.raw.weight_mae < all.raw.weight_mae * 1.1);
+}
+
+/// Passes after the first may start at a later stage (`TrackSettings::later_passes_from`):
+/// the fast runtime from stage 0 is the whole cascade, from past the last stage it leaves a
+/// state alone, so a second pass that skips every stage tracks as one pass; skipping the
+/// first stage changes what is tracked.
+#[test]
+fn later_passes_can_skip_the_first_stages() {
+    let m = model();
+    let (views, states) = jaw_open_views_and_starts(&m);
+    let fast = FastModel::new(&m);
+    let mut work = fast.work_for(states.len());
+    let (mut whole, mut from0, mut past) = (states.clone(), states.clone(), states.clone());
+    fast.run_batch(&views, &mut whole, &mut work);
+    fast.run_batch_from(&views, &mut from0, &mut work, 0);
+    assert_eq!(whole, from0);
+    assert_ne!(whole, states, "the cascade must move the starts");
+    fast.run_batch_from(&views, &mut past, &mut work, m.stages.len());
+    assert_eq!(past, states);
+    // the paper's fusion, so that nothing happens between the passes
+    let paper = |passes: usize, later_passes_from: usize| {
+        eval_seed7_with(
+            &m,
+            TrackSettings {
+                passes,
+                later_passes_from,
+                pose_from_expression_seeds: false,
+                ..TrackSettings::default()
+            },
+        )
+    };
+    let (one, skip_all) = (paper(1, 0), paper(2, m.stages.len()));
+    assert_eq!(one.raw.mean_mm, skip_all.raw.mean_mm);
+    assert_eq!(one.raw.weight_mae, skip_all.raw.weight_mae);
+    let with = |later_passes_from: usize| {
+        eval_seed7_with(
+            &m,
+            TrackSettings {
+                later_passes_from,
+                ..TrackSettings::default()
+            },
+        )
+    };
+    let (whole, skip1) = (with(0), with(1));
+    println!(
+        "second pass whole: {:.4} mm, MAE {:.5}; from stage 1: {:.4} mm, MAE {:.5}",
+        whole.raw.mean_mm, whole.raw.weight_mae, skip1.raw.mean_mm, skip1.raw.weight_mae
+    );
+    assert_ne!(whole.raw.mean_mm, skip1.raw.mean_mm);
+    assert!(skip1.lost_frames == 0 && whole.lost_frames == 0);
 }
 
 /// Local normalisation (`ferncap train --local-norm`): a model trained with it tracks as the

@@ -299,6 +299,17 @@ impl FastModel {
     /// are added fern by fern across the regressions, so a fern's block of outputs is read
     /// from memory once for the whole batch (nearby states mostly land in the same bins).
     pub fn run_batch(&self, views: &Views, states: &mut [Vec<f32>], work: &mut Work) {
+        self.run_batch_from(views, states, work, 0)
+    }
+
+    /// [`Self::run_batch`] from stage `first` (0-based) on: the stages before it are skipped.
+    pub fn run_batch_from(
+        &self,
+        views: &Views,
+        states: &mut [Vec<f32>],
+        work: &mut Work,
+        first: usize,
+    ) {
         let b = self.blendshapes;
         let nc = self.cams.len();
         let nbins = 1usize << self.depth;
@@ -319,7 +330,7 @@ impl FastModel {
                 views.height,
             );
         }
-        for st in &self.stages {
+        for st in &self.stages[first.min(self.stages.len())..] {
             let np = st.np;
             // deform every regression's points: pos = pos0 + Σ_j a_j Δ_j, four regressions
             // at a time so each sparse delta block is loaded once for all four

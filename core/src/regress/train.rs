@@ -44,8 +44,9 @@ use crate::{Error, Result};
 /// appearance check's templates average the stage-light renders alone. 2 (stop 29): a share
 /// of the samples' initial expressions is drawn from the seed expressions alone
 /// ([`crate::dataset::augment::SEED_EXPRESSION_SHARE`]). 3 (stop 30): feature selection
-/// reads 16-bit rows ([`QuantizedRows`]).
-pub const TRAINING_REVISION: u32 = 3;
+/// reads 16-bit rows ([`QuantizedRows`]). 4 (stop 34): the noise floors are measured with
+/// tracking's second pass from the second stage ([`crate::track::LATER_PASSES_FROM`]).
+pub const TRAINING_REVISION: u32 = 4;
 
 /// Where training is, for progress reports.
 #[derive(Clone, Copy, Debug, PartialEq)]

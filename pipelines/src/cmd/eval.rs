@@ -148,6 +148,9 @@ pub struct TrackArgs {
     /// Cascade passes of every regression (1: the paper's).
     #[arg(long, default_value_t = TrackSettings::DEFAULT.passes)]
     pub passes: usize,
+    /// The cascade stage (0-based) the passes after the first start at (0: the whole cascade).
+    #[arg(long, default_value_t = TrackSettings::DEFAULT.later_passes_from)]
+    pub later_passes_from: usize,
     /// Stream raw weights, without shrinking each by the model's noise floor.
     #[arg(long)]
     pub no_noise_floor: bool,
@@ -178,6 +181,7 @@ impl TrackArgs {
             fusion: self.fusion,
             refine: self.refine,
             passes: self.passes,
+            later_passes_from: self.later_passes_from,
             noise_floor: !self.no_noise_floor,
             noise_floor_scale: self.noise_floor_scale,
             closed_eyes: !self.no_closed_eyes,

@@ -40,7 +40,8 @@ pub(super) static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     )
 });
 
-/// le = lT = 5 with two passes per regression (the paper's: 10, one pass).
+/// le = lT = 5 with two passes per regression, the second from the second stage (the paper's:
+/// 10, one pass).
 // The tracking defaults are core's ([`TrackSettings::DEFAULT`]), written nowhere else
 // (tests/defaults.rs checks them).
 const DEFAULT_SEEDS: u32 = TrackSettings::DEFAULT.le as u32;
