@@ -428,7 +428,17 @@ fn a_hand_over_one_view_is_scored_over_the_visible_part() {
         }
     }
     assert!(part.lost_frames <= whole.lost_frames);
-    assert!(part.confidence.mean < clean.confidence.mean - 0.1);
+    // The hand lowers the confidence. On this small model (5 stages of 60 ferns) it fell by
+    // 0.105 with the whole cascade as the second pass and by 0.072 with the second pass from
+    // the second stage (the default since stop 34; the regressions agree more on the covered
+    // frames, and the hand's error rose from 0.79 to 0.87 mm); on the production design's
+    // robustness suite the hand row's confidence is the same either way (README).
+    assert!(
+        part.confidence.mean < clean.confidence.mean - 0.05,
+        "{} against clean {}",
+        part.confidence.mean,
+        clean.confidence.mean
+    );
 }
 
 /// The rig transform taken from the expression seeds (which start at the previous pose:
