@@ -110,7 +110,7 @@ pub const CHECK_TEMPLATES: usize = 3;
 pub const APPEARANCE_LOST: f32 = 0.75;
 /// Default [`TrackSettings::appearance_good`].
 pub const APPEARANCE_GOOD: f32 = 0.9;
-/// Default [`TrackSettings::noise_floor_scale`]: the gate is 1.45 × the floor the model
+/// Default [`TrackSettings::noise_floor_scale`]: the gate is 1.35 × the floor the model
 /// measured. The floors are measured on static validation holds tracked from a fresh start;
 /// a performance tracked frame after frame reads more noise than that, most of all under a
 /// light the training never saw. At stop 27 (1.25 against 1.0, the default design,
@@ -120,13 +120,17 @@ pub const APPEARANCE_GOOD: f32 = 0.9;
 /// weight MAE and the held error the same to within 0.001, the mean vertex error of `seed=1`
 /// 0.149 / 0.156 mm against 0.142 / 0.153 (small true weights read 0 more often). Since stop
 /// 34 the holds are tracked with the second pass from the second stage
-/// ([`LATER_PASSES_FROM`]) and read cleaner: the floors' mean fell from 0.039 to 0.036, and
-/// a performance's noise did not fall as much, so the scale rose from 1.25 to keep the gate
-/// at about the same level (1.45 × 0.0355 against 1.25 × 0.039). Against 1.25 on the new
-/// floors (seeds 1 / 2): the spurious weight of `seed=1` 0.038 / 0.025 against 0.044 /
-/// 0.032, of `rom` 0.0039 / 0.0027 against 0.0060 / 0.0050, of `holds` 0.0060 / 0.0070
-/// against 0.0074 / 0.0088; `seed=1` 0.119 / 0.116 mm against 0.115 / 0.113.
-pub const NOISE_FLOOR_SCALE: f32 = 1.45;
+/// ([`LATER_PASSES_FROM`]) and read cleaner: the floors' mean fell from 0.039 to 0.036, a
+/// performance's noise did not fall as much, and at 1.25 more of it came through. Against
+/// 1.25 on the new floors, seeds 1 / 2: the spurious weight of `seed=1` 0.041 / 0.028 against
+/// 0.044 / 0.032, of `rom` 0.0046 / 0.0037 against 0.0060 / 0.0050, `seed=1` 0.117 / 0.114 mm
+/// against 0.115 / 0.113; on the robustness suite (five seeds) the spurious weight of the
+/// rows 0.027 / 0.024 / 0.023 / 0.035 / 0.027 against 0.033 / 0.030 / 0.027 / 0.041 / 0.032,
+/// the clean run 0.123 / 0.112 / 0.130 / 0.122 / 0.127 mm against 0.119 / 0.109 / 0.124 /
+/// 0.118 / 0.122. 1.45 took the spurious weight lower again (0.022 / 0.019 / 0.019 / 0.030 /
+/// 0.023) but the clean run over stop 33's at every seed (0.126 / 0.115 / 0.134 / 0.127 /
+/// 0.128 mm against 0.122 / 0.114 / 0.125 / 0.124 / 0.127).
+pub const NOISE_FLOOR_SCALE: f32 = 1.35;
 /// Stride, in pixels, of the sample of each view that frozen-view detection compares with
 /// the previous frame (a prime, so that the sample walks across columns: 15,100 pixels of a
 /// 1280×720 view).

@@ -325,7 +325,7 @@ impl ObjectImpl for FernRegress {
                     .nick("Noise floor scale")
                     .blurb(
                         "With noise-floor, the gate's floor as a multiple of the floor the model \
-                         measured for each blend weight on static held-out renders (1.45 by \
+                         measured for each blend weight on static held-out renders (1.35 by \
                          default: tracked frame after frame, and under a new light, the weights \
                          read more noise than there). Higher streams fewer weights the actor did \
                          not make and reads small real ones as 0 more often",
