@@ -839,19 +839,16 @@ impl Tracker {
         // Regressions in parallel: one batch per thread, each run stage by stage.
         let passes = self.settings.passes.max(1);
         let (states, work, fast) = (&mut self.states[..n], &mut self.work[..], &self.fast);
-        let later = self.settings.later_passes_from;
-        if from_expression && passes > 1 {
-            run_passes(fast, views, states, work, 1, 0);
-            let pose = mean_pose(&states[..expression_seeds], b);
-            for s in &mut states[expression_seeds..] {
-                s[b..b + 7].copy_from_slice(&pose);
+        run_passes(fast, views, states, work, 1, 0);
+        if passes > 1 {
+            if from_expression {
+                let pose = mean_pose(&states[..expression_seeds], b);
+                for s in &mut states[expression_seeds..] {
+                    s[b..b + 7].copy_from_slice(&pose);
+                }
             }
+            let later = self.settings.later_passes_from;
             run_passes(fast, views, states, work, passes - 1, later);
-        } else {
-            run_passes(fast, views, states, work, 1, 0);
-            if passes > 1 {
-                run_passes(fast, views, states, work, passes - 1, later);
-            }
         }
         // With one pass the transform seeds' poses are left out of the fusion.
         let pose_n = if from_expression && passes == 1 {
