@@ -12,12 +12,12 @@
 //!   both renders and their difference;
 //! - WATCH: the weights printed per stage (default: the right eye's wide, look-down, blink
 //!   and squint).
-use ferncap_core::imgproc::{PyramidScratch, Views};
 use ferncap_core::regress::cascade::{self, Compiled, Scratch};
 use ferncap_core::regress::model_file;
-use ferncap_core::render::{Lighting, RenderSettings, Renderer};
-use ferncap_core::rig::{DeformedMesh, Rig};
+use ferncap_core::render::Lighting;
+use ferncap_core::rig::Rig;
 use ferncap_core::state::FaceState;
+use ferncap_core::test_support::render_for_model;
 
 fn parse(names: &[String], s: &str) -> Vec<f32> {
     let mut w = vec![0.0; names.len()];
@@ -47,44 +47,15 @@ fn main() {
     };
     let cams = &model.cameras;
     let (w, h) = cams.view_size();
-    let mut frame = vec![0u8; (w * h) as usize * cams.len()];
-    let (mut r, mut mesh) = (Renderer::new(), DeformedMesh::default());
-    rig.deform(&truth.weights, &mut mesh);
     let light = Lighting::load("studio").unwrap();
-    r.render(
-        &rig,
-        &mesh,
-        &truth.pose(),
-        cams,
-        &light,
-        &RenderSettings::default(),
-        7,
-        &mut frame,
-    );
-    let mut views = Views::default();
-    views.downsample_from(
-        &frame,
-        w as usize,
-        h as usize,
-        cams.len(),
-        model.settings.sampling(),
-        &mut PyramidScratch::default(),
-    );
+    let (frame, views) = render_for_model(&model, &rig, &truth, &light, 7);
     if let Some(other) = a[4].strip_prefix("diff:") {
-        let ow = parse(&names, other);
-        let mut f2 = vec![0u8; frame.len()];
-        let mut mesh2 = DeformedMesh::default();
-        rig.deform(&ow, &mut mesh2);
-        r.render(
-            &rig,
-            &mesh2,
-            &truth.pose(),
-            cams,
-            &light,
-            &RenderSettings::default(),
-            7,
-            &mut f2,
-        );
+        let other = FaceState {
+            weights: parse(&names, other),
+            ..FaceState::neutral(names.len())
+        };
+        let (f2, _) = render_for_model(&model, &rig, &other, &light, 7);
+        let (mesh, mesh2) = (rig.deformed(&truth.weights), rig.deformed(&other.weights));
         // the bounding box of the differing pixels, per view, and crops of both renders as PNG
         let (vw, vh) = (w as usize, h as usize);
         for v in 0..cams.len() {

@@ -4,10 +4,12 @@
 use crate::Result;
 use crate::camera::CameraRig;
 use crate::dataset::design::{Design, DesignKind, TrainingSet, render_training_set};
+use crate::imgproc::{PyramidScratch, Views};
 use crate::regress::train::train;
 use crate::regress::{Model, TrainSettings};
-use crate::render::RenderSettings;
+use crate::render::{Lighting, RenderSettings, Renderer};
 use crate::rig::Rig;
+use crate::state::FaceState;
 
 /// The basic design with `viewpoints` sampled rig transforms (NV) and every other setting
 /// its default.
@@ -35,4 +37,39 @@ pub fn train_small(
     )?;
     let model = train(rig, cams, &set, settings, design.shake(), &|_| {})?;
     Ok((set, model))
+}
+
+/// `state` rendered through `model`'s cameras under `light` with the default render settings
+/// and sensor-noise seed `seed`: the stacked 8-bit frame (views top to bottom, in camera
+/// order) and its views at the model's sampling level, as the tracker reads them.
+pub fn render_for_model(
+    model: &Model,
+    rig: &Rig,
+    state: &FaceState,
+    light: &Lighting,
+    seed: u64,
+) -> (Vec<u8>, Views) {
+    let cams = &model.cameras;
+    let (w, h) = cams.view_size();
+    let mut frame = vec![0u8; (w * h) as usize * cams.len()];
+    Renderer::new().render(
+        rig,
+        &rig.deformed(&state.weights),
+        &state.pose(),
+        cams,
+        light,
+        &RenderSettings::default(),
+        seed,
+        &mut frame,
+    );
+    let mut views = Views::default();
+    views.downsample_from(
+        &frame,
+        w as usize,
+        h as usize,
+        cams.len(),
+        model.settings.sampling(),
+        &mut PyramidScratch::default(),
+    );
+    (frame, views)
 }

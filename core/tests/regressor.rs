@@ -15,7 +15,7 @@ use ferncap_core::regress::{Model, TrainSettings, model_file};
 use ferncap_core::render::{Lighting, Occluder, OccluderKind, RenderSettings};
 use ferncap_core::rig::Rig;
 use ferncap_core::state::FaceState;
-use ferncap_core::test_support::{basic_design, train_small};
+use ferncap_core::test_support::{basic_design, render_for_model, train_small};
 use ferncap_core::track::TrackSettings;
 
 fn rig() -> &'static Rig {
@@ -127,33 +127,10 @@ fn model_file_round_trip_and_rejection() {
 /// starts at the first training expressions, a little off that pose (flat states).
 fn jaw_open_views_and_starts(m: &Model) -> (Views, Vec<Vec<f32>>) {
     let rig = rig();
-    let cams = &m.cameras;
-    let (w, h) = cams.view_size();
-    let mut frame = vec![0u8; (w * h) as usize * cams.len()];
     let mut truth = FaceState::neutral(rig.blendshape_count());
     truth.weights[rig.blendshape_index("jawOpen").unwrap()] = 0.5;
     truth.translation.x = 1.0;
-    let mesh = rig.deformed(&truth.weights);
-    let mut r = ferncap_core::render::Renderer::new();
-    r.render(
-        rig,
-        &mesh,
-        &truth.pose(),
-        cams,
-        &Lighting::load("studio").unwrap(),
-        &RenderSettings::default(),
-        3,
-        &mut frame,
-    );
-    let mut views = Views::default();
-    views.downsample_from(
-        &frame,
-        w as usize,
-        h as usize,
-        cams.len(),
-        m.settings.sampling(),
-        &mut ferncap_core::imgproc::PyramidScratch::default(),
-    );
+    let (_, views) = render_for_model(m, rig, &truth, &Lighting::load("studio").unwrap(), 3);
     let states = m
         .expressions
         .iter()
