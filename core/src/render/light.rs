@@ -34,6 +34,26 @@ pub fn sh9_basis(d: Vec3) -> [f32; 9] {
     ]
 }
 
+/// The 12 unit vertices of an icosahedron (0, ±1, ±φ) and their cyclic permutations: a
+/// spherical 5-design (the mean of any polynomial of degree ≤ 5 over them is its mean over
+/// the sphere).
+fn icosahedron() -> [Vec3; 12] {
+    let phi = (1.0 + 5f32.sqrt()) / 2.0;
+    let mut out = [Vec3::ZERO; 12];
+    let mut k = 0;
+    for (a, b) in [(1.0, phi), (1.0, -phi), (-1.0, phi), (-1.0, -phi)] {
+        for v in [
+            Vec3::new(0.0, a, b),
+            Vec3::new(a, b, 0.0),
+            Vec3::new(b, 0.0, a),
+        ] {
+            out[k] = v.normalize();
+            k += 1;
+        }
+    }
+    out
+}
+
 /// Clamped-cosine convolution weights per coefficient.
 const A_HAT: [f32; 9] = [
     std::f32::consts::PI,
@@ -78,6 +98,53 @@ impl Environment {
             *c /= mean;
         }
         Ok(self)
+    }
+
+    /// This environment turned by `rotation` (environment → new frame): the SH9 of
+    /// L(R⁻¹ d), so that `rotated(R).irradiance(n)` is `irradiance(R⁻¹ n)`. Exact: a band-≤2
+    /// function turned is band-≤2 again, and its coefficients are averages of products of
+    /// two such functions (degree ≤ 4), which the icosahedron's 12 vertices, a spherical
+    /// 5-design, average exactly.
+    pub fn rotated(&self, rotation: Quat) -> Environment {
+        let inv = rotation.inverse();
+        let mut sh = [0f32; 9];
+        for v in icosahedron() {
+            let radiance: f32 = sh9_basis(inv * v)
+                .iter()
+                .zip(&self.sh)
+                .map(|(y, c)| y * c)
+                .sum();
+            for (o, y) in sh.iter_mut().zip(sh9_basis(v)) {
+                *o += radiance * y * (4.0 * std::f32::consts::PI / 12.0);
+            }
+        }
+        Environment {
+            name: self.name.clone(),
+            sh,
+        }
+    }
+
+    /// Several environments at once, each turned by its rotation and weighted (weights ≥ 0,
+    /// not all 0), normalised: the light of a stage lit by several sources, such as a key
+    /// and a fill from opposite sides, which no single probe shows.
+    pub fn mix(name: &str, parts: &[(&Environment, Quat, f32)]) -> Result<Self> {
+        if parts.iter().any(|p| !(p.2.is_finite() && p.2 >= 0.0)) {
+            return Err(Error::invalid(
+                "light mix",
+                "weights must be finite and ≥ 0".to_string(),
+            ));
+        }
+        let mut sh = [0f32; 9];
+        for &(env, rotation, w) in parts {
+            for (o, c) in sh.iter_mut().zip(env.rotated(rotation).sh) {
+                *o += w * c;
+            }
+        }
+        Environment {
+            name: name.to_string(),
+            sh,
+        }
+        .normalised()
     }
 
     /// From directional lights `(direction toward the light, irradiance)` plus uniform
@@ -335,6 +402,59 @@ impl Lighting {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_turned_environment_lights_as_the_lighting_rotation_does() {
+        let env = preset_environment("side-left").unwrap();
+        let mut rng = crate::rng::Rng::new(7);
+        for _ in 0..20 {
+            let q = Quat::from_euler(
+                glam::EulerRot::YXZ,
+                rng.symmetric(3.1),
+                rng.symmetric(1.5),
+                rng.symmetric(3.1),
+            );
+            let turned = env.rotated(q);
+            let mut lit = Lighting::new(env.clone());
+            lit.rotation = q;
+            for _ in 0..20 {
+                let n = Vec3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
+                let (a, b) = (turned.irradiance(n), lit.irradiance(n));
+                assert!((a - b).abs() < 1e-4, "{a} against {b} at {n} under {q}");
+            }
+        }
+        // identity keeps the coefficients
+        for (a, b) in env.rotated(Quat::IDENTITY).sh.iter().zip(&env.sh) {
+            assert!((a - b).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn a_mix_of_opposite_lights_keeps_band_2_and_cancels_band_1() {
+        let left = preset_environment("side-left").unwrap();
+        // side-left turned half a turn about the vertical: light from the other side
+        let half = Quat::from_rotation_y(std::f32::consts::PI);
+        let m =
+            Environment::mix("both", &[(&left, Quat::IDENTITY, 1.0), (&left, half, 1.0)]).unwrap();
+        let band = |e: &Environment, r: std::ops::Range<usize>| {
+            e.sh[r].iter().map(|v| v * v).sum::<f32>().sqrt() / e.sh[0]
+        };
+        // mean irradiance 1, as every environment
+        assert!((std::f32::consts::PI * m.sh[0] * 0.282_095 - 1.0).abs() < 1e-5);
+        assert!(band(&m, 1..4) < 0.5 * band(&left, 1..4), "{m:?}");
+        assert!(band(&m, 4..9) > 0.5 * band(&left, 4..9), "{m:?}");
+        // both sides lit alike
+        let (a, b) = (m.irradiance(Vec3::X), m.irradiance(Vec3::NEG_X));
+        assert!((a - b).abs() < 1e-4 * a.abs().max(1.0), "{a} {b}");
+        // one part at weight 1 is that part, turned
+        let one =
+            Environment::mix("one", &[(&left, half, 2.0), (&left, Quat::IDENTITY, 0.0)]).unwrap();
+        for (a, b) in one.sh.iter().zip(left.rotated(half).sh) {
+            assert!((a - b).abs() < 1e-5);
+        }
+        assert!(Environment::mix("bad", &[(&left, half, -1.0)]).is_err());
+        assert!(Environment::mix("none", &[(&left, half, 0.0)]).is_err());
+    }
 
     #[test]
     fn softening_damps_each_band_by_its_gaussian() {
