@@ -424,7 +424,8 @@ fn direct_training_gives_the_graphs_model() {
         model_file::load(Path::new(&out)).unwrap()
     };
     // basic, and lit with sampled combinations under its drawn lights (the graph marks
-    // those frames in their truth meta, the direct path by their lighting)
+    // those frames in their truth meta, the direct path by their lighting), half of the
+    // drawn lights mixes of two (rigrender's light-mix and the design's own draw alike)
     let lit = [
         "--design",
         "lit",
@@ -433,6 +434,8 @@ fn direct_training_gives_the_graphs_model() {
         "--light-pool",
         "overhead,dim",
         "--combination-share",
+        "0.5",
+        "--light-mix",
         "0.5",
     ];
     for (name, design) in [("basic", &["--design", "basic"][..]), ("lit", &lit[..])] {

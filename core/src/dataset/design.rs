@@ -55,6 +55,14 @@ pub const DEFAULT_KIND: DesignKind = DesignKind::Lit;
 pub const LIT_ILLUMINATIONS: usize = 14;
 /// The lit design's per-pair appearance variation by default ([`super::variation`]).
 pub const LIT_VARIATION: f32 = 0.5;
+/// The lit design's share of drawn lights that mix two environments ([`Design::light_mix`]):
+/// none, an option. At 0.5 on the robustness suite's design (ict-actor-b, seeds 1–5, studio
+/// probe held out; README, "Training that transfers") the clean run, the rows and their
+/// weight MAE were lower at every seed and the unseen studio probe lower in millimetres at
+/// four (its ratio 1.21–1.31 × against 1.12–1.45 ×); on the default design (seeds 1 / 2) one
+/// seed was better nearly everywhere and the other streamed more spurious weight (`seed=1`
+/// 0.049 against 0.028, `rom` 0.009 against 0.004).
+pub const LIT_LIGHT_MIX: f32 = 0.0;
 /// The share of the lit design's drawn-light pairs whose expression is a sampled combination
 /// by default ([`Design::combination_share`]). Stop 25 measured 0.5 on the robustness suite
 /// (README, "Training that transfers") at training seeds 1 to 5 against none: all rows but
@@ -165,6 +173,13 @@ pub struct Design {
     /// same settings (the paper's set).
     #[serde(default)]
     pub variation: f32,
+    /// Lit design: the share, 0–1, of the drawn lights that are a mix of two pool
+    /// environments, each under its own random rotation, weighted w and 1 − w with w in
+    /// [0.3, 0.7] ([`crate::render::light::Environment::mix`]), instead of one. A stage lit
+    /// from several sides at once (a key and a fill, two soft boxes) has a light no single
+    /// probe shows: little band-1 shading and much band-2. 0: one environment each.
+    #[serde(default)]
+    pub light_mix: f32,
     pub seed: u64,
 }
 
@@ -207,6 +222,11 @@ impl Design {
             } else {
                 0.0
             },
+            light_mix: if kind == DesignKind::Lit {
+                LIT_LIGHT_MIX
+            } else {
+                0.0
+            },
             seed: 1,
         }
     }
@@ -224,6 +244,12 @@ impl Design {
         }
         if !(0.0..=super::variation::MAX_STRENGTH).contains(&self.variation) {
             return bad("the appearance variation must be in [0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.light_mix) {
+            return bad("the light mix share must be in [0, 1]");
+        }
+        if self.kind != DesignKind::Lit && self.light_mix > 0.0 {
+            return bad("a light mix needs the lit design (the others render one light)");
         }
         if !(0.0..=1.0).contains(&self.combination_share) {
             return bad("the combination share must be in [0, 1]");
@@ -350,6 +376,23 @@ impl Design {
             l.rotation = Quat::from_rotation_y(rng.range(0.0, std::f32::consts::TAU))
                 * Quat::from_rotation_x(rng.symmetric(20f32.to_radians()));
             l.intensity = rng.range(0.6, 1.4);
+            // (no draw at a share of 0, so that the lights of a design without mixes are
+            // those of before)
+            if self.light_mix > 0.0 && rng.f32() < self.light_mix {
+                let other = &loaded[rng.below(loaded.len())];
+                let turn = Quat::from_rotation_y(rng.range(0.0, std::f32::consts::TAU))
+                    * Quat::from_rotation_x(rng.symmetric(20f32.to_radians()));
+                let w = rng.range(0.3, 0.7);
+                let name = format!("{} + {}", l.environment.name, other.environment.name);
+                l.environment = crate::render::light::Environment::mix(
+                    &name,
+                    &[
+                        (&l.environment, l.rotation, w),
+                        (&other.environment, turn, 1.0 - w),
+                    ],
+                )?;
+                l.rotation = Quat::IDENTITY;
+            }
             out.push(l);
         }
         Ok(out)
@@ -809,10 +852,55 @@ mod tests {
     }
 
     #[test]
+    fn a_light_mix_share_draws_that_share_of_two_environment_lights() {
+        let rig = Rig::default_actor();
+        let mut d = Design::new(DesignKind::Lit);
+        d.illuminations = 5;
+        d.light_pool = vec!["overhead".into(), "side-left".into(), "dim".into()];
+        d.light_mix = 0.0;
+        let single = d.lightings(&rig).expect("lightings");
+        d.light_mix = 0.5;
+        let mixed = d.lightings(&rig).expect("lightings");
+        assert_eq!(single.len(), mixed.len());
+        assert_eq!(single[0], mixed[0], "the stage light is never mixed");
+        let is_mix = |l: &Lighting| l.environment.name.contains(" + ");
+        let n = mixed[1..].iter().filter(|l| is_mix(l)).count();
+        let share = n as f32 / (mixed.len() - 1) as f32;
+        assert!((0.35..=0.65).contains(&share), "{n} of {}", mixed.len() - 1);
+        for l in mixed[1..].iter().filter(|l| is_mix(l)) {
+            // the turns are baked into the environment, normalised like every other
+            assert_eq!(l.rotation, Quat::IDENTITY);
+            assert!((0.6..=1.4).contains(&l.intensity));
+            let mean = std::f32::consts::PI * l.environment.sh[0] * 0.282_095;
+            assert!((mean - 1.0).abs() < 1e-4, "{mean}");
+        }
+        assert!(single[1..].iter().all(|l| !is_mix(l)));
+        // a share of 1 mixes every drawn light; out of range or on another design: an error
+        d.light_mix = 1.0;
+        assert!(
+            d.lightings(&rig).expect("lightings")[1..]
+                .iter()
+                .all(is_mix)
+        );
+        for bad in [-0.1, 1.1, f32::NAN] {
+            let d = Design {
+                light_mix: bad,
+                ..d.clone()
+            };
+            assert!(d.validate().is_err(), "{bad}");
+        }
+        let mut basic = Design::new(DesignKind::Basic);
+        assert_eq!(basic.light_mix, 0.0);
+        basic.light_mix = 0.5;
+        assert!(basic.validate().is_err());
+    }
+
+    #[test]
     fn lit_pairs_keep_the_stage_light_and_draw_one_light_each_beyond_it() {
         let rig = Rig::default_actor();
         let cams = CameraRig::load("mono-front", rig.face_center()).expect("preset");
         let mut d = Design::new(DesignKind::Lit);
+        d.light_mix = 0.0;
         d.illuminations = 3;
         d.viewpoints = 4;
         d.light_pool = vec!["overhead".into(), "side-left".into(), "dim".into()];

@@ -71,6 +71,11 @@ pub struct DesignArgs {
     /// block repeats the expressions, as the paper; default: the lit design's 0.75).
     #[arg(long, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
     pub combination_share: Option<f32>,
+    /// Lit design: the share of the drawn lights that mix two pool environments, each
+    /// turned its own way, 0 to 1 (a stage lit from several sides at once; default: the lit
+    /// design's).
+    #[arg(long, allow_negative_numbers = true, value_parser = args::number(0.0, 1.0))]
+    pub light_mix: Option<f32>,
 }
 
 impl DesignArgs {
@@ -113,6 +118,9 @@ impl DesignArgs {
         }
         if let Some(v) = self.combination_share {
             d.combination_share = v;
+        }
+        if let Some(v) = self.light_mix {
+            d.light_mix = v;
         }
         d.validate()?;
         Ok(d)
@@ -366,6 +374,7 @@ fn training_source(job: &TrainJob<'_>) -> Result<gst::Element, Box<dyn std::erro
     if d.kind == DesignKind::Lit {
         src.set_property_from_str("illuminations", &d.illuminations.to_string());
         src.set_property_from_str("combination-share", &d.combination_share.to_string());
+        src.set_property_from_str("light-mix", &d.light_mix.to_string());
     }
     if d.kind == DesignKind::Extended {
         src.set_property_from_str("combinations", &d.combinations.to_string());

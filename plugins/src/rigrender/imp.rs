@@ -54,6 +54,7 @@ const DEFAULT_VARIATION: f64 = -1.0;
 /// −1: the design's own share of drawn-light pairs rendering sampled combinations (lit 0.75,
 /// others 0).
 const DEFAULT_COMBINATION_SHARE: f64 = -1.0;
+const DEFAULT_LIGHT_MIX: f64 = -1.0;
 
 #[derive(Debug, Clone)]
 struct Settings {
@@ -84,6 +85,8 @@ struct Settings {
     variation: f64,
     /// design=lit: the share of drawn-light pairs rendering sampled combinations.
     combination_share: f64,
+    /// design=lit: the share of drawn lights mixing two environments.
+    light_mix: f64,
 }
 
 impl Default for Settings {
@@ -111,6 +114,7 @@ impl Default for Settings {
             validation: DEFAULT_VALIDATION,
             variation: DEFAULT_VARIATION,
             combination_share: DEFAULT_COMBINATION_SHARE,
+            light_mix: DEFAULT_LIGHT_MIX,
         }
     }
 }
@@ -496,6 +500,20 @@ impl ObjectImpl for RigRender {
                     .default_value(DEFAULT_COMBINATION_SHARE)
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecDouble::builder("light-mix")
+                    .nick("Light mix")
+                    .blurb(
+                        "design=lit: the share, 0–1, of the drawn lights that mix two \
+                         environments of the pool, each under its own random rotation, \
+                         weighted w and 1 − w with w in [0.3, 0.7], instead of one: a stage \
+                         lit from several sides at once (as ferncap train --light-mix); -1: \
+                         the design's own",
+                    )
+                    .minimum(-1.0)
+                    .maximum(1.0)
+                    .default_value(DEFAULT_LIGHT_MIX)
+                    .mutable_ready()
+                    .build(),
                 glib::ParamSpecUInt64::builder("seed")
                     .nick("Seed")
                     .blurb(
@@ -629,6 +647,7 @@ impl ObjectImpl for RigRender {
             "combination-share" => {
                 s.combination_share = value.get().expect("type checked upstream")
             }
+            "light-mix" => s.light_mix = value.get().expect("type checked upstream"),
             "rotation-deg" => s.rotation_deg = value.get().unwrap_or(DEFAULT_ROTATION_DEG),
             "lateral-mm" => s.lateral_mm = value.get().unwrap_or(DEFAULT_LATERAL_MM),
             "depth-mm" => s.depth_mm = value.get().unwrap_or(DEFAULT_DEPTH_MM),
@@ -667,6 +686,7 @@ impl ObjectImpl for RigRender {
             "validation" => s.validation.to_value(),
             "variation" => s.variation.to_value(),
             "combination-share" => s.combination_share.to_value(),
+            "light-mix" => s.light_mix.to_value(),
             "rotation-deg" => s.rotation_deg.to_value(),
             "lateral-mm" => s.lateral_mm.to_value(),
             "depth-mm" => s.depth_mm.to_value(),
@@ -975,6 +995,9 @@ impl RigRender {
         }
         if s.combination_share >= 0.0 {
             d.combination_share = s.combination_share as f32;
+        }
+        if s.light_mix >= 0.0 {
+            d.light_mix = s.light_mix as f32;
         }
         d.validate().map_err(|e| core_error("design", e))?;
         let lights = light_list(&s.lights);
