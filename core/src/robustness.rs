@@ -233,8 +233,14 @@ pub fn default_suite(trained: &str, clean: &RenderSettings) -> Vec<Perturbation>
 }
 
 /// Keeps the perturbations whose name is in `only` (comma separated; the clean run is always
-/// kept). An unknown name is an error listing the names.
-pub fn select(suite: Vec<Perturbation>, only: &str) -> Result<Vec<Perturbation>> {
+/// kept). `elsewhere` are names the caller runs itself (the H.264 rows, which need
+/// GStreamer): valid in `only`, they select nothing here. An unknown name is an error listing
+/// every name.
+pub fn select(
+    suite: Vec<Perturbation>,
+    only: &str,
+    elsewhere: &[&str],
+) -> Result<Vec<Perturbation>> {
     let want: Vec<&str> = only
         .split(',')
         .map(str::trim)
@@ -245,6 +251,11 @@ pub fn select(suite: Vec<Perturbation>, only: &str) -> Result<Vec<Perturbation>>
     }
     let mut names: Vec<&str> = suite.iter().map(|p| p.name.as_str()).collect();
     names.dedup();
+    for e in elsewhere {
+        if !names.contains(e) {
+            names.push(e);
+        }
+    }
     if let Some(bad) = want.iter().find(|w| !names.contains(w)) {
         return Err(Error::invalid(
             "robustness suite",
@@ -672,10 +683,16 @@ mod tests {
             s.iter()
                 .all(|p| !matches!(&p.change, Change::Light(l) if l == "studio"))
         );
-        let j = select(s.clone(), "jpeg, noise").unwrap();
+        let j = select(s.clone(), "jpeg, noise", &[]).unwrap();
         assert_eq!(j.len(), 1 + 3 + 2);
         assert_eq!(j[0].name, "clean");
-        assert!(select(s, "jpg").is_err());
+        assert!(select(s.clone(), "jpg", &[]).is_err());
+        // a name run elsewhere is valid, selects the clean run alone, and is listed
+        let h = select(s.clone(), "h264", &["h264"]).unwrap();
+        assert_eq!(h.len(), 1);
+        assert_eq!(h[0].name, "clean");
+        let e = select(s, "jpg", &["h264"]).unwrap_err().to_string();
+        assert!(e.contains("h264") && e.contains("jpeg"), "{e}");
     }
 
     #[test]

@@ -81,12 +81,7 @@ pub fn run(a: &RobustnessArgs, frames: usize, light: &str, out_dir: Option<PathB
         .filter(|s| !s.is_empty())
         .collect();
     let h264 = wanted.is_empty() || wanted.contains(&"h264");
-    let others: Vec<&str> = wanted.iter().copied().filter(|w| *w != "h264").collect();
-    let suite = if !wanted.is_empty() && others.is_empty() {
-        robustness::select(robustness::default_suite(light, &clean), "clean")?
-    } else {
-        robustness::select(robustness::default_suite(light, &clean), &others.join(","))?
-    };
+    let suite = robustness::select(robustness::default_suite(light, &clean), &a.only, &["h264"])?;
     let h264 = h264 && {
         super::run::init_gst()?;
         let found = gst::ElementFactory::find("x264enc").is_some();
