@@ -371,24 +371,27 @@ impl Design {
         let mut rng = Rng::new(self.seed ^ 0x11_6B_75);
         let mut out = Vec::with_capacity(1 + drawn);
         out.push(nominal);
+        // a drawn light's turn: a full turn about the vertical, a tilt of up to ±20°
+        let turn = |rng: &mut Rng| {
+            Quat::from_rotation_y(rng.range(0.0, std::f32::consts::TAU))
+                * Quat::from_rotation_x(rng.symmetric(20f32.to_radians()))
+        };
         for _ in 0..drawn {
             let mut l = loaded[rng.below(loaded.len())].clone();
-            l.rotation = Quat::from_rotation_y(rng.range(0.0, std::f32::consts::TAU))
-                * Quat::from_rotation_x(rng.symmetric(20f32.to_radians()));
+            l.rotation = turn(&mut rng);
             l.intensity = rng.range(0.6, 1.4);
             // (no draw at a share of 0, so that the lights of a design without mixes are
             // those of before)
             if self.light_mix > 0.0 && rng.f32() < self.light_mix {
                 let other = &loaded[rng.below(loaded.len())];
-                let turn = Quat::from_rotation_y(rng.range(0.0, std::f32::consts::TAU))
-                    * Quat::from_rotation_x(rng.symmetric(20f32.to_radians()));
+                let other_turn = turn(&mut rng);
                 let w = rng.range(0.3, 0.7);
                 let name = format!("{} + {}", l.environment.name, other.environment.name);
                 l.environment = crate::render::light::Environment::mix(
                     &name,
                     &[
                         (&l.environment, l.rotation, w),
-                        (&other.environment, turn, 1.0 - w),
+                        (&other.environment, other_turn, 1.0 - w),
                     ],
                 )?;
                 l.rotation = Quat::IDENTITY;
@@ -838,17 +841,7 @@ mod tests {
         };
         assert_ne!(other.pairs(&rig, &cams).expect("pairs")[ne..], all[ne..]);
         // only the lit design draws them, and only a share in [0, 1]
-        for bad in [-0.1, 1.1, f32::NAN] {
-            let d = Design {
-                combination_share: bad,
-                ..d.clone()
-            };
-            assert!(d.validate().is_err(), "{bad}");
-        }
-        let mut basic = Design::new(DesignKind::Basic);
-        assert_eq!(basic.combination_share, 0.0);
-        basic.combination_share = 0.5;
-        assert!(basic.validate().is_err());
+        assert_lit_share_validated(&d, |d, v| d.combination_share = v);
     }
 
     #[test]
@@ -871,7 +864,7 @@ mod tests {
             // the turns are baked into the environment, normalised like every other
             assert_eq!(l.rotation, Quat::IDENTITY);
             assert!((0.6..=1.4).contains(&l.intensity));
-            let mean = std::f32::consts::PI * l.environment.sh[0] * 0.282_095;
+            let mean = l.environment.mean_irradiance();
             assert!((mean - 1.0).abs() < 1e-4, "{mean}");
         }
         assert!(single[1..].iter().all(|l| !is_mix(l)));
@@ -882,16 +875,26 @@ mod tests {
                 .iter()
                 .all(is_mix)
         );
+        assert_lit_share_validated(&d, |d, v| d.light_mix = v);
+    }
+
+    /// A lit design's share set by `set`: out of [0, 1] (NaN included) it does not validate,
+    /// and the basic design, whose default share is 0, does not validate with one.
+    fn assert_lit_share_validated(lit: &Design, set: impl Fn(&mut Design, f32)) {
         for bad in [-0.1, 1.1, f32::NAN] {
-            let d = Design {
-                light_mix: bad,
-                ..d.clone()
-            };
+            let mut d = lit.clone();
+            set(&mut d, bad);
             assert!(d.validate().is_err(), "{bad}");
         }
         let mut basic = Design::new(DesignKind::Basic);
-        assert_eq!(basic.light_mix, 0.0);
-        basic.light_mix = 0.5;
+        assert!(basic.validate().is_ok());
+        set(&mut basic, 0.0);
+        assert_eq!(
+            basic,
+            Design::new(DesignKind::Basic),
+            "the basic design's share is 0"
+        );
+        set(&mut basic, 0.5);
         assert!(basic.validate().is_err());
     }
 

@@ -87,10 +87,15 @@ impl Environment {
         e.max(0.0)
     }
 
-    /// Normalises so that the mean irradiance over all normals is 1 (the mean of E over the
-    /// sphere is π·L00·Y00).
+    /// The mean irradiance over all normals: π·L00·Y00 (1 for a normalised environment).
+    pub fn mean_irradiance(&self) -> f32 {
+        std::f32::consts::PI * self.sh[0] * 0.282_095
+    }
+
+    /// Normalises so that the mean irradiance over all normals is 1
+    /// ([`Self::mean_irradiance`]).
     fn normalised(mut self) -> Result<Self> {
-        let mean = std::f32::consts::PI * self.sh[0] * 0.282_095;
+        let mean = self.mean_irradiance();
         if !(mean.is_finite() && mean > 1e-12) {
             return Err(Error::image(&self.name, "environment has no light"));
         }
@@ -440,7 +445,7 @@ mod tests {
             e.sh[r].iter().map(|v| v * v).sum::<f32>().sqrt() / e.sh[0]
         };
         // mean irradiance 1, as every environment
-        assert!((std::f32::consts::PI * m.sh[0] * 0.282_095 - 1.0).abs() < 1e-5);
+        assert!((m.mean_irradiance() - 1.0).abs() < 1e-5);
         assert!(band(&m, 1..4) < 0.5 * band(&left, 1..4), "{m:?}");
         assert!(band(&m, 4..9) > 0.5 * band(&left, 4..9), "{m:?}");
         // both sides lit alike

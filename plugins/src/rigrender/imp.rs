@@ -54,6 +54,7 @@ const DEFAULT_VARIATION: f64 = -1.0;
 /// −1: the design's own share of drawn-light pairs rendering sampled combinations (lit 0.75,
 /// others 0).
 const DEFAULT_COMBINATION_SHARE: f64 = -1.0;
+/// −1: the design's own share of drawn lights mixing two environments (lit 0, others 0).
 const DEFAULT_LIGHT_MIX: f64 = -1.0;
 
 #[derive(Debug, Clone)]
